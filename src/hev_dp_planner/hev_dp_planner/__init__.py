@@ -1,0 +1,1 @@
+"""Dynamic-programming energy manager for the two-planetary-gear HEV."""

@@ -1,0 +1,1 @@
+"""Message schemas carried on std_msgs, topic names and QoS profiles (ROS-free core)."""
