@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Every test: sets up the workspace when needed (venv from PyPI, colcon build), runs the
+# package tests with `colcon test` (per-package pytest arguments from colcon.meta), gates on
+# `colcon test-result`, then runs the workspace tests in tests/ with pytest.
+# Exits non-zero when any test fails.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+# shellcheck source=scripts/bootstrap.sh
+. "$root/scripts/bootstrap.sh"
+cd "$root"
+# a DDS domain of this run's own, localhost discovery only
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ( $$ % 90 ) + 10 ))}"
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+echo "run_tests: ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE"
+rm -rf "$root/build/"*/pytest.xml
+colcon test --base-paths src --event-handlers console_direct+ --return-code-on-test-failure
+colcon test-result --all --verbose
+python -m pytest -p no:cacheprovider "$root/tests" "$@"

@@ -1,0 +1,80 @@
+"""The workspace layout: ament index, installed executables, the environment script."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from importlib import metadata
+from pathlib import Path
+
+import pytest
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
+
+from conftest import PACKAGES, ROOT
+
+
+@pytest.mark.parametrize('package', PACKAGES)
+def test_ament_index_finds_package(package):
+    prefix = Path(get_package_prefix(package))
+    assert prefix == ROOT / 'install' / package
+    share = Path(get_package_share_directory(package))
+    assert (share / 'package.xml').is_file()
+    marker = prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / package
+    assert marker.is_file()
+
+
+@pytest.mark.parametrize('package', PACKAGES)
+def test_console_scripts_installed_in_lib(package):
+    scripts = [ep.name for ep in metadata.distribution(package).entry_points
+               if ep.group == 'console_scripts']
+    lib = ROOT / 'install' / package / 'lib' / package
+    for name in scripts:
+        exe = lib / name
+        assert exe.is_file(), f'{exe} missing: `ros2 run {package} {name}` would fail'
+        assert os.access(exe, os.X_OK), f'{exe} is not executable'
+
+
+def test_vehicle_file_installed_in_share():
+    share = Path(get_package_share_directory('hev_sim_node'))
+    assert (share / 'config' / 'paper_prototype.yaml').is_file()
+
+
+def test_env_script_sets_ros_environment(env_sh):
+    venv = Path(env_sh['HEV_VENV'])
+    ld = env_sh['LD_LIBRARY_PATH'].split(':')
+    assert str(venv / 'lib') in ld
+    libs = sorted(venv.glob('lib/python3*/site-packages/ros_*.libs'))
+    assert libs, 'no ros_*.libs folders in the venv'
+    for folder in libs:
+        assert str(folder) in ld, f'{folder} missing from LD_LIBRARY_PATH'
+    assert env_sh['_ROS_WHEELS_BOOTSTRAP_COMPLETE'] == '1'
+    assert env_sh['RMW_IMPLEMENTATION'] == 'rmw_fastrtps_cpp'
+    assert env_sh['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+
+
+def test_venv_python_does_not_reexec(env_sh):
+    """With env.sh the wheels' bootstrapper leaves the process alone; without it, it re-execs."""
+    probe = 'import os, rclpy; print(os.environ.get("LD_LIBRARY_PATH", ""))'
+    python = str(Path(env_sh['HEV_VENV']) / 'bin' / 'python')
+    out = subprocess.run([python, '-c', probe], env=env_sh, check=True,
+                         capture_output=True, text=True).stdout.strip()
+    assert out == env_sh['LD_LIBRARY_PATH'], 'the interpreter was re-executed with a new path'
+    bare = {k: v for k, v in env_sh.items()
+            if k not in ('_ROS_WHEELS_BOOTSTRAP_COMPLETE', 'LD_LIBRARY_PATH')}
+    out = subprocess.run([python, '-c', 'import os; print(os.environ.get('
+                          '"_ROS_WHEELS_BOOTSTRAP_COMPLETE"))'],
+                         env=bare, check=True, capture_output=True, text=True).stdout.strip()
+    assert out == '1', 'expected the bootstrapper to re-exec a bare interpreter'
+
+
+def test_colcon_meta_is_read(root):
+    """colcon.meta's per-package pytest arguments reach colcon (colcon-metadata)."""
+    import json
+    meta = json.loads((root / 'colcon.meta').read_text())
+    for package in PACKAGES:
+        assert '--durations=5' in meta['names'][package]['pytest-args']
+    log = root / 'log' / 'latest_test'
+    if not log.exists():
+        pytest.skip('colcon test has not run in this workspace')
+    text = ''.join(p.read_text(errors='replace') for p in log.rglob('*.log'))
+    assert '--durations=5' in text, 'colcon test did not pass the colcon.meta pytest-args'
