@@ -288,6 +288,34 @@ class PowertrainModel:
         use_t = x_t >= 0.0
         return np.where(use_t, dwe_t, dwe_r), np.where(use_t, dv_t, dv_r)
 
+    def split_engine_held_accel(self, v_m_s, tau_g_nm, tau_m_nm, tau_b_nm, moving=True):
+        """dv/dt in power-split with the engine held at rest (omega_e = 0, d omega_e/dt = 0).
+
+        The engine's reaction lambda enters eq. (29a) like an engine torque; eliminating it,
+        (a22 - b22 a12) dv/dt = A tau_m - b22 b11 tau_g - F~(v) - tau_B/R_tire, so MG1 drives
+        through PG1 with the carrier fixed.
+        """
+        v = np.asarray(v_m_s, dtype=float)
+        tau_g, tau_m, tau_b = (np.asarray(x, dtype=float) for x in (tau_g_nm, tau_m_nm, tau_b_nm))
+        f_t = self.f_tilde_n(v, moving)
+
+        def with_coef(c: _Coef) -> np.ndarray:
+            return (c.big_a * tau_m - c.b22 * c.b11 * tau_g - f_t - tau_b / self.r_tire) \
+                / (c.a22 - c.b22 * c.a12)
+        dv_t = with_coef(self._traction)
+        if self.coefficients == 'paper':
+            return dv_t
+        dv_r = with_coef(self._regen)
+        x_t = self._tau_drive_nm(v, dv_t, tau_b, moving) / self.params.driveline.g_f \
+            - self.a_eta_nm(v)
+        return np.where(x_t >= 0.0, dv_t, dv_r)
+
+    def split_engine_accel_vehicle_held(self, tau_e_nm, tau_g_nm):
+        """d omega_e/dt in power-split with the vehicle held at rest: a11 dw_e = tau_e + b11 tau_g."""
+        c = self._traction
+        return (np.asarray(tau_e_nm, dtype=float) + c.b11 * np.asarray(tau_g_nm, dtype=float)) \
+            / c.a11
+
     # ------------------------------------------------------------------ inverse dynamics
     def demand_torques(self, mode: Mode | int, v_d_m_s, dv_d_m_s2, tau_e_nm=0.0,
                        omega_e_rad_s=0.0, domega_ed_rad_s2=0.0, moving=None,

@@ -182,3 +182,26 @@ def test_baseline_ignores_rotating_inertia(params):
     assert ev_b.tau_drive_nm == pytest.approx(par_b.tau_drive_nm)
     assert ev_x.tau_m_nm > ev_b.tau_m_nm          # rotating inertia costs torque
 
+
+
+def test_energy_balance_engine_held_in_split(lossless):
+    """Power-split with the engine at rest: MG1 drives through PG1, energy still balances."""
+    model = PowertrainModel(lossless)
+    s = _random_state(2000)
+    s['omega_e'] = np.zeros(2000)
+    s['tau_e'] = np.zeros(2000)
+    dv = model.split_engine_held_accel(s['v'], s['tau_g'], s['tau_m'], s['tau_b'])
+    p, d = lossless, lossless.driveline
+    w = model.speeds(Mode.SPLIT, 0.0, s['v'])
+    wd = model.speeds(Mode.SPLIT, 0.0, dv)
+    dke = (p.body.mass_kg * s['v'] * dv
+           + d.inertia_generator_kg_m2 * w.omega_g_rad_s * wd.omega_g_rad_s
+           + d.inertia_ring1_kg_m2 * w.omega_r1_rad_s * wd.omega_r1_rad_s
+           + d.inertia_ring2_kg_m2 * w.omega_r2_rad_s * wd.omega_r2_rad_s
+           + d.inertia_motor_kg_m2 * w.omega_m_rad_s * wd.omega_m_rad_s
+           + d.inertia_differential_kg_m2 * w.omega_t_rad_s * wd.omega_t_rad_s)
+    power = (s['tau_g'] * w.omega_g_rad_s + s['tau_m'] * w.omega_m_rad_s
+             - model.road_load_n(s['v']) * s['v'] - s['tau_b'] * w.omega_wheel_rad_s)
+    scale = np.abs(s['tau_g'] * w.omega_g_rad_s) + np.abs(s['tau_m'] * w.omega_m_rad_s) \
+        + np.abs(s['tau_b'] * w.omega_wheel_rad_s)
+    assert np.max(np.abs(dke - power) / scale) < 1e-9

@@ -1,0 +1,264 @@
+"""The powertrain as an ODE: right-hand side for ``solve_ivp`` and a stepping integrator.
+
+State x = (omega_e [rad/s], v [m/s], SoC [-], fuel mass [g]); input u = clutch states,
+tau_e, tau_g, tau_m, tau_B. The mode follows from the clutches; the plant keeps the state on
+the mode's kinematic constraints (EV: omega_e = 0; parallel: omega_e = k G_rf v) and
+applies plastic clutch engagement at a mode switch (:meth:`PowertrainModel.switch_mode`).
+
+Vehicle speed never goes negative: at standstill the brake and rolling resistance hold the
+vehicle (static friction), so dv/dt is clipped at zero while v <= 0. The engine does not
+turn backwards either (omega_e >= 0; its reaction is taken by the engine's friction at rest).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .battery import Battery, battery_power_w
+from .components import Components, load_components
+from .dynamics import CoefficientSet, Mode, PowertrainModel, mode_from_clutches
+from .errors import ModeError
+from .params import VehicleParams
+
+__all__ = ['Command', 'PlantState', 'PowerFlows', 'Powertrain', 'StepResult']
+
+N_STATE = 4
+# augmented accounting integrals (J): machine work in, road load, brake, driveline loss
+N_ENERGY = 4
+
+
+@dataclass(frozen=True)
+class Command:
+    """Powertrain input held over an integration step."""
+
+    u_c1: int
+    u_c2: int
+    tau_e_nm: float
+    tau_g_nm: float
+    tau_m_nm: float
+    tau_b_nm: float
+
+    @property
+    def mode(self) -> Mode:
+        return mode_from_clutches(self.u_c1, self.u_c2)
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.u_c1, self.u_c2, self.tau_e_nm, self.tau_g_nm, self.tau_m_nm,
+                         self.tau_b_nm], dtype=float)
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """Plant state between steps."""
+
+    time_s: float
+    mode: Mode
+    omega_e_rad_s: float
+    v_m_s: float
+    soc: float
+    fuel_g: float
+    clutch_loss_j: float = 0.0
+    """Cumulative kinetic energy lost in mode switches."""
+
+    def as_vector(self) -> np.ndarray:
+        return np.array([self.omega_e_rad_s, self.v_m_s, self.soc, self.fuel_g])
+
+
+@dataclass(frozen=True)
+class PowerFlows:
+    """Instantaneous powers (W) and rates at a state and input."""
+
+    omega_e_rad_s: float
+    omega_g_rad_s: float
+    omega_m_rad_s: float
+    domega_e_rad_s2: float
+    dv_m_s2: float
+    p_machines_w: float
+    """tau_e w_e + tau_g w_g + tau_m w_m (mechanical)."""
+    p_road_w: float
+    p_brake_w: float
+    p_driveline_loss_w: float
+    p_batt_w: float
+    soc_rate_per_s: float
+    fuel_rate_g_s: float
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one integration step produced."""
+
+    state: PlantState
+    flows_end: PowerFlows
+    energy_j: np.ndarray
+    """Integrals over the step: machine work, road load, brake, driveline loss (J)."""
+    n_rhs: int
+
+
+class Powertrain:
+    """Model, components and battery together: the plant's physics.
+
+    Args:
+        params: the vehicle.
+        coefficients: ``'consistent'`` (default) or ``'paper'``.
+        components: fitted component models (default: from ``params.fits_file``).
+        battery: battery model (default: from ``params.battery``).
+    """
+
+    def __init__(self, params: VehicleParams, coefficients: CoefficientSet = 'consistent',
+                 components: Components | None = None, battery: Battery | None = None) -> None:
+        self.params = params
+        self.model = PowertrainModel(params, coefficients)
+        self.components = components if components is not None else load_components(params)
+        base = Path(params.source_path).parent if params.source_path else Path('.')
+        self.battery = battery if battery is not None else Battery(params.battery, base)
+
+    # ------------------------------------------------------------------ physics
+    def _accel(self, mode: Mode, w_e: float, v: float, u: Command) -> tuple[float, float]:
+        """Accelerations with the one-sided constraints v >= 0 and (power-split) omega_e >= 0."""
+        model = self.model
+        tau_e = u.tau_e_nm if mode != Mode.EV else 0.0
+        tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
+        args = (tau_e, tau_g, u.tau_m_nm, u.tau_b_nm)
+        dwe, dv = (float(a) for a in model.accelerations(mode, w_e, v, *args, moving=True))
+        if mode == Mode.SPLIT and w_e <= 0.0 and dwe < 0.0:
+            # the engine stands still: its friction takes the reaction (no work at rest)
+            dwe, dv = 0.0, float(model.split_engine_held_accel(v, tau_g, u.tau_m_nm,
+                                                                u.tau_b_nm, True))
+        if v <= 0.0 and dv <= 0.0:
+            # at rest: brake and rolling resistance hold the vehicle (static friction)
+            dv = 0.0
+            if mode == Mode.SPLIT:
+                dwe = float(model.split_engine_accel_vehicle_held(tau_e, tau_g))
+                if w_e <= 0.0 and dwe < 0.0:
+                    dwe = 0.0
+            elif mode == Mode.PARALLEL:
+                dwe = 0.0
+        return dwe, dv
+
+    def flows(self, x: np.ndarray, u: Command) -> PowerFlows:
+        """All powers and rates at state x = (omega_e, v, SoC, fuel) under command u."""
+        mode = u.mode
+        w_e, v, soc = float(x[0]), max(float(x[1]), 0.0), float(x[2])
+        if mode == Mode.EV:
+            w_e = 0.0
+        elif mode == Mode.PARALLEL:
+            w_e = self.model.k * self.model.g_rf * v
+        else:
+            w_e = max(w_e, 0.0)
+        dwe, dv = self._accel(mode, w_e, v, u)
+        s = self.model.speeds(mode, w_e, v)
+        w_g, w_m = float(s.omega_g_rad_s), float(s.omega_m_rad_s)
+        tau_e = u.tau_e_nm if mode != Mode.EV else 0.0
+        tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
+        p_mach = tau_e * w_e + tau_g * w_g + u.tau_m_nm * w_m
+        p_road = float(self.model.road_load_n(v, v > 0.0)) * v
+        p_brake = u.tau_b_nm * v / self.model.r_tire
+        # driveline loss from the power balance of the rotating parts and the vehicle
+        dke = float(self._ke_rate(mode, w_e, v, dwe, dv))
+        p_loss = p_mach - p_road - p_brake - dke
+        c = self.components
+        p_b = float(battery_power_w(u.tau_m_nm, w_m, tau_g, w_g, c.motor, c.generator))   # eq. (35)
+        soc_rate = float(self.battery.soc_rate_per_s(p_b, soc))                          # eq. (37)
+        fuel = float(c.engine.fuel_rate_g_s(w_e, tau_e)) if mode != Mode.EV else 0.0
+        return PowerFlows(w_e, w_g, w_m, dwe, dv, p_mach, p_road, p_brake, p_loss, p_b,
+                          soc_rate, fuel)
+
+    def _ke_rate(self, mode: Mode, w_e: float, v: float, dwe: float, dv: float) -> float:
+        d = self.params.driveline
+        w = self.model.speeds(mode, w_e, v)
+        wd = self.model.speeds(mode, dwe, dv)
+        return float(self.params.body.mass_kg * v * dv
+                     + d.inertia_engine_kg_m2 * w.omega_e_rad_s * wd.omega_e_rad_s
+                     + d.inertia_generator_kg_m2 * w.omega_g_rad_s * wd.omega_g_rad_s
+                     + d.inertia_ring1_kg_m2 * w.omega_r1_rad_s * wd.omega_r1_rad_s
+                     + d.inertia_ring2_kg_m2 * w.omega_r2_rad_s * wd.omega_r2_rad_s
+                     + d.inertia_motor_kg_m2 * w.omega_m_rad_s * wd.omega_m_rad_s
+                     + d.inertia_differential_kg_m2 * w.omega_t_rad_s * wd.omega_t_rad_s)
+
+    def rhs(self, t: float, x: np.ndarray, u: Command) -> np.ndarray:
+        """dx/dt for ``solve_ivp``: x = (omega_e, v, SoC, fuel mass), u held constant.
+
+        Raises:
+            BatteryPowerError: the machines ask more than U_o^2/(4 R_b) of the battery.
+        """
+        f = self.flows(x, u)
+        return np.array([f.domega_e_rad_s2, f.dv_m_s2, f.soc_rate_per_s, f.fuel_rate_g_s])
+
+    def _rhs_augmented(self, t: float, y: np.ndarray, u: Command) -> np.ndarray:
+        f = self.flows(y[:N_STATE], u)
+        return np.array([f.domega_e_rad_s2, f.dv_m_s2, f.soc_rate_per_s, f.fuel_rate_g_s,
+                         f.p_machines_w, f.p_road_w, f.p_brake_w, f.p_driveline_loss_w])
+
+    # ------------------------------------------------------------------ stepping
+    def enter_mode(self, state: PlantState, mode: Mode) -> PlantState:
+        """Apply a mode switch (plastic clutch engagement); no-op for the same mode."""
+        if mode == state.mode:
+            return state
+        sw = self.model.switch_mode(state.mode, mode, state.omega_e_rad_s, state.v_m_s)
+        return replace(state, mode=mode, omega_e_rad_s=max(sw.omega_e_rad_s, 0.0),
+                       v_m_s=max(sw.v_m_s, 0.0),
+                       clutch_loss_j=state.clutch_loss_j + sw.energy_loss_j)
+
+    def step(self, state: PlantState, u: Command, dt_s: float, rtol: float = 1e-8,
+             atol: float = 1e-9, max_step: float = math.inf) -> StepResult:
+        """Integrate over dt_s with u held; switches mode first when the clutches ask it.
+
+        A zero crossing of the vehicle speed (or of the engine speed in power-split) ends the
+        integration segment; the state is put on v = 0 and integration goes on, so the
+        speed never goes negative.
+        """
+        mode = u.mode
+        state = self.enter_mode(state, mode)
+        y = np.concatenate([state.as_vector(), np.zeros(N_ENERGY)])
+        t, t_end = state.time_s, state.time_s + dt_s
+        n_rhs = 0
+
+        def v_zero(_t, yy, *_a):
+            return yy[1]
+        v_zero.terminal = True
+        v_zero.direction = -1
+
+        def we_zero(_t, yy, *_a):
+            return yy[0] if mode == Mode.SPLIT else 1.0
+        we_zero.terminal = True
+        we_zero.direction = -1
+
+        for _segment in range(8):
+            if t_end - t <= 1e-12:
+                break
+            sol = solve_ivp(self._rhs_augmented, (t, t_end), y, args=(u,), method='RK45',
+                            rtol=rtol, atol=atol, events=(v_zero, we_zero), max_step=max_step)
+            n_rhs += sol.nfev
+            if sol.status < 0:
+                raise RuntimeError(f'integration failed at t = {t:.3f} s: {sol.message}')
+            y = sol.y[:, -1].copy()
+            t = float(sol.t[-1])
+            if sol.status == 1:
+                # event: clip the crossing to exactly zero and continue
+                if sol.t_events[0].size:
+                    y[1] = 0.0
+                if sol.t_events[1].size:
+                    y[0] = 0.0
+        y[1] = max(y[1], 0.0)
+        if mode == Mode.EV:
+            y[0] = 0.0
+        elif mode == Mode.PARALLEL:
+            y[0] = self.model.k * self.model.g_rf * y[1]
+        else:
+            y[0] = max(y[0], 0.0)
+        new = replace(state, time_s=t_end, omega_e_rad_s=float(y[0]), v_m_s=float(y[1]),
+                      soc=float(y[2]), fuel_g=float(y[3]))
+        return StepResult(new, self.flows(y[:N_STATE], u), y[N_STATE:].copy(), n_rhs)
+
+    def initial_state(self, soc: float, v_m_s: float = 0.0, mode: Mode = Mode.EV) -> PlantState:
+        """A consistent state at rest (or at speed) in a mode."""
+        if not (self.params.battery.soc_min <= soc <= self.params.battery.soc_max):
+            raise ModeError(f'initial SoC {soc!r} is outside [{self.params.battery.soc_min}, '
+                            f'{self.params.battery.soc_max}] (battery.soc_min/soc_max)')
+        w_e = self.model.k * self.model.g_rf * v_m_s if mode == Mode.PARALLEL else 0.0
+        return PlantState(0.0, Mode(mode), w_e, v_m_s, soc, 0.0, 0.0)
