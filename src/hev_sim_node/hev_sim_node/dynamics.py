@@ -428,6 +428,15 @@ class PowertrainModel:
         w_t = d.g_f * v / self.r_tire
         return tau_pera * w_t - tau_drive * v / self.r_tire
 
+    def driveline_loss_from_motion_w(self, v_m_s, dv_m_s2, tau_b_nm, moving=True) -> np.ndarray:
+        """Driveline loss (W) for a motion: tau_pera from eq. (1) and eq. (20) inverted."""
+        d = self.params.driveline
+        v = np.asarray(v_m_s, dtype=float)
+        x = self._tau_drive_nm(v, np.asarray(dv_m_s2, dtype=float),
+                               np.asarray(tau_b_nm, dtype=float), moving) / d.g_f \
+            - self.a_eta_nm(v)
+        return self.driveline_loss_w(v, x / self._eta_for(x))
+
     # ------------------------------------------------------------------ mode switches
     def _mass_matrix_3(self) -> np.ndarray:
         """Kinetic-energy metric on z = (omega_e, omega_r1, v) with PG1's Willis relation."""

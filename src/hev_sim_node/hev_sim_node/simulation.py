@@ -158,27 +158,14 @@ class Powertrain:
         p_mach = tau_e * w_e + tau_g * w_g + u.tau_m_nm * w_m
         p_road = float(self.model.road_load_n(v, v > 0.0)) * v
         p_brake = u.tau_b_nm * v / self.model.r_tire
-        # driveline loss from the power balance of the rotating parts and the vehicle
-        dke = float(self._ke_rate(mode, w_e, v, dwe, dv))
-        p_loss = p_mach - p_road - p_brake - dke
+        # driveline loss of eq. (20) from the propeller-shaft torque the vehicle receives
+        p_loss = float(self.model.driveline_loss_from_motion_w(v, dv, u.tau_b_nm, v > 0.0))
         c = self.components
         p_b = float(battery_power_w(u.tau_m_nm, w_m, tau_g, w_g, c.motor, c.generator))   # eq. (35)
         soc_rate = float(self.battery.soc_rate_per_s(p_b, soc))                          # eq. (37)
         fuel = float(c.engine.fuel_rate_g_s(w_e, tau_e)) if mode != Mode.EV else 0.0
         return PowerFlows(w_e, w_g, w_m, dwe, dv, p_mach, p_road, p_brake, p_loss, p_b,
                           soc_rate, fuel)
-
-    def _ke_rate(self, mode: Mode, w_e: float, v: float, dwe: float, dv: float) -> float:
-        d = self.params.driveline
-        w = self.model.speeds(mode, w_e, v)
-        wd = self.model.speeds(mode, dwe, dv)
-        return float(self.params.body.mass_kg * v * dv
-                     + d.inertia_engine_kg_m2 * w.omega_e_rad_s * wd.omega_e_rad_s
-                     + d.inertia_generator_kg_m2 * w.omega_g_rad_s * wd.omega_g_rad_s
-                     + d.inertia_ring1_kg_m2 * w.omega_r1_rad_s * wd.omega_r1_rad_s
-                     + d.inertia_ring2_kg_m2 * w.omega_r2_rad_s * wd.omega_r2_rad_s
-                     + d.inertia_motor_kg_m2 * w.omega_m_rad_s * wd.omega_m_rad_s
-                     + d.inertia_differential_kg_m2 * w.omega_t_rad_s * wd.omega_t_rad_s)
 
     def rhs(self, t: float, x: np.ndarray, u: Command) -> np.ndarray:
         """dx/dt for ``solve_ivp``: x = (omega_e, v, SoC, fuel mass), u held constant.

@@ -1,0 +1,229 @@
+"""The HEV energy-management problem (38)-(39) as stage tables for the DP core.
+
+For every step k of the route the candidate controls are enumerated once:
+
+- EV (u_c1, u_c2) = (0, 0): one control, tau_e = omega_e = 0;
+- parallel (1, 1): tau_e on [0 : dtau_e : tau_max], omega_e fixed by the vehicle speed (24);
+- power-split (0, 1): tau_e x omega_e on [0 : dtau_e : tau_max] x [0 : domega_e : omega_max].
+
+For each control the demand torques (30)-(32) (d omega_e/dt = 0, as in the paper) give
+tau_m, tau_g and the friction brake; every constraint of (38) is checked (engine torque
+curve, machine torque and speed limits, battery power limits); the stage cost is
+(m_f + Gamma_e m_e) dt, eq. (33), and the SoC change comes from eq. (37). The controls are
+evaluated at the step's mean speed (v(k) + v(k+1))/2 with dv/dt = (v(k+1) - v(k))/dt.
+
+The DP core sees only (cost, dSoC) tables; this module keeps what each control means.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from hev_sim_node.battery import Battery
+from hev_sim_node.components import Components, load_components
+from hev_sim_node.cycles import DriveCycle
+from hev_sim_node.dynamics import BaselineModel, Mode, PowertrainModel
+from hev_sim_node.params import RPM_TO_RAD_S, VehicleParams
+
+from .dp_core import StageTable
+from .errors import GridError
+
+__all__ = ['GridSpec', 'CASES', 'HevDpProblem', 'ControlSet', 'ModelKind']
+
+ModelKind = Literal['exact', 'baseline']
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """Discretisation of Table 2: SoC step, engine torque step (Nm), engine speed step (rpm)."""
+
+    dx_soc: float
+    dtau_e_nm: float
+    domega_e_rpm: float
+    soc_min: float = 0.01
+    soc_max: float = 0.99
+
+    def validate(self, tau_max_nm: float, omega_max_rpm: float) -> None:
+        for name, step, span in (('dx_soc', self.dx_soc, self.soc_max - self.soc_min),
+                                 ('dtau_e_nm', self.dtau_e_nm, tau_max_nm),
+                                 ('domega_e_rpm', self.domega_e_rpm, omega_max_rpm)):
+            if not np.isfinite(step) or step <= 0:
+                raise GridError(f'{name} = {step!r}: a grid step must be a positive number')
+            if step > span:
+                raise GridError(f'{name} = {step!r} is larger than its range ({span:g})')
+        if not (0.0 <= self.soc_min < self.soc_max <= 1.0):
+            raise GridError(f'SoC bounds [{self.soc_min!r}, {self.soc_max!r}] must satisfy '
+                            '0 <= soc_min < soc_max <= 1')
+
+
+#: The four cases of Table 2.
+CASES: dict[int, GridSpec] = {
+    1: GridSpec(0.1, 1.0, 50.0),
+    2: GridSpec(0.01, 5.0, 50.0),
+    3: GridSpec(0.01, 1.0, 100.0),
+    4: GridSpec(0.01, 1.0, 50.0),
+}
+
+
+@dataclass(frozen=True)
+class ControlSet:
+    """The candidate controls of one step and what each one does (arrays of length n_u)."""
+
+    mode: np.ndarray          # Mode codes (int8)
+    tau_e_nm: np.ndarray
+    omega_e_rad_s: np.ndarray
+    tau_m_nm: np.ndarray
+    tau_g_nm: np.ndarray
+    tau_b_nm: np.ndarray
+    p_batt_w: np.ndarray
+    fuel_rate_g_s: np.ndarray
+    feasible: np.ndarray      # bool
+
+    @property
+    def size(self) -> int:
+        return int(self.mode.size)
+
+
+class HevDpProblem:
+    """Stage tables of problem (38) for one route, grid and model.
+
+    Args:
+        params: the vehicle.
+        cycle: the route, sampled at the control step (dt = 1 s in the paper).
+        grid: the discretisation (see :data:`CASES`).
+        model: ``'exact'`` (mode-dependent dynamics, eqs. 30-32) or ``'baseline'``
+            (the one-dimensional model of eq. 1), everything else equal.
+        components, battery: override the models built from ``params``.
+    """
+
+    def __init__(self, params: VehicleParams, cycle: DriveCycle, grid: GridSpec,
+                 model: ModelKind = 'exact', components: Components | None = None,
+                 battery: Battery | None = None) -> None:
+        if model not in ('exact', 'baseline'):
+            raise GridError(f"model = {model!r}: use 'exact' or 'baseline'")
+        e = params.engine
+        grid.validate(e.max_torque_nm, e.max_speed_rpm)
+        dt = np.diff(cycle.time_s)
+        if dt.size < 1 or not np.allclose(dt, dt[0], rtol=0, atol=1e-9):
+            raise GridError(f'cycle {cycle.name!r} must be sampled at a constant step; '
+                            'resample it to the control step first')
+        self.params = params
+        self.cycle = cycle
+        self.grid = grid
+        self.model_kind: ModelKind = model
+        self.dt_s = float(dt[0])
+        self.model = PowertrainModel(params) if model == 'exact' else BaselineModel(params)
+        self.exact = PowertrainModel(params)
+        self.components = components if components is not None else load_components(params)
+        self.battery = battery if battery is not None else Battery(
+            params.battery, params.resolve('.'))
+        self.state_dependent = params.battery.model != 'constant'
+        v = cycle.speed_m_s
+        self.v_mid_m_s = 0.5 * (v[:-1] + v[1:])
+        self.a_m_s2 = np.diff(v) / self.dt_s
+        self.n_steps = int(v.size - 1)
+        # engine operating grid, shared by every step
+        self.tau_e_grid_nm = np.arange(0.0, e.max_torque_nm + 1e-9, grid.dtau_e_nm)
+        self.omega_e_grid_rad_s = np.arange(0.0, e.max_speed_rpm + 1e-9,
+                                            grid.domega_e_rpm) * RPM_TO_RAD_S
+        tau, w = np.meshgrid(self.tau_e_grid_nm, self.omega_e_grid_rad_s, indexing='ij')
+        self._split_tau = tau.ravel()
+        self._split_omega = w.ravel()
+        eng = self.components.engine
+        self._split_fuel = eng.fuel_rate_g_s(self._split_omega, self._split_tau)
+        idle = e.idle_speed_rpm * RPM_TO_RAD_S
+        off = self._split_omega == 0.0
+        firing = self._split_omega >= idle
+        self._split_engine_ok = (off & (self._split_tau == 0.0)) | (
+            firing & (self._split_tau <= eng.max_torque_nm(self._split_omega) + 1e-9))
+        self.soc_grid = np.arange(grid.soc_min, grid.soc_max + 1e-12, grid.dx_soc)
+
+    @property
+    def n_controls_max(self) -> int:
+        return 1 + self.tau_e_grid_nm.size + self._split_tau.size
+
+    # ------------------------------------------------------------------ controls
+    def controls(self, k: int) -> ControlSet:
+        """Every candidate control of step k with its torques, power and feasibility."""
+        p = self.params
+        v = float(self.v_mid_m_s[k])
+        a = float(self.a_m_s2[k])
+        moving = bool(self.cycle.speed_m_s[k] > 0 or self.cycle.speed_m_s[k + 1] > 0)
+        eng = self.components.engine
+        charge = p.battery.max_charge_power_w
+        # EV
+        ev = self.model.demand_torques(Mode.EV, v, a, moving=moving, charge_limit_w=charge)
+        # parallel: engine speed fixed by the vehicle speed, eq. (24)
+        w_par = self.exact.k * self.exact.g_rf * v
+        tau_par = self.tau_e_grid_nm
+        par = self.model.demand_torques(Mode.PARALLEL, v, a, tau_e_nm=tau_par, moving=moving,
+                                        charge_limit_w=charge)
+        idle = p.engine.idle_speed_rpm * RPM_TO_RAD_S
+        if w_par >= idle:
+            par_engine_ok = tau_par <= eng.max_torque_nm(np.full_like(tau_par, w_par)) + 1e-9
+        else:   # not firing: only dragged with fuel cut
+            par_engine_ok = tau_par == 0.0
+        par_fuel = eng.fuel_rate_g_s(np.full_like(tau_par, w_par), tau_par)
+        # power-split, d omega_e/dt = 0 (paper section 4.2)
+        spl = self.model.demand_torques(Mode.SPLIT, v, a, tau_e_nm=self._split_tau,
+                                        omega_e_rad_s=self._split_omega, domega_ed_rad_s2=0.0,
+                                        moving=moving, charge_limit_w=charge)
+        n_par, n_spl = tau_par.size, self._split_tau.size
+        mode = np.concatenate([[Mode.EV], np.full(n_par, Mode.PARALLEL),
+                               np.full(n_spl, Mode.SPLIT)]).astype(np.int8)
+        tau_e = np.concatenate([[0.0], tau_par, self._split_tau])
+        omega_e = np.concatenate([[0.0], np.full(n_par, w_par), self._split_omega])
+        tau_m = np.concatenate([np.atleast_1d(ev.tau_m_nm), np.broadcast_to(par.tau_m_nm, n_par),
+                                np.broadcast_to(spl.tau_m_nm, n_spl)])
+        tau_g = np.concatenate([[0.0], np.zeros(n_par), np.broadcast_to(spl.tau_g_nm, n_spl)])
+        tau_b = np.concatenate([np.atleast_1d(ev.tau_b_nm), np.broadcast_to(par.tau_b_nm, n_par),
+                                np.broadcast_to(spl.tau_b_nm, n_spl)])
+        ok = np.concatenate([np.atleast_1d(ev.feasible), np.broadcast_to(par.feasible, n_par)
+                             & par_engine_ok,
+                             np.broadcast_to(spl.feasible, n_spl) & self._split_engine_ok])
+        fuel = np.concatenate([[0.0], par_fuel, self._split_fuel])
+        # machine speeds and limits, eqs. (15), (16), (38)
+        d = p.driveline
+        w_m = d.eps2 * self.exact.g_rf * v
+        w_g = np.where(mode == Mode.SPLIT, (1 + d.eps1) * omega_e - d.eps1 * self.exact.g_rf * v,
+                       0.0)
+        mot, gen = self.components.motor, self.components.generator
+        ok &= abs(w_m) <= p.motor.max_speed_rad_s
+        ok &= np.abs(w_g) <= p.generator.max_speed_rad_s
+        ok &= np.abs(tau_g) <= gen.max_torque_nm(w_g) + 1e-9
+        ok &= omega_e <= p.engine.max_speed_rpm * RPM_TO_RAD_S + 1e-9
+        # battery power, eq. (35)
+        p_b = tau_m * w_m + mot.loss_w(tau_m, np.full_like(tau_m, w_m)) \
+            + np.where(mode == Mode.SPLIT, tau_g * w_g + gen.loss_w(tau_g, w_g), 0.0)
+        return ControlSet(mode, tau_e, omega_e, tau_m, tau_g, tau_b, p_b, fuel, ok)
+
+    # ------------------------------------------------------------------ tables
+    def _soc_rate(self, p_b: np.ndarray, soc) -> np.ndarray:
+        return self.battery.soc_rate_per_s(p_b, soc)
+
+    def stage(self, k: int) -> StageTable:
+        """(cost [g], dSoC) for every control of step k; +inf cost where infeasible."""
+        c = self.controls(k)
+        bat = self.params.battery
+        gamma = self.params.cost.gamma_e_g_per_kj * 1e-3             # g per J
+        u_q = self.battery.ocv_v(0.5) * bat.capacity_c if not self.state_dependent else None
+        ok = c.feasible & (c.p_batt_w <= bat.max_discharge_power_w) \
+            & (c.p_batt_w >= -bat.max_charge_power_w * (1 + 1e-9) - 1e-6)
+        if not self.state_dependent:
+            rate = np.where(ok, self._soc_rate(np.where(ok, c.p_batt_w, 0.0), 0.5), 0.0)
+            ok &= np.isfinite(rate)
+            rate = np.where(ok, rate, 0.0)
+            m_e = -u_q * rate                                          # eq. (36)
+            cost = np.where(ok, (c.fuel_rate_g_s + gamma * m_e) * self.dt_s, np.inf)  # eq. (33)
+            return StageTable(cost=cost, dx=rate * self.dt_s)
+        soc = self.soc_grid[:, None]
+        p_b = np.where(ok, c.p_batt_w, 0.0)[None, :]
+        rate = self._soc_rate(np.broadcast_to(p_b, (soc.size, p_b.size)), soc)
+        okx = ok[None, :] & np.isfinite(rate)
+        rate = np.where(okx, rate, 0.0)
+        m_e = -self.battery.ocv_v(soc) * bat.capacity_c * rate
+        cost = np.where(okx, (c.fuel_rate_g_s[None, :] + gamma * m_e) * self.dt_s, np.inf)
+        return StageTable(cost=cost, dx=rate * self.dt_s)
