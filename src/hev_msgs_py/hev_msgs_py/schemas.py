@@ -53,6 +53,7 @@ from typing import (
     Mapping,
     Sequence,
     TypeVar,
+    cast,
     overload,
 )
 
@@ -183,7 +184,7 @@ def clutches_of(mode: object) -> tuple[int, int]:
         BadValue: ``mode`` is not 0, 1 or 2.
     """
     if isinstance(mode, numbers.Real) and float(mode) in (0.0, 1.0, 2.0):
-        return CLUTCHES_OF_MODE[Mode(int(mode))]
+        return CLUTCHES_OF_MODE[Mode(int(float(mode)))]
     raise BadValue('clutches_of', 'mode', mode, 'must be 0 (EV), 1 (PARALLEL) or 2 (SPLIT)')
 
 
@@ -313,7 +314,9 @@ class Schema(Generic[R]):
         try:
             return self.field_names.index(name)
         except ValueError:
-            raise KeyError(f'{self.label} has no field {name!r}; fields: {self.field_names}') from None
+            raise KeyError(
+                f'{self.label} has no field {name!r}; fields: {self.field_names}'
+            ) from None
 
     def field(self, name: str) -> Field:
         """The :class:`Field` called ``name``."""
@@ -396,18 +399,19 @@ def _check_rows(schema: Schema[Any], arr: FloatArray, *, label: str, rows: bool)
 def _bound_hint(f: Field) -> str:
     if f.integer and f.allowed is None and f.unit == 'count':
         return ' (a count)'
-    return f' ({f.unit}: {f.description})'
+    return f' ({f.description})'
 
 
 def _clutch_pair_ok(c1: FloatArray, c2: FloatArray) -> npt.NDArray[np.bool_]:
-    return ~((c1 == 1.0) & (c2 == 0.0))
+    return np.asarray(~((c1 == 1.0) & (c2 == 0.0)), dtype=np.bool_)
 
 
 def _mode_matches_clutches(
     mode: FloatArray, c1: FloatArray, c2: FloatArray
 ) -> npt.NDArray[np.bool_]:
-    expected = np.where(c1 == 1.0, float(Mode.PARALLEL), np.where(c2 == 1.0, float(Mode.SPLIT), 0.0))
-    return mode == expected
+    split_or_ev = np.where(c2 == 1.0, float(Mode.SPLIT), float(Mode.EV))
+    expected = np.where(c1 == 1.0, float(Mode.PARALLEL), split_or_ev)
+    return np.asarray(mode == expected, dtype=np.bool_)
 
 
 _CLUTCH_CHECK = RowCheck(('u_c1', 'u_c2'), _clutch_pair_ok, _CLUTCH_FIX)
@@ -451,8 +455,14 @@ def spec(
     return _dc_field(metadata={_META: meta})
 
 
-_COUNT = dict(integer=True, minimum=0.0)
-_FLAG = dict(allowed=(0, 1))
+def count(description: str) -> Any:
+    """Declare a counter field: unit ``'count'``, integer >= 0."""
+    return spec('count', description, integer=True, minimum=0.0)
+
+
+def flag(description: str) -> Any:
+    """Declare a 0/1 flag field (unit ``'-'``)."""
+    return spec('-', description, allowed=(0, 1))
 
 
 class Record:
@@ -483,11 +493,15 @@ def _init_fields(rec: Record) -> None:
     for f in schema.fields:
         v = getattr(rec, f.name)
         if not isinstance(v, (numbers.Real, np.bool_)):
-            raise BadValue(label, f.name, v, f'must be a real number ({f.unit}), not {type(v).__name__}')
+            raise BadValue(
+                label, f.name, v, f'must be a real number ({f.unit}), not {type(v).__name__}'
+            )
         try:
             vals.append(float(v))
         except OverflowError:
-            raise NonFinite(label, f.name, v, 'does not fit a float64; send a finite number') from None
+            raise NonFinite(
+                label, f.name, v, 'does not fit a float64; send a finite number'
+            ) from None
     _check_rows(schema, np.asarray(vals, dtype=np.float64).reshape(1, -1), label=label, rows=False)
     for f, x in zip(schema.fields, vals):
         value: Any = x
@@ -502,7 +516,7 @@ _ANNOTATIONS_INT = {'int'}
 _ANNOTATIONS_FLOAT = {'float'}
 
 
-@dataclass_transform(frozen_default=True, field_specifiers=(spec,))
+@dataclass_transform(frozen_default=True, field_specifiers=(spec, count, flag))
 def _record(
     name: str,
     version: int,
@@ -521,7 +535,7 @@ def _record(
     def wrap(cls: type[T]) -> type[T]:
         dc = dataclass(frozen=True, eq=eq)(cls)
         flds = []
-        for f in _dc_fields(dc):
+        for f in _dc_fields(cast(Any, dc)):
             if _META not in f.metadata:
                 continue
             fld = Field(name=f.name, **f.metadata[_META])
@@ -537,7 +551,7 @@ def _record(
             name=f'{PACKAGE}/{name}',
             version=version,
             fields=tuple(flds),
-            record_type=dc,  # type: ignore[arg-type]
+            record_type=dc,
             description=description,
             checks=checks,
             row_schema=row_schema,
@@ -576,7 +590,9 @@ class PlantState(Record):
     tau_b_nm: float = spec(
         'N*m', 'friction brake torque at the wheels; a magnitude, >= 0', minimum=0.0
     )
-    soc: float = spec('1', 'battery state of charge; a fraction in [0, 1]', minimum=0.0, maximum=1.0)
+    soc: float = spec(
+        '1', 'battery state of charge; a fraction in [0, 1]', minimum=0.0, maximum=1.0
+    )
     p_batt_w: float = spec('W', 'battery power over the last step; > 0 discharging')
     fuel_rate_g_s: float = spec('g/s', 'fuel mass flow over the last step', minimum=0.0)
     fuel_g: float = spec('g', 'fuel burned since the start of the route', minimum=0.0)
@@ -584,32 +600,28 @@ class PlantState(Record):
         '-', 'operating mode = mode_from_clutches(u_c1, u_c2): 0 EV, 1 parallel, 2 power-split',
         enum=Mode,
     )
-    u_c1: int = spec('-', 'clutch 1 state: 0 open, 1 engaged', **_FLAG)
-    u_c2: int = spec('-', 'clutch 2 state: 0 open, 1 engaged', **_FLAG)
+    u_c1: int = flag('clutch 1 state: 0 open, 1 engaged')
+    u_c2: int = flag('clutch 2 state: 0 open, 1 engaged')
     clutch_loss_j: float = spec(
         'J', 'energy dissipated by clutch engagements since the start', minimum=0.0
     )
-    step_index: int = spec(
-        'count', 'steps completed; the command for the next step carries this step_index', **_COUNT
+    step_index: int = count(
+        'steps completed; the command for the next step carries this step_index'
     )
-    rejected_commands: int = spec('count', 'commands rejected, all reasons', **_COUNT)
-    missed_commands: int = spec(
-        'count', 'steps run without a valid command for that step (last one held)', **_COUNT
+    rejected_commands: int = count('commands rejected, all reasons')
+    missed_commands: int = count(
+        'steps run without a valid command for that step (last one held)'
     )
-    rejected_bad_schema: int = spec(
-        'count',
-        'rejected: wrong label/version/length/layout or a BadValue other than the clutches',
-        **_COUNT,
+    rejected_bad_schema: int = count(
+        'rejected: wrong label/version/length/layout or a BadValue other than the clutches'
     )
-    rejected_nonfinite: int = spec('count', 'rejected: NaN or inf in a field', **_COUNT)
-    rejected_bad_clutch: int = spec(
-        'count', 'rejected: clutch flag not 0/1 or the pair (1, 0)', **_COUNT
+    rejected_nonfinite: int = count('rejected: NaN or inf in a field')
+    rejected_bad_clutch: int = count('rejected: clutch flag not 0/1 or the pair (1, 0)')
+    rejected_torque_limit: int = count(
+        'rejected by the plant: torque or speed outside the component limits'
     )
-    rejected_torque_limit: int = spec(
-        'count', 'rejected by the plant: torque or speed outside the component limits', **_COUNT
-    )
-    rejected_stale_step: int = spec(
-        'count', 'rejected by the plant: step_index below the plant step_index (stale)', **_COUNT
+    rejected_stale_step: int = count(
+        'rejected by the plant: step_index below the plant step_index (stale)'
     )
 
 
@@ -626,11 +638,11 @@ class PowertrainCommand(Record):
     the PlantState with step_index k to k+1.
     """
 
-    step_index: int = spec(
-        'count', 'plant step this command is for (stale if below the plant step_index)', **_COUNT
+    step_index: int = count(
+        'plant step this command is for (stale if below the plant step_index)'
     )
-    u_c1: int = spec('-', 'clutch 1: 0 open, 1 engaged', **_FLAG)
-    u_c2: int = spec('-', 'clutch 2: 0 open, 1 engaged; (u_c1, u_c2) in (0,0) (1,1) (0,1)', **_FLAG)
+    u_c1: int = flag('clutch 1: 0 open, 1 engaged')
+    u_c2: int = flag('clutch 2: 0 open, 1 engaged; (u_c1, u_c2) in (0,0) (1,1) (0,1)')
     tau_e_nm: float = spec('N*m', 'engine torque request')
     omega_e_ref_rad_s: float = spec(
         'rad/s', 'engine speed reference (power-split, where engine speed is a free state)'
@@ -720,7 +732,8 @@ class PlannedTrajectory(Record):
         '-', 'code of the powertrain model the plan was computed with', integer=True, minimum=0.0
     )
     soc0: float = spec(
-        '1', 'state of charge at the start of step 0; a fraction in [0, 1]', minimum=0.0, maximum=1.0
+        '1', 'state of charge at the start of step 0; a fraction in [0, 1]',
+        minimum=0.0, maximum=1.0,
     )
     total_cost_g: float = spec('g', 'total cost of the plan, fuel-equivalent grams')
     points: FloatArray = _dc_field(repr=False)
@@ -736,7 +749,9 @@ class PlannedTrajectory(Record):
                 label, 'points', _short(raw), f'must be a numeric array (n_steps, 10) ({exc})'
             ) from None
         if arr.dtype.kind not in 'fiub':
-            raise WrongLayout(label, 'points', _short(raw), 'must be a numeric array (n_steps, 10)')
+            raise WrongLayout(
+                label, 'points', _short(raw), 'must be a numeric array (n_steps, 10)'
+            )
         arr = arr.astype(np.float64)
         ncol = PLAN_POINT.n_fields
         if arr.shape != (self.n_steps, ncol):
@@ -754,7 +769,8 @@ class PlannedTrajectory(Record):
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, PlannedTrajectory):
             return NotImplemented
-        return self.as_dict() == other.as_dict() and bool(np.array_equal(self.points, other.points))
+        same_points = bool(np.array_equal(self.points, other.points))
+        return self.as_dict() == other.as_dict() and same_points
 
     __hash__ = None  # type: ignore[assignment]
 
@@ -796,7 +812,8 @@ class PlannedTrajectory(Record):
     ) -> PlannedTrajectory:
         """Plan from rows (an (n, 10) array in :data:`PLAN_COLUMNS` order, or PlanPoints)."""
         if isinstance(points, Sequence) and points and isinstance(points[0], PlanPoint):
-            arr = np.asarray([p.values() for p in points], dtype=np.float64)  # type: ignore[union-attr]
+            rows = [p.values() for p in cast(Sequence[PlanPoint], points)]
+            arr = np.asarray(rows, dtype=np.float64)
         else:
             arr = np.asarray(points)
         n = int(arr.shape[0]) if arr.ndim >= 1 else 0
@@ -833,7 +850,10 @@ class PlannedTrajectory(Record):
         try:
             arr = np.column_stack([np.asarray(columns[c], dtype=np.float64) for c in PLAN_COLUMNS])
         except (ValueError, TypeError) as exc:
-            raise WrongLayout(label, 'columns', sorted(columns), f'need 1-D numeric arrays of one length ({exc})') from None
+            raise WrongLayout(
+                label, 'columns', sorted(columns),
+                f'need 1-D numeric arrays of one length ({exc})',
+            ) from None
         return cls.from_points(
             arr, dt_s=dt_s, case_code=case_code, model_code=model_code, soc0=soc0,
             total_cost_g=total_cost_g,
@@ -1005,8 +1025,8 @@ def _decode_array(schema: Schema[R], arr: FloatArray) -> R:
     if arr.size != want:
         raise WrongLength(
             label, 'data', arr.size,
-            f'has {arr.size} values; header n_steps = {n_steps} needs {want} values ({n} header + {n_steps} rows x '
-            f'{m} columns)',
+            f'has {arr.size} values; header n_steps = {n_steps} needs {want} values '
+            f'({n} header + {n_steps} rows x {m} columns)',
         )
     kwargs: dict[str, Any] = dict(zip(schema.field_names, head.tolist()))
     kwargs['points'] = arr[n:].reshape(n_steps, m)
@@ -1105,7 +1125,9 @@ def from_wire(
         dim_list = list(dims)
         got = [(d.label, d.size, d.stride) for d in dim_list]
     except (AttributeError, TypeError) as exc:
-        raise WrongLayout(label, 'layout.dim', _short(dims), f'must be MultiArrayDimensions ({exc})') from None
+        raise WrongLayout(
+            label, 'layout.dim', _short(dims), f'must be MultiArrayDimensions ({exc})'
+        ) from None
     if not got:
         raise WrongSchema(label, 'layout.dim', [], f'is empty; dim[0].label must be {label!r}')
     record = decode(got[0][0], data, sch)

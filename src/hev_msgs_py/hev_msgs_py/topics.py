@@ -144,7 +144,8 @@ def validate_namespace(namespace: object) -> str:
     for token in ns[1:].split('/'):
         if token[0].isdigit():
             raise TopicNameError(
-                f'namespace {ns!r}: token {token!r} starts with a digit, which ROS 2 forbids; {fix}'
+                f'namespace {ns!r}: token {token!r} starts with a digit, which ROS 2 '
+                f'forbids; {fix}'
             )
     return ns
 

@@ -105,9 +105,28 @@ class PolyTerms:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, '_c', np.asarray(self.coefficients, dtype=float))
+        object.__setattr__(self, '_terms', tuple(
+            (int(i), int(j), float(c)) for (i, j), c in zip(self.exponents, self.coefficients)))
+        object.__setattr__(self, '_nx', max((i for i, _ in self.exponents), default=0))
+        object.__setattr__(self, '_ny', max((j for _, j in self.exponents), default=0))
+
+    def scalar(self, x: float, y: float) -> float:
+        """Evaluate at one point with Python floats (the plant's right-hand side)."""
+        xp = [1.0]
+        for _ in range(self._nx):  # type: ignore[attr-defined]
+            xp.append(xp[-1] * x)
+        yp = [1.0]
+        for _ in range(self._ny):  # type: ignore[attr-defined]
+            yp.append(yp[-1] * y)
+        total = 0.0
+        for i, j, c in self._terms:  # type: ignore[attr-defined]
+            total += c * xp[i] * yp[j]
+        return total
 
     def __call__(self, x: FloatArray, y: FloatArray) -> FloatArray:
         """Evaluate at broadcast arrays ``x``, ``y`` (powers built once, one pass per term)."""
+        if np.ndim(x) == 0 and np.ndim(y) == 0:
+            return np.float64(self.scalar(float(x), float(y)))
         x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
         if not self.exponents:
             return np.zeros(x.shape)
@@ -203,8 +222,24 @@ class MachineLossFit:
                                                      / self.envelope_max_torque_nm)
         return np.minimum(self.envelope_max_torque_nm, cap)
 
+    def loss_scalar_w(self, tau: float, omega: float) -> float:
+        """:meth:`loss_w` at one point with Python floats (same formula)."""
+        abs_tau, abs_w = abs(tau), abs(omega)
+        cap = self.envelope_max_power_w / max(abs_w, self.envelope_max_power_w
+                                              / self.envelope_max_torque_nm)
+        tau_in = min(abs_tau, self.envelope_max_torque_nm, cap)
+        t = tau_in / self.torque_scale
+        w = min(abs_w, self.speed_domain_max_rad_s) / self.speed_scale
+        prod = tau * omega
+        sign = (prod > 0) - (prod < 0)
+        loss = max(self.symmetric.scalar(t, w) + sign * self.power_sign.scalar(t, w), 0.0)
+        ratio = abs_tau / tau_in if tau_in > 0 else 1.0
+        return loss * ratio * ratio
+
     def loss_w(self, tau_nm: npt.ArrayLike, omega_rad_s: npt.ArrayLike) -> FloatArray:
         """P_loss0(tau, omega) of the map in W, >= 0 and finite in all four quadrants."""
+        if np.ndim(tau_nm) == 0 and np.ndim(omega_rad_s) == 0:
+            return np.float64(self.loss_scalar_w(float(tau_nm), float(omega_rad_s)))  # type: ignore[arg-type]
         tau, omega = np.broadcast_arrays(np.asarray(tau_nm, dtype=float),
                                          np.asarray(omega_rad_s, dtype=float))
         abs_tau = np.abs(tau)
@@ -326,7 +361,8 @@ class _Reader:
                                 f'(got {list(pair)})')
             if one_d and pair[1] != 0:
                 raise self.fail(f'{path}.exponents[{k}]',
-                                f'a curve of one variable needs exponents [i, 0], got {list(pair)}')
+                                'a curve of one variable needs exponents [i, 0], got '
+                                f'{list(pair)}')
             exps.append((int(pair[0]), int(pair[1])))
         coefs = self.numbers(data, 'coefficients', path)
         if len(coefs) != len(exps):
@@ -494,7 +530,8 @@ class Engine:
         """Lower torque limit tau_emin(omega_e) of (38): 0 Nm (no negative engine torque)."""
         return np.zeros(np.shape(omega_e_rad_s))
 
-    def torque_ok(self, omega_e_rad_s: npt.ArrayLike, tau_e_nm: npt.ArrayLike) -> npt.NDArray[np.bool_]:
+    def torque_ok(self, omega_e_rad_s: npt.ArrayLike,
+                  tau_e_nm: npt.ArrayLike) -> npt.NDArray[np.bool_]:
         """Mask of the operating points inside the envelope min_torque <= tau <= max_torque.
 
         A stopped engine (omega = 0) is inside only with tau = 0; below idle speed likewise.
@@ -548,9 +585,7 @@ class ElectricMachine:
     def max_torque_nm(self, omega_rad_s: npt.ArrayLike) -> FloatArray:
         """Upper torque limit in Nm: min(max_torque, max_power / |omega|), 0 above max speed."""
         w = np.abs(np.asarray(omega_rad_s, dtype=float))
-        cap = self.params.max_power_w / np.maximum(w, self.base_speed_rad_s)
-        limit = np.minimum(self.params.max_torque_nm, cap)
-        return np.where(self.speed_ok(w), limit, 0.0)
+        return np.where(self.speed_ok(w), self.params.max_torque_at(w), 0.0)
 
     def min_torque_nm(self, omega_rad_s: npt.ArrayLike) -> FloatArray:
         """Lower torque limit in Nm: -max_torque_nm(omega) (regeneration mirrors motoring)."""
@@ -558,9 +593,11 @@ class ElectricMachine:
 
     def speed_ok(self, omega_rad_s: npt.ArrayLike) -> npt.NDArray[np.bool_]:
         """Mask of the speeds |omega| <= max speed."""
-        return np.abs(np.asarray(omega_rad_s, dtype=float)) <= self.max_speed_rad_s * (1.0 + _SPEED_TOL)
+        limit = self.max_speed_rad_s * (1.0 + _SPEED_TOL)
+        return np.abs(np.asarray(omega_rad_s, dtype=float)) <= limit
 
-    def torque_ok(self, tau_nm: npt.ArrayLike, omega_rad_s: npt.ArrayLike) -> npt.NDArray[np.bool_]:
+    def torque_ok(self, tau_nm: npt.ArrayLike,
+                  omega_rad_s: npt.ArrayLike) -> npt.NDArray[np.bool_]:
         """Mask of the points inside the speed range and the torque limits."""
         tau, omega = np.broadcast_arrays(np.asarray(tau_nm, dtype=float),
                                          np.asarray(omega_rad_s, dtype=float))

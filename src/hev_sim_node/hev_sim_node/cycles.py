@@ -125,7 +125,8 @@ def _as_vector(values: object, field: str, name: str) -> FloatArray:
             f'pass a 1-D sequence of floats') from exc
     if arr.ndim != 1:
         raise CycleError(
-            f'cycle {name!r}: {field} has shape {arr.shape}; pass a 1-D array (one value per sample)')
+            f'cycle {name!r}: {field} has shape {arr.shape}; pass a 1-D array '
+            f'(one value per sample)')
     return arr
 
 
@@ -171,41 +172,44 @@ class DriveCycle:
         bad = ~np.isfinite(t)
         if bad.any():
             k = _first(bad)
-            raise CycleError(f'cycle {name!r}: time_s[{k}] = {t[k]!r} is not finite')
+            raise CycleError(f'cycle {name!r}: time_s[{k}] = {float(t[k])!r} is not finite')
         if t[0] != 0.0:
             raise CycleError(
-                f'cycle {name!r}: time_s[0] = {t[0]!r}; a cycle starts at t = 0 s '
+                f'cycle {name!r}: time_s[0] = {float(t[0])!r}; a cycle starts at t = 0 s '
                 f'(subtract the first time; load_cycle_csv does)')
         back = t[1:] <= t[:-1]
         if back.any():
             k = _first(back) + 1
             raise CycleError(
-                f'cycle {name!r}: time_s[{k}] = {t[k]!r} is not after time_s[{k - 1}] = '
-                f'{t[k - 1]!r}; times must be strictly increasing')
+                f'cycle {name!r}: time_s[{k}] = {float(t[k])!r} is not after time_s[{k - 1}] = '
+                f'{float(t[k - 1])!r}; times must be strictly increasing')
         if t[-1] > MAX_DURATION_S:
             raise CycleError(
-                f'cycle {name!r}: duration time_s[-1] = {t[-1]!r} s exceeds 24 h '
+                f'cycle {name!r}: duration time_s[-1] = {float(t[-1])!r} s exceeds 24 h '
                 f'({MAX_DURATION_S:g} s); check that the times are in seconds')
         small = np.diff(t) < MIN_TIME_STEP_S * (1.0 - _STEP_TOLERANCE)
         if small.any():
             k = _first(small) + 1
             raise CycleError(
                 f'cycle {name!r}: time step time_s[{k}] - time_s[{k - 1}] = '
-                f'{t[k] - t[k - 1]!r} s is below {MIN_TIME_STEP_S:g} s; check the time unit')
+                f'{float(t[k] - t[k - 1])!r} s is below {MIN_TIME_STEP_S:g} s; '
+                f'check the time unit')
         bad = ~np.isfinite(v)
         if bad.any():
             k = _first(bad)
-            raise CycleError(f'cycle {name!r}: speed_m_s[{k}] = {v[k]!r} is not finite')
+            raise CycleError(f'cycle {name!r}: speed_m_s[{k}] = {float(v[k])!r} is not finite')
         bad = v < 0.0
         if bad.any():
             k = _first(bad)
             raise CycleError(
-                f'cycle {name!r}: speed_m_s[{k}] = {v[k]!r} is negative; a speed is >= 0 m/s')
+                f'cycle {name!r}: speed_m_s[{k}] = {float(v[k])!r} is negative; '
+                f'a speed is >= 0 m/s')
         bad = v > MAX_SPEED_M_S
         if bad.any():
             k = _first(bad)
             raise CycleError(
-                f'cycle {name!r}: speed_m_s[{k}] = {v[k]!r} m/s exceeds {MAX_SPEED_M_S:g} m/s '
+                f'cycle {name!r}: speed_m_s[{k}] = {float(v[k])!r} m/s exceeds '
+                f'{MAX_SPEED_M_S:g} m/s '
                 f'({MAX_SPEED_M_S * 3.6:g} km/h); check the speed unit')
         v = v + 0.0  # -0.0 -> 0.0
         t.flags.writeable = False
@@ -381,7 +385,8 @@ def _fail(source: str, message: str, line: int | None = None, column: str = '',
     return CycleFileError(_one_line(text), source, line, column)
 
 
-def load_cycle_csv(path: StrPath, dt_s: float | None = None, name: str | None = None) -> DriveCycle:
+def load_cycle_csv(path: StrPath, dt_s: float | None = None,
+                   name: str | None = None) -> DriveCycle:
     """Read a drive cycle from a CSV file whose header names declare the units.
 
     Format: any number of comment lines (first non-blank character ``#``) and blank lines,
@@ -446,7 +451,8 @@ def _split_row(line: str, lineno: int, source: str) -> list[str]:
     try:
         rows = list(csv.reader([line], strict=True))
     except csv.Error as exc:
-        raise _fail(source, f'malformed CSV ({_one_line(exc)}); fix the quoting', line=lineno) from exc
+        raise _fail(source, f'malformed CSV ({_one_line(exc)}); fix the quoting',
+                    line=lineno) from exc
     return rows[0] if rows else []
 
 
@@ -942,6 +948,9 @@ def get_cycle(name_or_path: StrPath, dt_s: float | None = 1.0) -> DriveCycle:
         return cycle.resampled(dt_s)
     if not isinstance(name_or_path, (str, os.PathLike)):
         raise CycleError(f'drive cycle {name_or_path!r}: give a built-in name '
+                         f'({", ".join(BUILTIN_CYCLES)}) or the path of a CSV file')
+    if not os.fspath(name_or_path).strip():
+        raise CycleError(f'drive cycle {name_or_path!r} is empty; give a built-in name '
                          f'({", ".join(BUILTIN_CYCLES)}) or the path of a CSV file')
     path = Path(name_or_path)
     looks_like_path = (isinstance(name_or_path, os.PathLike) or path.suffix != ''

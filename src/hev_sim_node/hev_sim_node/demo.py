@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .battery import battery_power_w
 from .cycles import get_cycle
 from .dynamics import Mode, clutches_of
 from .errors import HevModelError
@@ -39,7 +40,7 @@ class RuleController:
     split_omega_e_rpm: float = 1600.0
     split_tau_e_nm: float = 60.0
     parallel_tau_e_nm: float = 100.0
-    max_domega_e_rad_s2: float = 300.0
+    max_domega_e_rad_s2: float = 150.0
 
     def command(self, pt: Powertrain, state: PlantState, v_next_m_s: float, step_index: int,
                 dt_s: float) -> Command:
@@ -74,8 +75,40 @@ class RuleController:
         w_g = (1 + p.driveline.eps1) * w_e - p.driveline.eps1 * pt.model.g_rf * v
         g_lim = float(p.generator.max_torque_at(w_g))
         tau_g = float(np.clip(dem.tau_g_nm, -g_lim, g_lim)) if mode == Mode.SPLIT else 0.0
+        if mode == Mode.SPLIT and tau_g * w_g > 0.0:
+            # MG1 motoring (spinning the engine up): keep it within half the battery's limit
+            half = 0.5 * float(pt.battery.power_limits_w(state.soc)[0])
+            gen = pt.components.generator
+            mag = _bisect_to_limit(lambda t: float(t * abs(w_g) + gen.loss_w(t, abs(w_g))),
+                                   abs(tau_g), half)
+            tau_g = float(np.sign(tau_g)) * mag
+        tau_m = self._battery_limited_motor_torque(pt, tau_m, w_m, tau_g, w_g if mode == Mode.SPLIT
+                                                   else 0.0, state.soc)
         u_c1, u_c2 = clutches_of(mode)
         return Command(u_c1, u_c2, tau_e, tau_g, tau_m, float(dem.tau_b_nm))
+
+    @staticmethod
+    def _battery_limited_motor_torque(pt: Powertrain, tau_m: float, w_m: float, tau_g: float,
+                                      w_g: float, soc: float) -> float:
+        """Reduce a motoring torque until the battery power is within its discharge limit."""
+        c = pt.components
+        limit = float(pt.battery.power_limits_w(soc)[0])
+        return _bisect_to_limit(
+            lambda t: float(battery_power_w(t, w_m, tau_g, w_g, c.motor, c.generator)),
+            tau_m, limit)
+
+
+def _bisect_to_limit(power, torque: float, limit_w: float) -> float:
+    """Largest torque in [0, torque] whose power stays at or below limit_w (bounded bisection)."""
+    if torque <= 0.0 or power(torque) <= limit_w:
+        return torque
+    lo, hi = 0.0, torque
+    if power(lo) > limit_w:
+        return 0.0
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if power(mid) <= limit_w else (lo, mid)
+    return lo
 
 
 @dataclass(frozen=True)

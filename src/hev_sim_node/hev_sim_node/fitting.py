@@ -168,7 +168,8 @@ def read_table(path: str | Path, columns: Sequence[str]) -> dict[str, list[str]]
         with file.open(encoding='utf-8', newline='') as fh:
             rows = list(csv.DictReader(line for line in fh if not line.startswith('#')))
     except OSError as exc:
-        raise FitDataError(f'{file}: cannot read the map ({exc.strerror}); check --data-dir') from exc
+        raise FitDataError(f'{file}: cannot read the map ({exc.strerror}); '
+                           'check --data-dir') from exc
     if not rows:
         raise FitDataError(f'{file}: no data rows after the header')
     missing = [c for c in columns if c not in rows[0]]
@@ -546,7 +547,7 @@ def format_errors(errors: dict[str, dict[str, float]]) -> str:
     """A readable multi-line summary of :func:`evaluate_fits` output."""
     lines = []
     for section, vals in errors.items():
-        parts = ', '.join(f'{k} = {int(v)}' if k == 'n_points' else f'{k} = {v:.4g}'
+        parts = ', '.join(f'{k} = {int(v)}' if k == 'n_points' else f'{k} = {v:.5g}'
                           for k, v in vals.items())
         lines.append(f'{section}: {parts}')
     return '\n'.join(lines)

@@ -99,6 +99,29 @@ class StepResult:
     n_rhs: int
 
 
+def _largest_allowed_factor(excess, zero_bad: bool, excess_at_1: float,
+                            excess_at_0: float) -> float:
+    """Factor f in [0, 1] where ``excess(f)`` (monotone, > 0 at f = 1) crosses zero.
+
+    Regula falsi with the Illinois modification, at most 12 evaluations, returning the side
+    that satisfies the limit."""
+    if zero_bad:
+        return 0.0
+    lo, hi, e_lo, e_hi = 0.0, 1.0, excess_at_0, excess_at_1
+    for _ in range(12):
+        f = hi - e_hi * (hi - lo) / (e_hi - e_lo)
+        e = excess(f)
+        if abs(e) < 1.0:     # within 1 W of the limit
+            return f if e <= 0.0 else lo
+        if (e > 0.0) == (e_hi > 0.0):
+            hi, e_hi = f, e
+            e_lo *= 0.5
+        else:
+            lo, e_lo = f, e
+            e_hi *= 0.5
+    return lo
+
+
 class Powertrain:
     """Model, components and battery together: the plant's physics.
 
@@ -107,11 +130,15 @@ class Powertrain:
         coefficients: ``'consistent'`` (default) or ``'paper'``.
         components: fitted component models (default: from ``params.fits_file``).
         battery: battery model (default: from ``params.battery``).
+        power_limit: let the inverters hold the battery power within its limits (default);
+            ``False`` makes a command beyond U_o^2/(4 R_b) an error.
     """
 
     def __init__(self, params: VehicleParams, coefficients: CoefficientSet = 'consistent',
-                 components: Components | None = None, battery: Battery | None = None) -> None:
+                 components: Components | None = None, battery: Battery | None = None,
+                 power_limit: bool = True) -> None:
         self.params = params
+        self.power_limit = power_limit
         self.model = PowertrainModel(params, coefficients)
         self.components = components if components is not None else load_components(params)
         base = Path(params.source_path).parent if params.source_path else Path('.')
@@ -140,9 +167,7 @@ class Powertrain:
                 dwe = 0.0
         return dwe, dv
 
-    def flows(self, x: np.ndarray, u: Command) -> PowerFlows:
-        """All powers and rates at state x = (omega_e, v, SoC, fuel) under command u."""
-        mode = u.mode
+    def _on_constraints(self, mode: Mode, x: np.ndarray) -> tuple[float, float, float]:
         w_e, v, soc = float(x[0]), max(float(x[1]), 0.0), float(x[2])
         if mode == Mode.EV:
             w_e = 0.0
@@ -150,19 +175,71 @@ class Powertrain:
             w_e = self.model.k * self.model.g_rf * v
         else:
             w_e = max(w_e, 0.0)
-        dwe, dv = self._accel(mode, w_e, v, u)
+        return w_e, v, soc
+
+    def power_limited(self, x: np.ndarray, u: Command, p_batt_w: float | None = None
+                      ) -> Command:
+        """The command the inverters realise: machine torques scaled down together so that
+        the battery power stays within [-max_charge, max_discharge] (bounded bisection on a
+        common factor of the motoring, or of the generating, machine torques)."""
+        mode = u.mode
+        w_e, v, soc = self._on_constraints(mode, x)
         s = self.model.speeds(mode, w_e, v)
         w_g, w_m = float(s.omega_g_rad_s), float(s.omega_m_rad_s)
-        tau_e = u.tau_e_nm if mode != Mode.EV else 0.0
         tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
+        c = self.components
+
+        def p_b(scale_m: float, scale_g: float) -> float:
+            return float(battery_power_w(u.tau_m_nm * scale_m, w_m, tau_g * scale_g, w_g,
+                                         c.motor, c.generator))
+        p_dis, p_chg = (float(a) for a in self.battery.power_limits_w(soc))
+        power = p_b(1.0, 1.0) if p_batt_w is None else p_batt_w
+        if -p_chg <= power <= p_dis:
+            return u
+        discharging = power > p_dis
+        # scale the machines whose mechanical power has the offending sign
+        m_on = (u.tau_m_nm * w_m > 0.0) == discharging
+        g_on = (tau_g * w_g > 0.0) == discharging
+
+        def at(f: float) -> float:
+            return p_b(f if m_on else 1.0, f if g_on else 1.0)
+
+        def bad(value: float) -> bool:
+            return value > p_dis if discharging else value < -p_chg
+        target = p_dis if discharging else -p_chg
+        f = _largest_allowed_factor(lambda f_: at(f_) - target, bad(at(0.0)), power - target,
+                                    at(0.0) - target)
+        return replace(u, tau_m_nm=u.tau_m_nm * (f if m_on else 1.0),
+                       tau_g_nm=u.tau_g_nm * (f if g_on else 1.0))
+
+    def flows(self, x: np.ndarray, u: Command) -> PowerFlows:
+        """All powers and rates at state x = (omega_e, v, SoC, fuel) under command u.
+
+        With ``power_limit`` (the default) the inverters keep the battery power within its
+        limits (:meth:`power_limited`); without it a command beyond U_o^2/(4 R_b) raises
+        :class:`BatteryPowerError`.
+        """
+        mode = u.mode
+        w_e, v, soc = self._on_constraints(mode, x)
+        s = self.model.speeds(mode, w_e, v)
+        w_g, w_m = float(s.omega_g_rad_s), float(s.omega_m_rad_s)
+        c = self.components
+        tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
+        p_b = float(battery_power_w(u.tau_m_nm, w_m, tau_g, w_g, c.motor, c.generator))   # eq. (35)
+        if self.power_limit:
+            limited = self.power_limited(x, u, p_b)
+            if limited is not u:
+                u = limited
+                tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
+                p_b = float(battery_power_w(u.tau_m_nm, w_m, tau_g, w_g, c.motor, c.generator))
+        dwe, dv = self._accel(mode, w_e, v, u)
+        tau_e = u.tau_e_nm if mode != Mode.EV else 0.0
         p_mach = tau_e * w_e + tau_g * w_g + u.tau_m_nm * w_m
         p_road = float(self.model.road_load_n(v, v > 0.0)) * v
         p_brake = u.tau_b_nm * v / self.model.r_tire
         # driveline loss of eq. (20) from the propeller-shaft torque the vehicle receives
         p_loss = float(self.model.driveline_loss_from_motion_w(v, dv, u.tau_b_nm, v > 0.0))
-        c = self.components
-        p_b = float(battery_power_w(u.tau_m_nm, w_m, tau_g, w_g, c.motor, c.generator))   # eq. (35)
-        soc_rate = float(self.battery.soc_rate_per_s(p_b, soc))                          # eq. (37)
+        soc_rate = self.battery.soc_rate_checked(p_b, soc)                                # eq. (37)
         fuel = float(c.engine.fuel_rate_g_s(w_e, tau_e)) if mode != Mode.EV else 0.0
         return PowerFlows(w_e, w_g, w_m, dwe, dv, p_mach, p_road, p_brake, p_loss, p_b,
                           soc_rate, fuel)
@@ -191,7 +268,7 @@ class Powertrain:
                        v_m_s=max(sw.v_m_s, 0.0),
                        clutch_loss_j=state.clutch_loss_j + sw.energy_loss_j)
 
-    def step(self, state: PlantState, u: Command, dt_s: float, rtol: float = 1e-8,
+    def step(self, state: PlantState, u: Command, dt_s: float, rtol: float = 1e-7,
              atol: float = 1e-9, max_step: float = math.inf) -> StepResult:
         """Integrate over dt_s with u held; switches mode first when the clutches ask it.
 
