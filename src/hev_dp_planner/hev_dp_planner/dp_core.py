@@ -128,6 +128,9 @@ _HULL_MIN_POINTS = 48  # groups smaller than this are minimised directly
 _MAX_GROUPS = 64  # more offset groups than this: flat brute force
 _CHUNK_ELEMENTS = 1 << 20  # elements per chunk of a brute-force (states x controls) block
 _BOUNDARY_CANDIDATE_TOL = 16.0 * SNAP_TOL
+_SMALL_HULL = 256  # below this many points the hull is built by sorting
+_PY_CHAIN_MAX = 192  # up to this many sorted points a Python monotone chain is fastest
+_SMALL_SUBSET = 8  # boundary values over this few controls are evaluated in Python
 
 
 # ---------------------------------------------------------------------------------------
@@ -561,30 +564,70 @@ class _Group:
         self.hF: FloatArray | None = None
         self.sig: FloatArray | None = None
         if build_hull and f.size >= _HULL_MIN_POINTS:
-            hull = _lower_hull(f, c, J)
+            hull = _lower_hull(f, c)
             self.hull = hull
             self.hF = f[hull]
             hC = c[hull]
             self.sig = np.diff(hC) / np.diff(self.hF)
 
 
-def _lower_hull(f: FloatArray, c: FloatArray, J: IntArray) -> IntArray:
+def _lower_hull(f: FloatArray, c: FloatArray) -> IntArray:
     """Vertices of the lower convex hull of the points ``(f, c)``, sorted by ``f``.
 
     Returns local indices. Among points of equal ``f`` only the lowest cost (then the lowest
-    control index) is kept; collinear points are dropped.
+    index) is kept; collinear points are dropped. Large sets are first pruned without
+    sorting by a few levels of quickhull (every point on or above the current chain of
+    hull vertices is dropped), the rest is sorted and finished by a monotone chain.
     """
     m = f.size
-    order = np.argsort(f, kind='quicksort')
+    if m <= _SMALL_HULL:
+        return _hull_sorted(f, c, np.arange(m))
+    fL = f.min()
+    at = np.flatnonzero(f == fL)
+    iL = int(at[np.argmin(c[at])])
+    fR = f.max()
+    at = np.flatnonzero(f == fR)
+    iR = int(at[np.argmin(c[at])])
+    if fL == fR:
+        return np.array([iL])
+    verts = np.array([iL, iR])
+    cand = np.arange(m)
+    for _level in range(8):
+        vf = f[verts]
+        seg = np.searchsorted(vf, f[cand], side='right') - 1
+        np.minimum(np.maximum(seg, 0, out=seg), verts.size - 2, out=seg)
+        A = verts[seg]
+        B = verts[seg + 1]
+        fA = f[A]
+        cA = c[A]
+        d = (f[cand] - fA) * (c[B] - cA) - (c[cand] - cA) * (f[B] - fA)
+        below = np.flatnonzero(d > 0.0)
+        cand = cand[below]
+        if cand.size <= _SMALL_HULL:
+            break
+        seg = seg[below]
+        d = d[below]
+        new = []
+        for sgm in range(verts.size - 1):
+            ms = np.flatnonzero(seg == sgm)
+            if ms.size:
+                new.append(int(cand[ms[int(np.argmax(d[ms]))]]))
+        allv = np.concatenate((verts, np.array(new, dtype=np.int64)))
+        verts = allv[np.argsort(f[allv], kind='stable')]
+    return _hull_sorted(f, c, np.concatenate((verts, cand)))
+
+
+def _hull_sorted(f: FloatArray, c: FloatArray, pts: IntArray) -> IntArray:
+    """Lower hull of the subset ``pts`` (local indices): sort, prune records, chain."""
+    order = pts[np.lexsort((pts, c[pts], f[pts]))]
     fs = f[order]
-    if m > 1 and bool((fs[1:] == fs[:-1]).any()):
-        order = np.lexsort((J, c, f))
-        fs = f[order]
+    if fs.size > 1:
         keep = np.empty(fs.size, dtype=bool)
         keep[0] = True
-        keep[1:] = fs[1:] != fs[:-1]
-        order = order[keep]
-        fs = fs[keep]
+        np.not_equal(fs[1:], fs[:-1], out=keep[1:])
+        if not keep.all():
+            order = order[keep]
+            fs = fs[keep]
     cs = c[order]
     r = fs.size
     if r <= 2:
@@ -603,8 +646,42 @@ def _lower_hull(f: FloatArray, c: FloatArray, J: IntArray) -> IntArray:
     r = fs.size
     if r <= 2:
         return order
-    # Level-synchronous quickhull on the sorted points: every segment of the current hull
-    # takes, at once, its candidate farthest below its chord.
+    if r <= _PY_CHAIN_MAX:
+        H = _monotone_chain(fs.tolist(), cs.tolist())
+    else:
+        H = _sorted_quickhull(fs, cs)
+    # Round-off clean-up: edge slopes strictly increasing.
+    while H.size >= 3:
+        sig = np.diff(cs[H]) / np.diff(fs[H])
+        bad = sig[:-1] >= sig[1:]
+        if not bool(bad.any()):
+            break
+        keep = np.ones(H.size, dtype=bool)
+        keep[1:-1] = ~bad
+        H = H[keep]
+    return order[H]
+
+
+def _monotone_chain(F: list[float], C: list[float]) -> IntArray:
+    """Andrew's monotone chain (lower part) of points sorted by strictly increasing F."""
+    hull: list[int] = []
+    for i in range(len(F)):
+        fi = F[i]
+        ci = C[i]
+        while len(hull) >= 2:
+            o = hull[-2]
+            a = hull[-1]
+            if (F[a] - F[o]) * (ci - C[o]) - (C[a] - C[o]) * (fi - F[o]) <= 0.0:
+                hull.pop()
+            else:
+                break
+        hull.append(i)
+    return np.array(hull, dtype=np.int64)
+
+
+def _sorted_quickhull(fs: FloatArray, cs: FloatArray) -> IntArray:
+    """Level-synchronous quickhull of points sorted by strictly increasing ``fs``."""
+    r = fs.size
     H = np.array([0, r - 1])
     cand = np.arange(1, r - 1)
     while cand.size:
@@ -635,16 +712,7 @@ def _lower_hull(f: FloatArray, c: FloatArray, J: IntArray) -> IntArray:
         rest = np.ones(cand.size, dtype=bool)
         rest[pick] = False
         cand = cand[rest]
-    # Round-off clean-up: edge slopes strictly increasing.
-    while H.size >= 3:
-        sig = np.diff(cs[H]) / np.diff(fs[H])
-        bad = sig[:-1] >= sig[1:]
-        if not bool(bad.any()):
-            break
-        keep = np.ones(H.size, dtype=bool)
-        keep[1:-1] = ~bad
-        H = H[keep]
-    return order[H]
+    return H
 
 
 class _Prep:

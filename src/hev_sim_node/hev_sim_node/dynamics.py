@@ -21,10 +21,12 @@ points at once). Speeds in rad/s, torques in Nm, vehicle speed in m/s.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import IntEnum
 from typing import Literal
 
 import numpy as np
+
+from hev_msgs_py.schemas import Mode, clutches_of
+from hev_msgs_py.schemas import mode_from_clutches as _mode_from_clutches
 
 from .errors import ModeError
 from .params import VehicleParams
@@ -44,30 +46,16 @@ __all__ = [
 CoefficientSet = Literal['consistent', 'paper']
 
 
-class Mode(IntEnum):
-    """Operating mode; the value is the code carried on the topics."""
-
-    EV = 0
-    PARALLEL = 1
-    SPLIT = 2
-
-
-_CLUTCHES = {Mode.EV: (0, 0), Mode.PARALLEL: (1, 1), Mode.SPLIT: (0, 1)}
-_MODE_OF = {pair: mode for mode, pair in _CLUTCHES.items()}
-
-
 def mode_from_clutches(u_c1: int, u_c2: int) -> Mode:
-    """Mode of a clutch pair, eqs. (27)-(29); ModeError for (1, 0), which is no mode."""
+    """Mode of a clutch pair, eqs. (27)-(29); ModeError for (1, 0), which is no mode.
+
+    The mode codes are those of the interface package (:class:`hev_msgs_py.schemas.Mode`),
+    the one definition of what crosses a topic.
+    """
     try:
-        return _MODE_OF[(int(u_c1), int(u_c2))]
-    except (KeyError, TypeError, ValueError):
-        raise ModeError(f'clutch pair (u_c1, u_c2) = ({u_c1!r}, {u_c2!r}) is not a mode; '
-                        'use (0,0) EV, (1,1) parallel or (0,1) power-split') from None
-
-
-def clutches_of(mode: Mode | int) -> tuple[int, int]:
-    """Clutch pair (u_c1, u_c2) of a mode."""
-    return _CLUTCHES[Mode(mode)]
+        return _mode_from_clutches(u_c1, u_c2)
+    except ValueError as exc:
+        raise ModeError(str(exc)) from None
 
 
 @dataclass(frozen=True)
