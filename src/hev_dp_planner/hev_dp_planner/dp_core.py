@@ -86,6 +86,7 @@ state with the stored ``V_{k+1}`` (about a millisecond for 17 000 controls);
 
 from __future__ import annotations
 
+import bisect
 import math
 import queue
 import threading
@@ -185,7 +186,7 @@ class StageTable:
             flat = int(np.flatnonzero(~(cost.ravel() > -np.inf))[0])
             where = _format_index(np.unravel_index(flat, cost.shape))
             raise TableError(
-                'cost', f'cost{where} = {cost.ravel()[flat]!r}; costs must be finite or +inf '
+                'cost', f'cost{where} = {float(cost.ravel()[flat])!r}; costs must be finite or +inf '
                 '(mark an infeasible control with +inf)')
         finite = np.isfinite(cost)
         bad = finite & ~np.isfinite(dx)
@@ -193,8 +194,8 @@ class StageTable:
             flat = int(np.flatnonzero(bad.ravel())[0])
             where = _format_index(np.unravel_index(flat, cost.shape))
             raise TableError(
-                'dx', f'dx{where} = {dx.ravel()[flat]!r} for a control of finite cost '
-                f'{cost.ravel()[flat]!r}; give a finite state change or set its cost to +inf')
+                'dx', f'dx{where} = {float(dx.ravel()[flat])!r} for a control of finite cost '
+                f'{float(cost.ravel()[flat])!r}; give a finite state change or set its cost to +inf')
         object.__setattr__(self, 'cost', cost)
         object.__setattr__(self, 'dx', dx)
 
@@ -523,9 +524,10 @@ def _interp(nodes: _Nodes, q: FloatArray) -> FloatArray:
         return np.where(np.abs(q - P[0]) <= SNAP_TOL, W[0], np.inf)
     m = P.size - 1
     inside = (q >= P[0] - SNAP_TOL) & (q <= P[m] + SNAP_TOL)
-    qc = np.clip(q, P[0] - 1.0, P[m] + 1.0)
-    s = np.searchsorted(P, qc, side='right') - 1
-    np.clip(s, 0, m - 1, out=s)
+    qc = np.minimum(np.maximum(q, P[0] - 1.0), P[m] + 1.0)
+    s = np.searchsorted(P, qc, side='right')
+    s -= 1
+    np.minimum(np.maximum(s, 0, out=s), m - 1, out=s)
     Pl = P[s]
     Pr = P[s + 1]
     Wl = W[s]
@@ -539,6 +541,29 @@ def _interp(nodes: _Nodes, q: FloatArray) -> FloatArray:
     out = np.where(dr <= SNAP_TOL, Wr, out)
     out = np.where(dl <= SNAP_TOL, Wl, out)
     return np.where(inside, out, np.inf)
+
+
+def _interp_scalar(P: list[float], W: list[float], q: float) -> float:
+    """Scalar twin of :func:`_interp` (same operations, same rounding)."""
+    if not P:
+        return math.inf
+    if len(P) == 1:
+        return W[0] if abs(q - P[0]) <= SNAP_TOL else math.inf
+    m = len(P) - 1
+    if not (P[0] - SNAP_TOL <= q <= P[m] + SNAP_TOL):
+        return math.inf
+    s = min(max(bisect.bisect_right(P, q) - 1, 0), m - 1)
+    dl = q - P[s]
+    if dl <= SNAP_TOL:
+        return W[s]
+    dr = P[s + 1] - q
+    if dr <= SNAP_TOL:
+        return W[s + 1]
+    wl = W[s]
+    wr = W[s + 1]
+    if math.isinf(wl) or math.isinf(wr):
+        return math.inf
+    return wl + (dl / (P[s + 1] - P[s])) * (wr - wl)
 
 
 # ---------------------------------------------------------------------------------------
@@ -558,8 +583,8 @@ class _Group:
         self.J = J
         self.fmin = float(f.min())
         self.fmax = float(f.max())
-        at_min = np.flatnonzero(f == self.fmin)
-        self.i_fmin = int(at_min[int(np.argmin(c[at_min]))])
+        at_min = (f == self.fmin).nonzero()[0]
+        self.i_fmin = int(at_min[0]) if at_min.size == 1 else int(at_min[int(np.argmin(c[at_min]))])
         self.hull: IntArray | None = None
         self.hF: FloatArray | None = None
         self.sig: FloatArray | None = None
@@ -755,6 +780,11 @@ def _coerce_table(table: object, k: int | None) -> StageTable:
         raise TableError(exc.field, exc.reason, step=k) from None
 
 
+def _snapped_floor(u: float) -> int:
+    n = math.floor(u)
+    return int(n) + 1 if u - n >= 1.0 - SNAP_TOL else int(n)
+
+
 def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool,
              build_hull: bool) -> _Prep:
     """Validate a table against the grid and pre-process it (no cost-to-go needed)."""
@@ -778,40 +808,46 @@ def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool,
             p.umin_row = p.U2.min(axis=1)
         return p
     cost = table.cost
-    J = np.flatnonzero(np.isfinite(cost))
+    J = np.isfinite(cost).nonzero()[0]
     if J.size == 0:
         p.empty = True
         return p
     p.J = J
     p.c = cost[J]
-    p.u = table.dx[J] / h
-    p.umin = float(p.u.min())
-    p.umax = float(p.u.max())
-    p.top = np.flatnonzero(p.u >= p.umax - _BOUNDARY_CANDIDATE_TOL)
-    p.bot = np.flatnonzero(p.u <= p.umin + _BOUNDARY_CANDIDATE_TOL)
+    u = table.dx[J] / h
+    p.u = u
+    p.umin = umin = float(u.min())
+    p.umax = umax = float(u.max())
+    p.top = (u >= umax - _BOUNDARY_CANDIDATE_TOL).nonzero()[0]
+    p.bot = (u <= umin + _BOUNDARY_CANDIDATE_TOL).nonzero()[0]
     if not groups:
         p.flat = True
         return p
-    nf = np.floor(p.u)
-    f = p.u - nf
+    # offset n = floor(u) and fraction f in {0} U (SNAP_TOL, 1 - SNAP_TOL)
+    nf = np.floor(u)
+    f = u - nf
     hi_snap = f >= 1.0 - SNAP_TOL
-    f[(f <= SNAP_TOL) | hi_snap] = 0.0
-    nf[hi_snap] += 1.0
-    n_int = nf.astype(np.int64)
-    gmin = int(n_int.min())
-    gmax = int(n_int.max())
+    f[f <= SNAP_TOL] = 0.0
+    if bool(hi_snap.any()):
+        f[hi_snap] = 0.0
+        nf[hi_snap] += 1.0
+    gmin = _snapped_floor(umin)  # the snapped floor is monotone in u
+    gmax = _snapped_floor(umax)
     if gmax - gmin + 1 > _MAX_GROUPS:
         p.flat = True
         return p
-    if gmax - gmin + 1 <= 8:
+    if gmin == gmax:
+        p.groups.append(_Group(gmin, f, p.c, np.arange(J.size), build_hull))
+    elif gmax - gmin + 1 <= 8:
         for g in range(gmin, gmax + 1):
-            sel = np.flatnonzero(n_int == g)
+            sel = (nf == g).nonzero()[0]
             if sel.size:
                 p.groups.append(_Group(g, f[sel], p.c[sel], sel, build_hull))
     else:
+        n_int = nf.astype(np.int64)
         order = np.argsort(n_int, kind='stable')
         ns = n_int[order]
-        cuts = np.flatnonzero(ns[1:] != ns[:-1]) + 1
+        cuts = (ns[1:] != ns[:-1]).nonzero()[0] + 1
         for sel in np.split(order, cuts):
             p.groups.append(_Group(int(n_int[sel[0]]), f[sel], p.c[sel], sel, build_hull))
     return p
@@ -882,6 +918,8 @@ def _apply_groups(p: _Prep, nodes: _Nodes, n_x: int, st: _Stats) -> tuple[FloatA
     if P.size == 0:
         return best, arg
     m = P.size - 1
+    p_first = P[0] - SNAP_TOL
+    p_last = P[m] + SNAP_TOL
     states = np.arange(n_x, dtype=np.float64)
     for g in p.groups:
         st.groups += 1
@@ -890,50 +928,66 @@ def _apply_groups(p: _Prep, nodes: _Nodes, n_x: int, st: _Stats) -> tuple[FloatA
         cpos = states + g.n
         lo_q = cpos + g.fmin
         hi_q = cpos + g.fmax
-        live = (hi_q >= P[0] - SNAP_TOL) & (lo_q <= P[m] + SNAP_TOL)
-        sel = np.full(n_x, -1, dtype=np.int64)
+        live = (hi_q >= p_first) & (lo_q <= p_last)
+        if not bool(live.any()):
+            continue
+        # States whose targets in this group all lie in one linear piece [P_s, P_s+1]:
+        # exactly on the left node (f = 0 hits of a grid node) or strictly inside.
         if m >= 1:
-            s = np.searchsorted(P, lo_q, side='right') - 1
-            sc = np.clip(s, 0, m - 1)
+            s = np.searchsorted(P, lo_q, side='right')
+            s -= 1
+            sc = np.minimum(np.maximum(s, 0), m - 1)
             Ps = P[sc]
             Ps1 = P[sc + 1]
             exact_hit = (lo_q == Ps) & (g.fmin == 0.0)
-            single = (live & (s >= 0) & (s <= m - 1) & (exact_hit | (lo_q > Ps + SNAP_TOL))
+            single = (live & (s >= 0) & (s < m) & (exact_hit | (lo_q > Ps + SNAP_TOL))
                       & (hi_q < Ps1 - SNAP_TOL))
-            idx = np.flatnonzero(single)
-            if idx.size:
-                Wl = W[sc[idx]]
-                Wr = W[sc[idx] + 1]
-                finl = np.isfinite(Wl)
-                both = finl & np.isfinite(Wr)
-                a_idx = idx[both]
-                if a_idx.size:
-                    beta = (Wr[both] - Wl[both]) / (Ps1[a_idx] - Ps[a_idx])
-                    sel[a_idx] = _select_in_group(g, beta, st)
-                b_idx = idx[finl & ~both & exact_hit[idx]]
-                if b_idx.size:  # right node +inf: only exact hits of the left node count
-                    sel[b_idx] = g.i_fmin
+            idx = single.nonzero()[0]
         else:
             single = np.zeros(n_x, dtype=bool)
-        brute = np.flatnonzero(live & ~single)
+            idx = np.empty(0, dtype=np.int64)
+        if idx.size:
+            si = sc[idx]
+            Wl = W[si]
+            Wr = W[si + 1]
+            both = np.isfinite(Wl) & np.isfinite(Wr)
+            if bool(both.all()):
+                a_idx, wl, wr, pl, pr = idx, Wl, Wr, Ps[idx], Ps1[idx]
+            else:
+                a_idx = idx[both]
+                wl, wr, pl, pr = Wl[both], Wr[both], Ps[a_idx], Ps1[a_idx]
+                # right node +inf: only exact hits of a finite left node count
+                hit = idx[np.isfinite(Wl) & ~both & exact_hit[idx]]
+                if hit.size:
+                    _update(best, arg, hit, g.c[g.i_fmin] + W[sc[hit]],
+                            np.full(hit.size, g.J[g.i_fmin]))
+            if a_idx.size:
+                L = pr - pl
+                loc = _select_in_group(g, (wr - wl) / L, st)
+                q = cpos[a_idx] + g.f[loc]
+                # the value, with the same operations as _interp (rule 3; rule 2 at q == P_s)
+                v = g.c[loc] + (wl + ((q - pl) / L) * (wr - wl))
+                _update(best, arg, a_idx, v, g.J[loc])
+        brute = (live & ~single).nonzero()[0]
         if brute.size:
             st.brute_states += brute.size
             rows = max(1, _CHUNK_ELEMENTS // g.f.size)
             for r0 in range(0, brute.size, rows):
                 bi = brute[r0:r0 + rows]
                 vals = g.c[None, :] + _interp(nodes, cpos[bi, None] + g.f[None, :])
-                sel[bi] = np.argmin(vals, axis=1)
-        chosen = np.flatnonzero(sel >= 0)
-        if chosen.size:
-            loc = sel[chosen]
-            v = g.c[loc] + _interp(nodes, cpos[chosen] + g.f[loc])
-            j = g.J[loc]
-            b0 = best[chosen]
-            upd = (v < b0) | ((v == b0) & (j < arg[chosen]) & (v < np.inf))
-            best[chosen[upd]] = v[upd]
-            arg[chosen[upd]] = j[upd]
-    arg = np.where(np.isfinite(best), arg, -1)
+                loc = np.argmin(vals, axis=1)
+                _update(best, arg, bi, vals[np.arange(bi.size), loc], g.J[loc])
+    arg[~np.isfinite(best)] = -1
     return best, _map_local(p, arg)
+
+
+def _update(best: FloatArray, arg: IntArray, idx: IntArray, v: FloatArray, j: IntArray) -> None:
+    """Keep the lower value at states ``idx``; on equal values the lower control index."""
+    b0 = best[idx]
+    upd = (v < b0) | ((v == b0) & (j < arg[idx]))
+    if bool(upd.any()):
+        best[idx[upd]] = v[upd]
+        arg[idx[upd]] = j[upd]
 
 
 def _map_local(p: _Prep, arg: IntArray) -> IntArray:
@@ -1017,6 +1071,15 @@ def _bellman_at(p: _Prep, nodes: _Nodes, q0: float, n_x: int,
     if subset is None:
         c, u, J = p.c, p.u, p.J
     else:
+        if subset.size <= _SMALL_SUBSET:
+            Pl = nodes.P.tolist()
+            Wl = nodes.W.tolist()
+            best, arg = math.inf, -1
+            for t in subset.tolist():
+                v = p.c.item(t) + _interp_scalar(Pl, Wl, q0 + p.u.item(t))
+                if v < best:
+                    best, arg = v, t
+            return (int(p.J[arg]), best) if arg >= 0 else (-1, math.inf)
         c, u, J = p.c[subset], p.u[subset], p.J[subset]
     vals = c + _interp(nodes, q0 + u)
     a = int(np.argmin(vals))
@@ -1040,7 +1103,7 @@ def _boundaries_2d(p: _Prep, a1: float, b1: float, n_x: int) -> tuple[float, flo
         ok = L1 >= a1
         if bool(ok.any()):
             t = (a1 - L0[ok]) / (L1[ok] - L0[ok])
-            a = (i - 1) + float(np.clip(t, 0.0, 1.0).min())
+            a = (i - 1) + min(max(float(t.min()), 0.0), 1.0)
     reach_lo = idx + p.umin_row
     hits = np.flatnonzero(reach_lo <= b1)
     if hits.size == 0:
@@ -1054,7 +1117,7 @@ def _boundaries_2d(p: _Prep, a1: float, b1: float, n_x: int) -> tuple[float, flo
         ok = L0 <= b1
         if bool(ok.any()):
             t = (b1 - L0[ok]) / (L1[ok] - L0[ok])
-            b = i + float(np.clip(t, 0.0, 1.0).max())
+            b = i + min(max(float(t.max()), 0.0), 1.0)
     return a, b
 
 

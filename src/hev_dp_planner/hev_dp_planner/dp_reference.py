@@ -37,7 +37,7 @@ from .dp_core import (
 )
 from .errors import DPError, TableError
 
-__all__ = ['reference_solve', 'reference_q_values', 'interp_nodes']
+__all__ = ['reference_solve', 'reference_q_values', 'reference_nodes', 'interp_nodes']
 
 INF = math.inf
 
@@ -95,6 +95,14 @@ def _nodes(x_low: float, v_low: float, x_high: float, v_high: float, V_next: lis
     P.append(b)
     W.append(v_high)
     return P, W
+
+
+def reference_nodes(solution: DPSolution, k: int) -> tuple[list[float], list[float]]:
+    """Interpolation nodes ``(P, W)`` of ``V_k`` of a solution, built as this module does."""
+    return _nodes(float(solution.grid.x_min + solution.node_low[k] * solution.grid.dx),
+                  float(solution.value_low[k]),
+                  float(solution.grid.x_min + solution.node_high[k] * solution.grid.dx),
+                  float(solution.value_high[k]), list(solution.value[k]), solution.grid)
 
 
 def _table_at(table: StageTable, grid: DPGrid, x: float, j: int) -> tuple[float, float]:

@@ -140,14 +140,15 @@ class HevDpProblem:
         self._split_engine_ok = (off & (self._split_tau == 0.0)) | (
             firing & (self._split_tau <= eng.max_torque_nm(self._split_omega) + 1e-9))
         self.soc_grid = np.arange(grid.soc_min, grid.soc_max + 1e-12, grid.dx_soc)
+        self._tables: dict[tuple[float, float], StageTable] = {}
+        self._controls: dict[tuple[float, float], ControlSet] = {}
 
     @property
     def n_controls_max(self) -> int:
         return 1 + self.tau_e_grid_nm.size + self._split_tau.size
 
     # ------------------------------------------------------------------ controls
-    def controls(self, k: int) -> ControlSet:
-        """Every candidate control of step k with its torques, power and feasibility."""
+    def _build_controls(self, k: int) -> ControlSet:
         p = self.params
         v = float(self.v_mid_m_s[k])
         a = float(self.a_m_s2[k])
@@ -195,18 +196,48 @@ class HevDpProblem:
         ok &= np.abs(w_g) <= p.generator.max_speed_rad_s
         ok &= np.abs(tau_g) <= gen.max_torque_nm(w_g) + 1e-9
         ok &= omega_e <= p.engine.max_speed_rpm * RPM_TO_RAD_S + 1e-9
-        # battery power, eq. (35)
-        p_b = tau_m * w_m + mot.loss_w(tau_m, np.full_like(tau_m, w_m)) \
-            + np.where(mode == Mode.SPLIT, tau_g * w_g + gen.loss_w(tau_g, w_g), 0.0)
+        # battery power, eq. (35); in power-split tau_g depends on tau_e only and omega_g on
+        # omega_e only, so MG1's loss is evaluated on that grid (two small matrix products)
+        n_tau = self.tau_e_grid_nm.size
+        tau_g_1d = np.broadcast_to(spl.tau_g_nm, n_spl).reshape(n_tau, -1)[:, 0]
+        w_g_1d = (1 + d.eps1) * self.omega_e_grid_rad_s - d.eps1 * self.exact.g_rf * v
+        gen_loss = gen.loss_grid_w(tau_g_1d, w_g_1d).ravel()
+        p_b = tau_m * w_m + mot.loss_at_speed_w(tau_m, w_m)
+        p_b[1 + n_par:] += tau_g[1 + n_par:] * w_g[1 + n_par:] + gen_loss
         return ControlSet(mode, tau_e, omega_e, tau_m, tau_g, tau_b, p_b, fuel, ok)
 
     # ------------------------------------------------------------------ tables
     def _soc_rate(self, p_b: np.ndarray, soc) -> np.ndarray:
         return self.battery.soc_rate_per_s(p_b, soc)
 
+    def _key(self, k: int) -> tuple[float, float]:
+        return (float(self.cycle.speed_m_s[k]), float(self.cycle.speed_m_s[k + 1]))
+
     def stage(self, k: int) -> StageTable:
-        """(cost [g], dSoC) for every control of step k; +inf cost where infeasible."""
-        c = self.controls(k)
+        """(cost [g], dSoC) for every control of step k; +inf cost where infeasible.
+
+        Steps with the same pair of route speeds (v(k), v(k+1)) have the same table (idle
+        periods, the four identical ECE-15 parts of NEDC), so tables are memoised by it.
+        """
+        key = self._key(k)
+        table = self._tables.get(key)
+        if table is None:
+            table = self._stage(k)
+            self._tables[key] = table
+        return table
+
+    def controls(self, k: int) -> ControlSet:
+        """Every candidate control of step k with its torques, power and feasibility."""
+        key = self._key(k)
+        c = self._controls.get(key)
+        if c is None:
+            c = self._build_controls(k)
+            if len(self._controls) < 64:
+                self._controls[key] = c
+        return c
+
+    def _stage(self, k: int) -> StageTable:
+        c = self._build_controls(k)
         bat = self.params.battery
         gamma = self.params.cost.gamma_e_g_per_kj * 1e-3             # g per J
         u_q = self.battery.ocv_v(0.5) * bat.capacity_c if not self.state_dependent else None

@@ -123,6 +123,24 @@ class PolyTerms:
             total += c * xp[i] * yp[j]
         return total
 
+    def outer(self, x: FloatArray, y: FloatArray) -> FloatArray:
+        """Evaluate on the grid ``x[:, None], y[None, :]`` of two 1-D arrays: X C Y^T."""
+        x = np.asarray(x, dtype=float).ravel()
+        y = np.asarray(y, dtype=float).ravel()
+        coef = np.zeros((self._nx + 1, self._ny + 1))  # type: ignore[attr-defined]
+        for i, j, c in self._terms:  # type: ignore[attr-defined]
+            coef[i, j] += c
+        xv = np.vander(x, self._nx + 1, increasing=True)  # type: ignore[attr-defined]
+        yv = np.vander(y, self._ny + 1, increasing=True)  # type: ignore[attr-defined]
+        return xv @ coef @ yv.T
+
+    def at_y(self, x: FloatArray, y: float) -> FloatArray:
+        """Evaluate at an array ``x`` and one ``y``: collapsed to a 1-D polynomial in x."""
+        coef = np.zeros(self._nx + 1)  # type: ignore[attr-defined]
+        for i, j, c in self._terms:  # type: ignore[attr-defined]
+            coef[i] += c * y ** j
+        return np.polynomial.polynomial.polyval(np.asarray(x, dtype=float), coef)
+
     def __call__(self, x: FloatArray, y: FloatArray) -> FloatArray:
         """Evaluate at broadcast arrays ``x``, ``y`` (powers built once, one pass per term)."""
         if np.ndim(x) == 0 and np.ndim(y) == 0:
@@ -234,6 +252,37 @@ class MachineLossFit:
         sign = (prod > 0) - (prod < 0)
         loss = max(self.symmetric.scalar(t, w) + sign * self.power_sign.scalar(t, w), 0.0)
         ratio = abs_tau / tau_in if tau_in > 0 else 1.0
+        return loss * ratio * ratio
+
+    def loss_grid_w(self, tau_nm: npt.ArrayLike, omega_rad_s: npt.ArrayLike) -> FloatArray:
+        """:meth:`loss_w` on the grid ``tau[:, None] x omega[None, :]`` of two 1-D arrays.
+
+        Inside the map envelope the polynomial is separable and is evaluated with two small
+        matrix products; the few points beyond the envelope take the element-wise formula.
+        """
+        tau = np.asarray(tau_nm, dtype=float).ravel()
+        omega = np.asarray(omega_rad_s, dtype=float).ravel()
+        t = np.abs(tau) / self.torque_scale
+        w = np.minimum(np.abs(omega), self.speed_domain_max_rad_s) / self.speed_scale
+        sign = np.sign(tau)[:, None] * np.sign(omega)[None, :]
+        loss = np.maximum(self.symmetric.outer(t, w) + sign * self.power_sign.outer(t, w), 0.0)
+        outside = np.abs(tau)[:, None] > self.envelope_nm(omega)[None, :]
+        if outside.any():
+            ti, wi = np.nonzero(outside)
+            loss[ti, wi] = self.loss_w(tau[ti], omega[wi])
+        return loss
+
+    def loss_at_speed_w(self, tau_nm: npt.ArrayLike, omega_rad_s: float) -> FloatArray:
+        """:meth:`loss_w` for an array of torques at one speed (1-D polynomials in torque)."""
+        tau = np.asarray(tau_nm, dtype=float)
+        omega = float(omega_rad_s)
+        abs_tau = np.abs(tau)
+        tau_in = np.minimum(abs_tau, float(self.envelope_nm(omega)))
+        t = tau_in / self.torque_scale
+        w = min(abs(omega), self.speed_domain_max_rad_s) / self.speed_scale
+        sign = np.sign(tau) * np.sign(omega)
+        loss = np.maximum(self.symmetric.at_y(t, w) + sign * self.power_sign.at_y(t, w), 0.0)
+        ratio = np.divide(abs_tau, tau_in, out=np.ones_like(abs_tau), where=tau_in > 0)
         return loss * ratio * ratio
 
     def loss_w(self, tau_nm: npt.ArrayLike, omega_rad_s: npt.ArrayLike) -> FloatArray:
@@ -573,6 +622,18 @@ class ElectricMachine:
         loss) and tau = 0 (no-load loss); 0 at tau = omega = 0.
         """
         return self.torque_scale * self.speed_scale * self.fit.loss_w(
+            np.asarray(tau_nm, dtype=float) / self.torque_scale,
+            np.asarray(omega_rad_s, dtype=float) / self.speed_scale)
+
+    def loss_at_speed_w(self, tau_nm: npt.ArrayLike, omega_rad_s: float) -> FloatArray:
+        """:meth:`loss_w` for an array of torques at one speed."""
+        return self.torque_scale * self.speed_scale * self.fit.loss_at_speed_w(
+            np.asarray(tau_nm, dtype=float) / self.torque_scale,
+            float(omega_rad_s) / self.speed_scale)
+
+    def loss_grid_w(self, tau_nm: npt.ArrayLike, omega_rad_s: npt.ArrayLike) -> FloatArray:
+        """:meth:`loss_w` on the grid of two 1-D arrays, shape (len(tau), len(omega))."""
+        return self.torque_scale * self.speed_scale * self.fit.loss_grid_w(
             np.asarray(tau_nm, dtype=float) / self.torque_scale,
             np.asarray(omega_rad_s, dtype=float) / self.speed_scale)
 

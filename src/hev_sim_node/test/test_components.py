@@ -257,3 +257,20 @@ def test_load_components_uses_params_fits_file(tmp_path: Path) -> None:
     assert comps.fits.source == str(default_fits_path())
     with pytest.raises(FitDataError, match='cannot read'):
         load_components(params, tmp_path / 'missing.json')
+
+
+def test_fast_loss_evaluations_equal_the_elementwise_formula():
+    """loss_grid_w (separable) and loss_at_speed_w (1-D) are the same function as loss_w."""
+    from hev_sim_node.components import load_components
+    from hev_sim_node.params import load_vehicle_params
+    comps = load_components(load_vehicle_params())
+    rng = np.random.default_rng(7)
+    for machine in (comps.generator, comps.motor):
+        tau = rng.uniform(-1.3, 1.3, 37) * machine.params.max_torque_nm
+        omega = rng.uniform(-1.1, 1.1, 23) * machine.params.max_speed_rad_s
+        grid = machine.loss_grid_w(tau, omega)
+        ref = machine.loss_w(tau[:, None], omega[None, :])
+        np.testing.assert_allclose(grid, ref, rtol=1e-9, atol=1e-6)
+        for w in (0.0, float(omega[0]), float(omega[5])):
+            np.testing.assert_allclose(machine.loss_at_speed_w(tau, w), machine.loss_w(tau, w),
+                                       rtol=1e-9, atol=1e-6)

@@ -1,0 +1,230 @@
+"""Solve problem (38)-(39) for a route and simulate the optimal policy forward.
+
+:func:`plan_route` builds the HEV stage tables (:class:`~hev_dp_planner.problem.HevDpProblem`),
+solves the DP with the boundary-line terminal constraint, runs the policy forward from the
+initial SoC with continuous (off-grid) SoC, and returns a :class:`PlanResult` with the
+trajectory, the totals and the timing. :meth:`PlanResult.lookup` is the closed-loop policy:
+the optimal control for step k at a measured SoC.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from hev_sim_node.cycles import DriveCycle
+from hev_sim_node.dynamics import Mode
+from hev_sim_node.params import VehicleParams
+
+from .dp_core import DPGrid, DPSolution, StageTable, TerminalWindow, forward, lookup, solve
+from .errors import GridError, InfeasibleError
+from .problem import CASES, ControlSet, GridSpec, HevDpProblem, ModelKind
+
+__all__ = ['PlanResult', 'PlannedControl', 'plan_route', 'TERMINAL_HALF_WIDTH']
+
+#: |SoC(N) - SoC(0)| <= 0.005, problem (38)
+TERMINAL_HALF_WIDTH = 0.005
+
+
+class _CachedStages:
+    """Stage provider that keeps every table (needed by the forward pass and by lookups)."""
+
+    def __init__(self, problem: HevDpProblem) -> None:
+        self.problem = problem
+        self.tables: dict[int, StageTable] = {}
+        self.build_seconds = 0.0
+
+    @property
+    def n_steps(self) -> int:
+        return self.problem.n_steps
+
+    def stage(self, k: int) -> StageTable:
+        table = self.tables.get(k)
+        if table is None:
+            t0 = time.perf_counter()
+            table = self.problem.stage(k)
+            self.build_seconds += time.perf_counter() - t0
+            self.tables[k] = table
+        return table
+
+
+@dataclass(frozen=True)
+class PlannedControl:
+    """One control of the policy: mode and engine operating point, with the torques the DP
+    assumed (demand torques at the route's speed)."""
+
+    step: int
+    mode: Mode
+    tau_e_nm: float
+    omega_e_rad_s: float
+    tau_m_nm: float
+    tau_g_nm: float
+    tau_b_nm: float
+    expected_cost_to_go_g: float
+
+
+@dataclass
+class PlanResult:
+    """The DP solution of one route and its forward simulation (one entry per step k)."""
+
+    case: int | None
+    cycle_name: str
+    model: ModelKind
+    grid: GridSpec
+    problem: HevDpProblem
+    solution: DPSolution
+    time_s: np.ndarray
+    v_m_s: np.ndarray
+    mode: np.ndarray
+    tau_e_nm: np.ndarray
+    omega_e_rad_s: np.ndarray
+    tau_m_nm: np.ndarray
+    tau_g_nm: np.ndarray
+    tau_b_nm: np.ndarray
+    p_batt_w: np.ndarray
+    fuel_g: np.ndarray          # per step
+    cost_g: np.ndarray          # per step
+    soc: np.ndarray             # N + 1 values
+    solve_seconds: float
+    forward_seconds: float
+    _stages: _CachedStages = field(repr=False)
+
+    # ------------------------------------------------------------------ totals
+    @property
+    def n_steps(self) -> int:
+        return int(self.mode.size)
+
+    @property
+    def total_cost_g(self) -> float:
+        return float(self.cost_g.sum())
+
+    @property
+    def total_fuel_g(self) -> float:
+        return float(self.fuel_g.sum())
+
+    @property
+    def electric_cost_g(self) -> float:
+        return self.total_cost_g - self.total_fuel_g
+
+    @property
+    def distance_km(self) -> float:
+        return self.problem.cycle.distance_m / 1000.0
+
+    @property
+    def km_per_l(self) -> float:
+        litres = self.total_fuel_g / self.problem.params.cost.fuel_density_g_per_l
+        return self.distance_km / litres if litres > 0 else float('inf')
+
+    @property
+    def mode_counts(self) -> dict[str, int]:
+        return {'ev': int(np.sum(self.mode == Mode.EV)),
+                'parallel': int(np.sum(self.mode == Mode.PARALLEL)),
+                'split': int(np.sum(self.mode == Mode.SPLIT))}
+
+    def summary(self) -> dict[str, object]:
+        """The totals, with the keys of ``hev-dp --json``."""
+        return {
+            'case': self.case, 'cycle': self.cycle_name, 'model': self.model,
+            'n_steps': self.n_steps, 'n_soc': int(self.problem.soc_grid.size),
+            'n_controls_max': int(self.problem.n_controls_max),
+            'solve_seconds': round(self.solve_seconds, 4),
+            'total_cost_g': self.total_cost_g, 'fuel_g': self.total_fuel_g,
+            'electric_cost_g': self.electric_cost_g, 'distance_km': self.distance_km,
+            'km_per_l': self.km_per_l, 'soc_initial': float(self.soc[0]),
+            'soc_final': float(self.soc[-1]), 'mode_counts': self.mode_counts,
+            'infeasible_steps': [int(k) for k in self.solution.infeasible_steps],
+            'grid': {'dx_soc': self.grid.dx_soc, 'dtau_e_nm': self.grid.dtau_e_nm,
+                     'domega_e_rpm': self.grid.domega_e_rpm},
+        }
+
+    # ------------------------------------------------------------------ closed loop
+    def lookup(self, k: int, soc: float) -> PlannedControl | None:
+        """Optimal control of step k at a measured SoC (not on the grid); None if none keeps
+        the terminal window reachable."""
+        if not 0 <= k < self.n_steps:
+            raise GridError(f'step k = {k!r} is outside the route (0..{self.n_steps - 1})')
+        table = self._stages.stage(k)
+        j, expected = lookup(self.solution, table, k, float(soc))
+        if j < 0:
+            return None
+        c = self.problem.controls(k)
+        return PlannedControl(k, Mode(int(c.mode[j])), float(c.tau_e_nm[j]),
+                              float(c.omega_e_rad_s[j]), float(c.tau_m_nm[j]),
+                              float(c.tau_g_nm[j]), float(c.tau_b_nm[j]), float(expected))
+
+
+def _decode(c: ControlSet, steps: list[int], control: np.ndarray, mode: np.ndarray,
+            out: dict[str, np.ndarray], dt_s: float) -> None:
+    """Write what the chosen controls of ``steps`` (which share one control set) mean."""
+    k = np.asarray(steps)
+    j = np.asarray(control)[k].astype(int)
+    mode[k] = c.mode[j]
+    out['tau_e_nm'][k] = c.tau_e_nm[j]
+    out['omega_e_rad_s'][k] = c.omega_e_rad_s[j]
+    out['tau_m_nm'][k] = c.tau_m_nm[j]
+    out['tau_g_nm'][k] = c.tau_g_nm[j]
+    out['tau_b_nm'][k] = c.tau_b_nm[j]
+    out['p_batt_w'][k] = c.p_batt_w[j]
+    out['fuel_g'][k] = c.fuel_rate_g_s[j] * dt_s
+
+
+def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 2,
+               model: ModelKind = 'exact', soc0: float = 0.6,
+               terminal_half_width: float = TERMINAL_HALF_WIDTH,
+               progress: Callable[[int, int], None] | None = None) -> PlanResult:
+    """Solve the DP for a route and simulate the optimal policy from ``soc0``.
+
+    Args:
+        params: the vehicle.
+        cycle: the route at the control step (1 s).
+        grid: a :class:`GridSpec` or a case number of Table 2 (1-4).
+        model: ``'exact'`` or ``'baseline'`` demand torques.
+        soc0: initial SoC, inside the grid bounds.
+        terminal_half_width: |SoC(N) - SoC(0)| bound (0.005 in the paper).
+        progress: called as ``progress(done, total)`` during the backward pass.
+
+    Raises:
+        GridError: a grid that makes no sense, or soc0 outside the bounds.
+        InfeasibleError: the terminal window is unreachable (names the step).
+    """
+    case = grid if isinstance(grid, int) else None
+    if isinstance(grid, int):
+        if grid not in CASES:
+            raise GridError(f'case = {grid!r}: Table 2 has cases 1-4')
+        spec = CASES[grid]
+    else:
+        spec = grid
+    if not (spec.soc_min <= soc0 <= spec.soc_max):
+        raise GridError(f'soc0 = {soc0!r} is outside the SoC bounds [{spec.soc_min}, '
+                        f'{spec.soc_max}]')
+    problem = HevDpProblem(params, cycle, spec, model)
+    dp_grid = DPGrid(spec.soc_min, spec.soc_max, spec.dx_soc)
+    window = TerminalWindow(soc0 - terminal_half_width, soc0 + terminal_half_width)
+    stages = _CachedStages(problem)
+    t0 = time.perf_counter()
+    solution = solve(stages, dp_grid, window, progress=progress)
+    solve_s = time.perf_counter() - t0
+    if not solution.feasible:
+        raise InfeasibleError(solution.message)
+    t1 = time.perf_counter()
+    traj = forward(solution, stages, dp_grid, window, soc0)
+    n = problem.n_steps
+    out = {name: np.zeros(n) for name in ('tau_e_nm', 'omega_e_rad_s', 'tau_m_nm', 'tau_g_nm',
+                                          'tau_b_nm', 'p_batt_w', 'fuel_g')}
+    mode = np.zeros(n, dtype=np.int8)
+    by_key: dict[tuple[float, float], list[int]] = {}
+    for k in range(n):
+        by_key.setdefault(problem._key(k), []).append(k)
+    for steps in by_key.values():
+        c: ControlSet = problem.controls(steps[0])
+        _decode(c, steps, traj.control, mode, out, problem.dt_s)
+    forward_s = time.perf_counter() - t1
+    return PlanResult(case, cycle.name, model, spec, problem, solution,
+                      cycle.time_s[:-1].copy(), cycle.speed_m_s.copy(), mode,
+                      out['tau_e_nm'], out['omega_e_rad_s'], out['tau_m_nm'], out['tau_g_nm'],
+                      out['tau_b_nm'], out['p_batt_w'], out['fuel_g'],
+                      np.asarray(traj.stage_cost, dtype=float), np.asarray(traj.x, dtype=float),
+                      solve_s, forward_s, stages)

@@ -1,0 +1,249 @@
+"""The plant's logic without ROS: command validation, holding, safe command, stepping.
+
+The node (:mod:`hev_sim_node.plant_node`) wires parameters, topics and timers to this class;
+the physics is :class:`hev_sim_node.simulation.Powertrain`.
+
+Command rules (documented in the README):
+
+- A message that does not decode (wrong schema label or version, wrong length, NaN/inf, a
+  clutch pair that is no mode, a negative brake) is rejected and counted by reason.
+- A command whose torque exceeds what the machine could give at any speed (engine above
+  ``engine.max_torque_nm`` or below 0, MG1/MG2 beyond ``max_torque_nm``) is rejected and
+  counted in ``rejected_torque_limit``.
+- A command for a step already run (``step_index`` below the plant's) is rejected as stale.
+- An accepted command is applied from its step on; at application its torques are clamped to
+  the speed-dependent limits at the current speeds (the inverters' and engine's own limits),
+  and the inverters keep the battery within its power limits.
+- A step without a command for it holds the last accepted command and counts a miss. After
+  ``hold_timeout_s`` of simulated time without any accepted command, the plant applies the
+  safe command: EV, no machine torque, the friction brake decelerating the vehicle at
+  ``safe_decel_m_s2`` until it stands still.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from hev_msgs_py.errors import SchemaError
+from hev_msgs_py.schemas import PlantState as PlantStateMsg
+from hev_msgs_py.schemas import PowertrainCommand, rejection_counter
+
+from .cycles import DriveCycle
+from .dynamics import Mode, clutches_of
+from .params import VehicleParams
+from .simulation import Command, PlantState, Powertrain
+
+__all__ = ['PlantCore', 'PlantCounters', 'SAFE_DECEL_M_S2']
+
+SAFE_DECEL_M_S2 = 2.0
+_TORQUE_TOL = 1e-6
+
+
+@dataclass
+class PlantCounters:
+    """Rejections by reason and missed steps (cumulative)."""
+
+    rejected_bad_schema: int = 0
+    rejected_nonfinite: int = 0
+    rejected_bad_clutch: int = 0
+    rejected_torque_limit: int = 0
+    rejected_stale_step: int = 0
+    missed_commands: int = 0
+    accepted_commands: int = 0
+    clamped_commands: int = 0
+    safe_steps: int = 0
+
+    @property
+    def rejected_commands(self) -> int:
+        return (self.rejected_bad_schema + self.rejected_nonfinite + self.rejected_bad_clutch
+                + self.rejected_torque_limit + self.rejected_stale_step)
+
+
+@dataclass
+class PlantCore:
+    """Plant state, command handling and integration over control steps and sub-steps.
+
+    Args:
+        params: the vehicle.
+        cycle: the route (its duration sets the number of control steps).
+        soc0: initial state of charge.
+        control_dt_s: control step (the DP's dt, 1 s).
+        substeps: integration/publication sub-steps per control step (10 for 10 Hz).
+        coefficients: model variant.
+        hold_timeout_s: simulated time without an accepted command before the safe command.
+    """
+
+    params: VehicleParams
+    cycle: DriveCycle
+    soc0: float = 0.6
+    control_dt_s: float = 1.0
+    substeps: int = 10
+    coefficients: str = 'consistent'
+    hold_timeout_s: float = 3.0
+    safe_decel_m_s2: float = SAFE_DECEL_M_S2
+    powertrain: Powertrain = field(init=False)
+    state: PlantState = field(init=False)
+    counters: PlantCounters = field(default_factory=PlantCounters, init=False)
+    step_index: int = field(default=0, init=False)
+    substep_index: int = field(default=0, init=False)
+    last_command: PowertrainCommand | None = field(default=None, init=False)
+    last_accept_time_s: float = field(default=0.0, init=False)
+    pending: dict[int, PowertrainCommand] = field(default_factory=dict, init=False)
+    applied: Command = field(init=False)
+    last_flows: object = field(default=None, init=False)
+
+    def __post_init__(self) -> None:
+        if self.substeps < 1:
+            raise ValueError(f'substeps = {self.substeps!r}: must be at least 1')
+        if not (self.control_dt_s > 0 and math.isfinite(self.control_dt_s)):
+            raise ValueError(f'control_dt_s = {self.control_dt_s!r}: must be a positive number')
+        self.powertrain = Powertrain(self.params, coefficients=self.coefficients)  # type: ignore[arg-type]
+        v0 = float(self.cycle.speed_m_s[0])
+        self.state = self.powertrain.initial_state(self.soc0, v0)
+        self.applied = Command(0, 0, 0.0, 0.0, 0.0, 0.0)
+        self.n_steps = int(round(self.cycle.duration_s / self.control_dt_s))
+
+    # ------------------------------------------------------------------ commands
+    @property
+    def done(self) -> bool:
+        return self.step_index >= self.n_steps
+
+    def reject(self, error: SchemaError) -> str:
+        """Count a message that did not decode; returns the counter's name."""
+        name = rejection_counter(error)
+        setattr(self.counters, name, getattr(self.counters, name) + 1)
+        return name
+
+    def offer(self, cmd: PowertrainCommand) -> str | None:
+        """Validate a decoded command; returns None when accepted, else the reason counted."""
+        if cmd.step_index < self.step_index:
+            self.counters.rejected_stale_step += 1
+            return 'rejected_stale_step'
+        p = self.params
+        if not (-_TORQUE_TOL <= cmd.tau_e_nm <= p.engine.max_torque_nm + _TORQUE_TOL
+                and abs(cmd.tau_g_nm) <= p.generator.max_torque_nm + _TORQUE_TOL
+                and abs(cmd.tau_m_nm) <= p.motor.max_torque_nm + _TORQUE_TOL):
+            self.counters.rejected_torque_limit += 1
+            return 'rejected_torque_limit'
+        self.pending[cmd.step_index] = cmd
+        self.counters.accepted_commands += 1
+        return None
+
+    def has_command_for(self, k: int) -> bool:
+        return k in self.pending
+
+    def _clamped(self, cmd: PowertrainCommand) -> Command:
+        """Torques within the speed-dependent limits at the current speeds."""
+        p, s = self.params, self.state
+        mode = cmd.mode
+        speeds = self.powertrain.model.speeds(mode, s.omega_e_rad_s, s.v_m_s)
+        w_e, w_g, w_m = (float(speeds.omega_e_rad_s), float(speeds.omega_g_rad_s),
+                         float(speeds.omega_m_rad_s))
+        eng = self.powertrain.components.engine
+        tau_e = 0.0 if mode == Mode.EV else float(np.clip(cmd.tau_e_nm, 0.0,
+                                                          float(eng.max_torque_nm(w_e))))
+        g_lim = float(p.generator.max_torque_at(w_g))
+        tau_g = float(np.clip(cmd.tau_g_nm, -g_lim, g_lim)) if mode == Mode.SPLIT else 0.0
+        m_lim = float(p.motor.max_torque_at(w_m))
+        tau_m = float(np.clip(cmd.tau_m_nm, -m_lim, m_lim))
+        out = Command(cmd.u_c1, cmd.u_c2, tau_e, tau_g, tau_m, float(cmd.tau_b_nm))
+        if (tau_e, tau_g, tau_m) != (cmd.tau_e_nm if mode != Mode.EV else 0.0,
+                                     cmd.tau_g_nm if mode == Mode.SPLIT else 0.0, cmd.tau_m_nm):
+            self.counters.clamped_commands += 1
+        return out
+
+    def safe_command(self) -> Command:
+        """EV, no machine torque, brake at safe_decel_m_s2 until standstill."""
+        v = self.state.v_m_s
+        if v <= 0.0:
+            return Command(0, 0, 0.0, 0.0, 0.0, 0.0)
+        tau_b = self.params.body.mass_kg * self.safe_decel_m_s2 * self.params.body.tire_radius_m
+        return Command(0, 0, 0.0, 0.0, 0.0, tau_b)
+
+    def begin_step(self) -> Command:
+        """Choose the command of the step about to run; counts a miss when there is none."""
+        k = self.step_index
+        cmd = self.pending.pop(k, None)
+        for old in [i for i in self.pending if i < k]:
+            del self.pending[old]
+        now = self.state.time_s
+        if cmd is not None:
+            self.last_command = cmd
+            self.last_accept_time_s = now
+            self.applied = self._clamped(cmd)
+        else:
+            self.counters.missed_commands += 1
+            if self.last_command is None or now - self.last_accept_time_s >= self.hold_timeout_s:
+                self.counters.safe_steps += 1
+                self.applied = self.safe_command()
+            else:
+                self.applied = self._clamped(self.last_command)
+        return self.applied
+
+    def apply_latest(self) -> None:
+        """Real-time pacing: a command for the running step (or later) takes effect now."""
+        k = self.step_index
+        ready = [i for i in self.pending if i <= k]
+        if ready:
+            cmd = self.pending.pop(max(ready))
+            for old in ready:
+                self.pending.pop(old, None)
+            self.last_command = cmd
+            self.last_accept_time_s = self.state.time_s
+            self.applied = self._clamped(cmd)
+        elif self.last_command is None or \
+                self.state.time_s - self.last_accept_time_s >= self.hold_timeout_s:
+            self.applied = self.safe_command()
+
+    # ------------------------------------------------------------------ stepping
+    def advance_substep(self) -> PlantState:
+        """Integrate one sub-step with the applied command; returns the new state."""
+        dt = self.control_dt_s / self.substeps
+        res = self.powertrain.step(self.state, self.applied, dt, rtol=1e-7, atol=1e-9)
+        self.state = res.state
+        self.last_flows = res.flows_end
+        self.substep_index += 1
+        if self.substep_index >= self.substeps:
+            self.substep_index = 0
+            self.step_index += 1
+            # snap the time to the step grid (no drift over long routes)
+            self.state = replace(self.state, time_s=self.step_index * self.control_dt_s)
+        return self.state
+
+    # ------------------------------------------------------------------ output
+    def state_message(self) -> PlantStateMsg:
+        """The PlantState record of the interface package."""
+        s = self.state
+        f = self.last_flows
+        u = self.applied
+        speeds = self.powertrain.model.speeds(s.mode, s.omega_e_rad_s, s.v_m_s)
+        c1, c2 = clutches_of(s.mode)
+        c = self.counters
+        return PlantStateMsg(
+            time_s=float(s.time_s), v_m_s=float(s.v_m_s), omega_e_rad_s=float(s.omega_e_rad_s),
+            omega_g_rad_s=float(speeds.omega_g_rad_s), omega_m_rad_s=float(speeds.omega_m_rad_s),
+            tau_e_nm=float(u.tau_e_nm if s.mode != Mode.EV else 0.0),
+            tau_g_nm=float(u.tau_g_nm if s.mode == Mode.SPLIT else 0.0),
+            tau_m_nm=float(u.tau_m_nm), tau_b_nm=float(u.tau_b_nm),
+            soc=float(min(max(s.soc, 0.0), 1.0)),
+            p_batt_w=float(f.p_batt_w) if f is not None else 0.0,
+            fuel_rate_g_s=float(max(f.fuel_rate_g_s, 0.0)) if f is not None else 0.0,
+            fuel_g=float(max(s.fuel_g, 0.0)), mode=s.mode, u_c1=c1, u_c2=c2,
+            clutch_loss_j=float(max(s.clutch_loss_j, 0.0)), step_index=self.step_index,
+            rejected_commands=c.rejected_commands, missed_commands=c.missed_commands,
+            rejected_bad_schema=c.rejected_bad_schema, rejected_nonfinite=c.rejected_nonfinite,
+            rejected_bad_clutch=c.rejected_bad_clutch,
+            rejected_torque_limit=c.rejected_torque_limit,
+            rejected_stale_step=c.rejected_stale_step)
+
+    @property
+    def at_step_boundary(self) -> bool:
+        return self.substep_index == 0
+
+    def route_speed(self, k: int) -> float:
+        """Route speed at the start of step k (m/s)."""
+        return float(np.interp(k * self.control_dt_s, self.cycle.time_s, self.cycle.speed_m_s))
+
