@@ -145,7 +145,7 @@ class PlanResult:
         """Optimal control of step k at a measured SoC (not on the grid); None if none keeps
         the terminal window reachable."""
         if not 0 <= k < self.n_steps:
-            raise GridError(f'step k = {k!r} is outside the route (0..{self.n_steps - 1})')
+            raise GridError('k', k, f'is outside the route (0..{self.n_steps - 1})')
         table = self._stages.stage(k)
         j, expected = lookup(self.solution, table, k, float(soc))
         if j < 0:
@@ -193,12 +193,12 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
     case = grid if isinstance(grid, int) else None
     if isinstance(grid, int):
         if grid not in CASES:
-            raise GridError(f'case = {grid!r}: Table 2 has cases 1-4')
+            raise GridError('case', grid, 'Table 2 has cases 1-4')
         spec = CASES[grid]
     else:
         spec = grid
     if not (spec.soc_min <= soc0 <= spec.soc_max):
-        raise GridError(f'soc0 = {soc0!r} is outside the SoC bounds [{spec.soc_min}, '
+        raise GridError('soc0', soc0, f'is outside the SoC bounds [{spec.soc_min}, '
                         f'{spec.soc_max}]')
     problem = HevDpProblem(params, cycle, spec, model)
     dp_grid = DPGrid(spec.soc_min, spec.soc_max, spec.dx_soc)

@@ -51,12 +51,12 @@ class GridSpec:
                                  ('dtau_e_nm', self.dtau_e_nm, tau_max_nm),
                                  ('domega_e_rpm', self.domega_e_rpm, omega_max_rpm)):
             if not np.isfinite(step) or step <= 0:
-                raise GridError(f'{name} = {step!r}: a grid step must be a positive number')
+                raise GridError(name, step, 'a grid step must be a positive number')
             if step > span:
-                raise GridError(f'{name} = {step!r} is larger than its range ({span:g})')
+                raise GridError(name, step, f'is larger than its range ({span:g})')
         if not (0.0 <= self.soc_min < self.soc_max <= 1.0):
-            raise GridError(f'SoC bounds [{self.soc_min!r}, {self.soc_max!r}] must satisfy '
-                            '0 <= soc_min < soc_max <= 1')
+            raise GridError('soc_min', self.soc_min, f'SoC bounds [{self.soc_min!r}, '
+                            f'{self.soc_max!r}] must satisfy 0 <= soc_min < soc_max <= 1')
 
 
 #: The four cases of Table 2.
@@ -103,12 +103,12 @@ class HevDpProblem:
                  model: ModelKind = 'exact', components: Components | None = None,
                  battery: Battery | None = None) -> None:
         if model not in ('exact', 'baseline'):
-            raise GridError(f"model = {model!r}: use 'exact' or 'baseline'")
+            raise GridError('model', model, "use 'exact' or 'baseline'")
         e = params.engine
         grid.validate(e.max_torque_nm, e.max_speed_rpm)
         dt = np.diff(cycle.time_s)
         if dt.size < 1 or not np.allclose(dt, dt[0], rtol=0, atol=1e-9):
-            raise GridError(f'cycle {cycle.name!r} must be sampled at a constant step; '
+            raise GridError('cycle', cycle.name, 'must be sampled at a constant step; '
                             'resample it to the control step first')
         self.params = params
         self.cycle = cycle

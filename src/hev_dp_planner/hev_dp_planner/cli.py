@@ -1,0 +1,123 @@
+"""``hev-dp``: solve the DP energy management of a route and print the totals.
+
+    hev-dp --cycle nedc|japan_10_15|PATH --case 1..4 [--model exact|baseline] [--soc0 0.6]
+           [--vehicle FILE] [--dx-soc X] [--dtau-e NM] [--domega-e RPM]
+           [--json FILE] [--plots DIR] [--quiet]
+
+Exit codes: 0 success, 2 bad input (unknown cycle, unreadable or malformed file, a grid that
+makes no sense, soc0 outside the bounds, an infeasible terminal window), 1 anything else.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from hev_sim_node.cycles import get_cycle
+from hev_sim_node.errors import HevModelError
+from hev_sim_node.params import load_vehicle_params
+
+from .errors import DPError
+from .planning import PlanResult, plan_route
+from .problem import CASES
+
+__all__ = ['main', 'build_parser']
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='hev-dp', description='Dynamic-programming energy '
+                                'management of the two-planetary-gear HEV (problem 38-39).')
+    p.add_argument('--cycle', default='nedc', help='nedc, japan_10_15 or a route CSV file')
+    p.add_argument('--case', type=int, default=2, choices=sorted(CASES),
+                   help='grid of Table 2 (default 2)')
+    p.add_argument('--model', choices=('exact', 'baseline'), default='exact',
+                   help='demand torques from the exact mode dynamics or the 1-D baseline')
+    p.add_argument('--soc0', type=float, default=0.6, help='initial SoC (default 0.6)')
+    p.add_argument('--vehicle', default=None, help='vehicle parameter YAML (default: paper '
+                   'prototype)')
+    p.add_argument('--dx-soc', type=float, default=None, help='override the SoC grid step')
+    p.add_argument('--dtau-e', type=float, default=None, help='override the torque step (Nm)')
+    p.add_argument('--domega-e', type=float, default=None,
+                   help='override the engine speed step (rpm)')
+    p.add_argument('--json', type=Path, default=None, help='write the totals as JSON')
+    p.add_argument('--plots', type=Path, default=None, help='write PNG figures to this folder')
+    p.add_argument('--quiet', action='store_true', help='no progress output')
+    return p
+
+
+def _progress(quiet: bool):
+    if quiet:
+        return None
+    state = {'t0': time.perf_counter(), 'last': -1}
+
+    def report(done: int, total: int) -> None:
+        pct = 100 * done // total
+        if pct // 10 != state['last'] // 10 or done == total:
+            state['last'] = pct
+            elapsed = time.perf_counter() - state['t0']
+            print(f'  DP backward pass {pct:3d} % ({done}/{total} steps, {elapsed:.1f} s)',
+                  file=sys.stderr, flush=True)
+    return report
+
+
+def _print_totals(r: PlanResult) -> None:
+    s = r.summary()
+    g = r.grid
+    print(f"hev-dp: {s['cycle']}, case {s['case']} (dx {g.dx_soc}, dtau_e {g.dtau_e_nm} Nm, "
+          f"domega_e {g.domega_e_rpm} rpm), model {s['model']}")
+    print(f"  steps {s['n_steps']}, SoC points {s['n_soc']}, controls per step up to "
+          f"{s['n_controls_max']}")
+    print(f"  calculation time   {s['solve_seconds']:10.2f} s")
+    print(f"  total cost         {s['total_cost_g']:10.2f} g  (fuel {s['fuel_g']:.2f} g, "
+          f"electric {s['electric_cost_g']:+.2f} g)")
+    print(f"  distance           {s['distance_km']:10.3f} km")
+    print(f"  fuel economy       {s['km_per_l']:10.2f} km/L")
+    print(f"  SoC                {s['soc_initial']:10.4f} -> {s['soc_final']:.4f}")
+    mc = s['mode_counts']
+    print(f"  steps per mode     EV {mc['ev']}, parallel {mc['parallel']}, "
+          f"power-split {mc['split']}")
+    inf = s['infeasible_steps']
+    print(f"  steps with no feasible control: {len(inf)}"
+          + (f" (k = {', '.join(map(str, inf[:10]))}{' ...' if len(inf) > 10 else ''})"
+             if inf else ''))
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        params = load_vehicle_params(args.vehicle)
+        cycle = get_cycle(args.cycle, dt_s=1.0)
+        grid = CASES[args.case]
+        overrides = {k: v for k, v in (('dx_soc', args.dx_soc), ('dtau_e_nm', args.dtau_e),
+                                        ('domega_e_rpm', args.domega_e)) if v is not None}
+        if overrides:
+            grid = replace(grid, **overrides)
+        if args.plots is not None and args.plots.exists() and not args.plots.is_dir():
+            raise DPError(f'--plots {args.plots}: exists and is not a folder')
+        result = plan_route(params, cycle, grid, args.model, args.soc0,
+                            progress=_progress(args.quiet))
+        result.case = args.case if not overrides else None
+    except (HevModelError, DPError, ValueError, OSError) as exc:
+        print(f'hev-dp: error: {exc}'.splitlines()[0], file=sys.stderr)
+        return 2
+    _print_totals(result)
+    if args.json is not None:
+        try:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(result.summary(), indent=2) + '\n')
+        except OSError as exc:
+            print(f'hev-dp: error: cannot write {args.json}: {exc.strerror}', file=sys.stderr)
+            return 2
+    if args.plots is not None:
+        from .plots import write_plan_figures
+        paths = write_plan_figures(result, args.plots)
+        print(f'  figures: {", ".join(str(p) for p in paths)}')
+    return 0
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())
