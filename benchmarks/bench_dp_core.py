@@ -6,23 +6,25 @@ costs convex in the engine power plus noise, about 8 % of the controls +inf. N =
 steps (the paper's route length at 1 s), grids of n_x = 99 (dx = 0.01) and 10 (dx = 0.1)
 over SoC 0.01..0.99, terminal window |SoC(N) - 0.6| <= 0.005.
 
-Prints the fast solver's time (with the share spent building the tables), the reference
-solver's time on a reduced problem, the speed-up and agreement on that same reduced
-problem, the closed-loop look-up time and the peak memory.
+Prints the fast solver's time (sequential: tables + solver; and with the prefetch thread),
+the reference solver's time on a reduced problem with the speed-up and the agreement on
+that same reduced problem, the closed-loop look-up time and the peak memory.
 
 Usage::
 
     . scripts/env.sh
-    PYTHONPATH=src/hev_dp_planner python benchmarks/bench_dp_core.py [--quick] [--no-prefetch]
+    PYTHONPATH=src/hev_dp_planner python benchmarks/bench_dp_core.py [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import sys
 import time
 import tracemalloc
+from collections.abc import Callable
 
 import numpy as np
 
@@ -69,7 +71,7 @@ class SyntheticHEVStages:
         return StageTable(cost, dx)
 
 
-def _progress(label: str) -> object:
+def _progress(label: str) -> Callable[[int, int], None]:
     last = [0.0]
 
     def cb(done: int, total: int) -> None:
@@ -81,88 +83,106 @@ def _progress(label: str) -> object:
     return cb
 
 
-def bench_fast(n_x: int, dx: float, n_steps: int, n_u: int, prefetch: bool) -> dict[str, float]:
+def bench_fast(n_x: int, dx: float, n_steps: int, n_u: int, prefetch: bool,
+               closed_loop: bool = True) -> dict[str, float]:
     grid = DPGrid(0.01, 0.99, dx)
-    assert grid.n == n_x
+    if grid.n != n_x:
+        raise SystemExit(f'grid has {grid.n} points, expected {n_x}')
     term = TerminalWindow.around(0.6, 0.005)
     stages = SyntheticHEVStages(n_steps, n_u)
-    sol = solve(stages, grid, term, progress=_progress(f'fast n_x={n_x}'),  # type: ignore
+    sol = solve(stages, grid, term, progress=_progress(f'fast n_x={n_x} prefetch={prefetch}'),
                 prefetch=prefetch)
     if not sol.feasible:
         raise SystemExit(f'benchmark problem infeasible: {sol.message}')
-    # closed-loop look-up at an off-grid SoC
-    tables = [stages.stage(k) for k in (0, n_steps // 2)]
-    t0 = time.perf_counter()
-    reps = 50
-    for r in range(reps):
-        lookup(sol, tables[r % 2], 0 if r % 2 == 0 else n_steps // 2, 0.6037)
-    t_lookup = (time.perf_counter() - t0) / reps
-    stages2 = SyntheticHEVStages(n_steps, n_u)
-    t0 = time.perf_counter()
-    traj = forward(sol, stages2, grid, term, 0.6)
-    t_fwd = time.perf_counter() - t0
-    return {
-        'solve_s': sol.solve_seconds, 'tables_s': stages.build_seconds,
-        'lookup_ms': 1e3 * t_lookup, 'forward_s': t_fwd,
-        'V0': sol.value_at(0, 0.6), 'realised': traj.total_cost,
-        'in_window': float(traj.in_window), 'x_N': float(traj.x[-1]),
-        'calls': float(stages.calls - 2),
-        **{f'stat_{k}': v for k, v in sol.stats.items()},
-    }
+    out = {'solve_s': sol.solve_seconds, 'tables_s': stages.build_seconds,
+           'calls': float(stages.calls), **{f'stat_{k}': v for k, v in sol.stats.items()}}
+    if closed_loop:
+        tables = [stages.stage(k) for k in (0, n_steps // 2)]
+        t0 = time.perf_counter()
+        reps = 50
+        for r in range(reps):
+            lookup(sol, tables[r % 2], 0 if r % 2 == 0 else n_steps // 2, 0.6037)
+        out['lookup_ms'] = 1e3 * (time.perf_counter() - t0) / reps
+        stages2 = SyntheticHEVStages(n_steps, n_u)
+        t0 = time.perf_counter()
+        traj = forward(sol, stages2, grid, term, 0.6)
+        out['forward_s'] = time.perf_counter() - t0 - stages2.build_seconds
+        out['V0'] = sol.value_at(0, 0.6)
+        out['realised'] = traj.total_cost
+        out['in_window'] = float(traj.in_window)
+        out['x_N'] = float(traj.x[-1])
+    return out
 
 
 def bench_reduced(n_x: int, dx: float, n_steps: int, n_u: int) -> dict[str, float]:
+    """Reference and fast solver on the same reduced problem (the route's last steps)."""
     grid = DPGrid(0.01, 0.99, dx)
     term = TerminalWindow.around(0.6, 0.005)
-    # the reduced problem ends near the window: solve only the last n_steps of the route
     full = SyntheticHEVStages(1181, n_u)
     tables = [full.stage(k) for k in range(1181 - n_steps, 1181)]
     t0 = time.perf_counter()
     fast = solve(tables, grid, term)
     t_fast = time.perf_counter() - t0
     t0 = time.perf_counter()
-    ref = reference_solve(tables, grid, term, progress=_progress(f'reference n_x={n_x}'))  # type: ignore
+    ref = reference_solve(tables, grid, term, progress=_progress(f'reference n_x={n_x}'))
     t_ref = time.perf_counter() - t0
     fin = np.isfinite(ref.value)
     same_fin = bool((np.isfinite(fast.value) == fin).all())
-    rel = float(np.max(np.abs(fast.value[fin] - ref.value[fin]) / np.maximum(1.0, np.abs(ref.value[fin])))) if fin.any() else 0.0
-    pol_same = float(np.mean(fast.policy == ref.policy))
+    rel = 0.0
+    if fin.any():
+        diff = np.abs(fast.value[fin] - ref.value[fin])
+        rel = float(np.max(diff / np.maximum(1.0, np.abs(ref.value[fin]))))
     return {'fast_s': t_fast, 'ref_s': t_ref, 'speedup': t_ref / t_fast,
             'same_feasible_set': float(same_fin), 'max_rel_value_diff': rel,
-            'policy_identical_share': pol_same}
+            'policy_identical_share': float(np.mean(fast.policy == ref.policy)),
+            'ref_us_per_eval': 1e6 * t_ref / (n_steps * grid.n * n_u),
+            'feasible': float(fast.feasible)}
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or '').split('\n')[0])
     ap.add_argument('--quick', action='store_true', help='N = 200 instead of 1181')
-    ap.add_argument('--no-prefetch', action='store_true', help='no background table thread')
-    ap.add_argument('--n-u', type=int, default=17_000)
+    ap.add_argument('--n-u', type=int, default=17_000, help='controls per step')
     args = ap.parse_args(argv)
     n_steps = 200 if args.quick else 1181
-    tracemalloc.start()
-    results = {}
+    print(f'machine: {os.cpu_count()} cores, numpy {np.__version__}')
+    solver_s: dict[int, float] = {}
     for n_x, dx in ((99, 0.01), (10, 0.1)):
-        print(f'== fast solver: N={n_steps}, n_x={n_x}, n_u={args.n_u}', flush=True)
-        r = bench_fast(n_x, dx, n_steps, args.n_u, not args.no_prefetch)
-        results[n_x] = r
-        print(f'  solve {r["solve_s"]:.2f} s (of which building the tables {r["tables_s"]:.2f} s, '
-              f'in the prefetch thread when enabled), stage(k) calls {int(r["calls"])}')
-        print(f'  lookup {r["lookup_ms"]:.2f} ms per call; forward {r["forward_s"]:.2f} s; '
-              f'V0(0.6) = {r["V0"]:.4f}, realised {r["realised"]:.4f}, '
-              f'x_N = {r["x_N"]:.5f}, in window: {bool(r["in_window"])}')
+        print(f'== fast solver: N={n_steps}, n_x={n_x} (dx={dx}), n_u={args.n_u}', flush=True)
+        seq = bench_fast(n_x, dx, n_steps, args.n_u, prefetch=False, closed_loop=False)
+        par = bench_fast(n_x, dx, n_steps, args.n_u, prefetch=True)
+        solver_s[n_x] = seq['solve_s'] - seq['tables_s']
+        print(f'  sequential: solve {seq["solve_s"]:.2f} s = tables {seq["tables_s"]:.2f} s + '
+              f'solver {seq["solve_s"] - seq["tables_s"]:.2f} s; stage(k) calls '
+              f'{int(seq["calls"])}')
+        print(f'  prefetch thread: solve {par["solve_s"]:.2f} s (tables built in the thread)')
+        print(f'  lookup {par["lookup_ms"]:.2f} ms per call (n_u={args.n_u}); forward '
+              f'{par["forward_s"]:.2f} s without table building; V0(0.6) = {par["V0"]:.4f}, '
+              f'realised {par["realised"]:.4f}, x_N = {par["x_N"]:.5f}, in window: '
+              f'{bool(par["in_window"])}')
         print('  fast-path stats: ' + ', '.join(
-            f'{k[5:]}={v:.1f}' for k, v in r.items() if k.startswith('stat_')))
-    for n_x, dx, red_steps, red_u in ((99, 0.01, 8, 2000), (10, 0.1, 20, 2000)):
-        print(f'== reduced problem: last N={red_steps} steps, n_x={n_x}, n_u={red_u}', flush=True)
+            f'{k[5:]}={v:.1f}' for k, v in par.items() if k.startswith('stat_')))
+    for n_x, dx, red_steps, red_u in ((99, 0.01, 10, 2000), (10, 0.1, 40, 4000)):
+        print(f'== reduced problem (last {red_steps} steps of the route), n_x={n_x}, '
+              f'n_u={red_u}', flush=True)
         r = bench_reduced(n_x, dx, red_steps, red_u)
-        print(f'  reference {r["ref_s"]:.2f} s, fast {r["fast_s"]:.4f} s, speed-up '
-              f'{r["speedup"]:.0f}x; same feasible set: {bool(r["same_feasible_set"])}, '
-              f'max rel. value diff {r["max_rel_value_diff"]:.1e}, identical policy '
+        full_min = r['ref_us_per_eval'] * 1e-6 * n_steps * n_x * args.n_u / 60.0
+        print(f'  reference {r["ref_s"]:.2f} s, fast {r["fast_s"]:.4f} s on the same problem: '
+              f'speed-up {r["speedup"]:.0f}x; feasible: {bool(r["feasible"])}, same feasible '
+              f'set: {bool(r["same_feasible_set"])}, max rel. value diff '
+              f'{r["max_rel_value_diff"]:.1e}, identical policy '
               f'{100 * r["policy_identical_share"]:.1f} %')
+        print(f'  reference {r["ref_us_per_eval"]:.2f} us per (step, state, control): the full '
+              f'problem (N={n_steps}, n_u={args.n_u}) would take about {full_min:.0f} min, '
+              f'{60.0 * full_min / solver_s[n_x]:.0f}x the fast solver (extrapolated)')
+    print('== peak memory (n_x=99, separate run under tracemalloc)', flush=True)
+    tracemalloc.start()
+    bench_fast(99, 0.01, n_steps, args.n_u, prefetch=True, closed_loop=False)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    print(f'== peak traced numpy/Python memory {peak / 2**20:.1f} MiB, max RSS {rss:.0f} MiB')
+    print(f'  peak traced allocation {peak / 2**20:.1f} MiB; max RSS of the process '
+          f'{rss:.0f} MiB')
     return 0
 
 

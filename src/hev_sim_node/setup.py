@@ -26,6 +26,8 @@ setup(
         'console_scripts': [
             'demo = hev_sim_node.demo:main',
             'fit_component_maps = hev_sim_node.fitting:main',
+            'recorder = hev_sim_node.recorder_node:main',
+            'replay = hev_sim_node.replay_node:main',
         ],
     },
 )

@@ -65,19 +65,24 @@ Controls are grouped by ``n_j``. For a state whose targets in group ``n`` all fa
 linear piece of the interpolant (always the case for a cell between two grid nodes, since
 ``f < 1``), the value is ``a_i + cost_j + f_j beta_i`` with ``beta_i`` the slope of that piece,
 so ``min_j (cost_j + f_j beta_i)`` is attained on the lower convex hull of the points
-``(f_j, cost_j)`` of the group. Each group is pruned once per step (Pareto records, then a
-vectorised quickhull, typically tens of points out of thousands), and all states are
-answered by a binary search of ``-beta_i`` in the hull's edge slopes. The few states whose
-targets straddle a boundary node are evaluated by brute force over their group. For few
-states (``n_x <= 16``) a direct vectorised minimum per group is cheaper than the hull and
-is used instead; both are exact. State-dependent tables use a vectorised
-``(n_x, n_u)`` evaluation.
+``(f_j, cost_j)`` of the group. A group's hull is built once per step, when first needed:
+a few vectorised quickhull levels drop every point above the chain of vertices found so
+far, the survivors are sorted, reduced to Pareto records and closed by a monotone chain
+(typically 10-30 points out of thousands). All states are then answered by a binary
+search of ``-beta_i`` in the hull's edge slopes. The few states whose targets straddle a
+boundary node are evaluated by brute force over their group. A group queried for at most
+16 states (always on the coarse grid, and near the end of a route where the feasible
+interval is narrow) is minimised directly instead, which is cheaper than building its hull
+(about 0.3 ms for 8 500 points); both are exact. State-dependent tables use a vectorised
+``(n_x, n_u)`` evaluation in cache-sized blocks.
 
-The stage tables are requested lazily (``stage(k)`` is called exactly once per step and
-solve, from ``k = N-1`` down to 0; with ``prefetch=True`` from one background thread, one
-step ahead, overlapping the table construction and the hull pruning of step ``k-1`` with
-the value update of step ``k``). Only the ``(N+1, n_x)`` cost-to-go and the ``(N, n_x)``
-policy are stored.
+The stage tables are requested lazily: ``stage(k)`` is called exactly once per step and
+solve, from ``k = N-1`` down to 0 (with ``prefetch=True`` from one background thread, one
+step ahead). Only the ``(N+1, n_x)`` cost-to-go and the ``(N, n_x)`` policy are stored.
+
+Measured with ``benchmarks/bench_dp_core.py`` (2 cores, numpy 2.4, N = 1181 steps,
+n_u = 17 000 controls per step, table building not counted): about 2 s for n_x = 99 and
+1 s for n_x = 10; state-dependent tables about 50-70 ms per step at n_x = 99.
 
 Closed loop: :func:`lookup` re-evaluates the Bellman minimisation at a measured, off-grid
 state with the stored ``V_{k+1}`` (about a millisecond for 17 000 controls);
@@ -124,12 +129,12 @@ SNAP_TOL: float = 1e-9
 Method = Literal['boundary_line', 'naive']
 
 _MAX_GRID_POINTS = 1_000_000
-_DIRECT_MAX_STATES = 16  # up to this many states, a direct minimum beats the hull
+_DIRECT_MAX_STATES = 16  # up to this many states a direct minimum beats the hull
 _HULL_MIN_POINTS = 48  # groups smaller than this are minimised directly
 _MAX_GROUPS = 64  # more offset groups than this: flat brute force
-_CHUNK_ELEMENTS = 1 << 20  # elements per chunk of a brute-force (states x controls) block
+_CHUNK_ELEMENTS = 1 << 16  # elements per brute-force block (cache-sized; 2x faster than 1M)
 _BOUNDARY_CANDIDATE_TOL = 16.0 * SNAP_TOL
-_SMALL_HULL = 256  # below this many points the hull is built by sorting
+_SMALL_HULL = 48  # at most this many points: the hull is built by sorting
 _PY_CHAIN_MAX = 192  # up to this many sorted points a Python monotone chain is fastest
 _SMALL_SUBSET = 8  # boundary values over this few controls are evaluated in Python
 
@@ -186,8 +191,8 @@ class StageTable:
             flat = int(np.flatnonzero(~(cost.ravel() > -np.inf))[0])
             where = _format_index(np.unravel_index(flat, cost.shape))
             raise TableError(
-                'cost', f'cost{where} = {float(cost.ravel()[flat])!r}; costs must be finite or +inf '
-                '(mark an infeasible control with +inf)')
+                'cost', f'cost{where} = {float(cost.ravel()[flat])!r}; costs must be finite '
+                'or +inf (mark an infeasible control with +inf)')
         finite = np.isfinite(cost)
         bad = finite & ~np.isfinite(dx)
         if bool(bad.any()):
@@ -195,7 +200,8 @@ class StageTable:
             where = _format_index(np.unravel_index(flat, cost.shape))
             raise TableError(
                 'dx', f'dx{where} = {float(dx.ravel()[flat])!r} for a control of finite cost '
-                f'{float(cost.ravel()[flat])!r}; give a finite state change or set its cost to +inf')
+                f'{float(cost.ravel()[flat])!r}; give a finite state change or set its cost '
+                'to +inf')
         object.__setattr__(self, 'cost', cost)
         object.__setattr__(self, 'dx', dx)
 
@@ -493,12 +499,15 @@ class Trajectory:
 class _Nodes:
     """Nodes of the interpolant of ``V_k``: ``(a, va)``, grid points strictly inside, ``(b, vb)``.
 
-    Positions are grid-position units. Empty when ``a``/``b`` are NaN or ``a > b``.
+    Positions are grid-position units. Empty when ``a``/``b`` are NaN or ``a > b``. The
+    interior nodes are the integers ``i_lo..i_hi``, so the segment of a position ``q`` is
+    ``floor(q) - i_lo + 1`` clipped to ``[0, m-1]`` (what ``searchsorted`` would give).
     """
 
-    __slots__ = ('P', 'W')
+    __slots__ = ('P', 'W', 'i_lo')
 
     def __init__(self, a: float, va: float, b: float, vb: float, V: FloatArray) -> None:
+        self.i_lo = 0
         if not (a <= b):  # also NaN
             self.P: FloatArray = np.empty(0)
             self.W: FloatArray = np.empty(0)
@@ -506,6 +515,7 @@ class _Nodes:
         n = V.shape[0]
         i_lo = max(int(math.floor(a + SNAP_TOL)) + 1, 0)
         i_hi = min(int(math.ceil(b - SNAP_TOL)) - 1, n - 1)
+        self.i_lo = i_lo
         if b > a:
             inner = np.arange(i_lo, i_hi + 1, dtype=np.float64)
             self.P = np.concatenate(([a], inner, [b]))
@@ -525,8 +535,8 @@ def _interp(nodes: _Nodes, q: FloatArray) -> FloatArray:
     m = P.size - 1
     inside = (q >= P[0] - SNAP_TOL) & (q <= P[m] + SNAP_TOL)
     qc = np.minimum(np.maximum(q, P[0] - 1.0), P[m] + 1.0)
-    s = np.searchsorted(P, qc, side='right')
-    s -= 1
+    s = np.floor(qc).astype(np.int64)
+    s += 1 - nodes.i_lo
     np.minimum(np.maximum(s, 0, out=s), m - 1, out=s)
     Pl = P[s]
     Pr = P[s + 1]
@@ -572,11 +582,14 @@ def _interp_scalar(P: list[float], W: list[float], q: float) -> float:
 
 
 class _Group:
-    """Controls of one offset group ``n = floor(dx / h)`` (original index order)."""
+    """Controls of one offset group ``n = floor(dx / h)`` (original index order).
 
-    __slots__ = ('n', 'f', 'c', 'J', 'fmin', 'fmax', 'i_fmin', 'hull', 'hF', 'sig')
+    The lower hull of ``(f, c)`` is built on first use (only for many states).
+    """
 
-    def __init__(self, n: int, f: FloatArray, c: FloatArray, J: IntArray, build_hull: bool) -> None:
+    __slots__ = ('n', 'f', 'c', 'J', 'fmin', 'fmax', 'i_fmin', '_hull', '_sig')
+
+    def __init__(self, n: int, f: FloatArray, c: FloatArray, J: IntArray) -> None:
         self.n = n
         self.f = f
         self.c = c
@@ -584,16 +597,19 @@ class _Group:
         self.fmin = float(f.min())
         self.fmax = float(f.max())
         at_min = (f == self.fmin).nonzero()[0]
-        self.i_fmin = int(at_min[0]) if at_min.size == 1 else int(at_min[int(np.argmin(c[at_min]))])
-        self.hull: IntArray | None = None
-        self.hF: FloatArray | None = None
-        self.sig: FloatArray | None = None
-        if build_hull and f.size >= _HULL_MIN_POINTS:
-            hull = _lower_hull(f, c)
-            self.hull = hull
-            self.hF = f[hull]
-            hC = c[hull]
-            self.sig = np.diff(hC) / np.diff(self.hF)
+        self.i_fmin = (int(at_min[0]) if at_min.size == 1
+                       else int(at_min[int(np.argmin(c[at_min]))]))
+        self._hull: IntArray | None = None
+        self._sig: FloatArray | None = None
+
+    def hull(self) -> tuple[IntArray, FloatArray]:
+        """Hull vertices (local indices, by increasing f) and their edge slopes."""
+        if self._hull is None or self._sig is None:
+            hull = _lower_hull(self.f, self.c)
+            hF = self.f[hull]
+            self._sig = np.diff(self.c[hull]) / np.diff(hF)
+            self._hull = hull
+        return self._hull, self._sig
 
 
 def _lower_hull(f: FloatArray, c: FloatArray) -> IntArray:
@@ -601,45 +617,74 @@ def _lower_hull(f: FloatArray, c: FloatArray) -> IntArray:
 
     Returns local indices. Among points of equal ``f`` only the lowest cost (then the lowest
     index) is kept; collinear points are dropped. Large sets are first pruned without
-    sorting by a few levels of quickhull (every point on or above the current chain of
-    hull vertices is dropped), the rest is sorted and finished by a monotone chain.
+    sorting by a few levels of quickhull (every point on or above the chain of hull
+    vertices found so far is dropped), the rest is sorted and closed by a monotone chain.
     """
     m = f.size
     if m <= _SMALL_HULL:
         return _hull_sorted(f, c, np.arange(m))
-    fL = f.min()
-    at = np.flatnonzero(f == fL)
-    iL = int(at[np.argmin(c[at])])
-    fR = f.max()
-    at = np.flatnonzero(f == fR)
-    iR = int(at[np.argmin(c[at])])
+    fL = float(f.min())
+    at = (f == fL).nonzero()[0]
+    iL = int(at[np.argmin(c[at])]) if at.size > 1 else int(at[0])
+    fR = float(f.max())
+    at = (f == fR).nonzero()[0]
+    iR = int(at[np.argmin(c[at])]) if at.size > 1 else int(at[0])
     if fL == fR:
         return np.array([iL])
-    verts = np.array([iL, iR])
-    cand = np.arange(m)
-    for _level in range(8):
-        vf = f[verts]
-        seg = np.searchsorted(vf, f[cand], side='right') - 1
-        np.minimum(np.maximum(seg, 0, out=seg), verts.size - 2, out=seg)
-        A = verts[seg]
-        B = verts[seg + 1]
-        fA = f[A]
-        cA = c[A]
-        d = (f[cand] - fA) * (c[B] - cA) - (c[cand] - cA) * (f[B] - fA)
-        below = np.flatnonzero(d > 0.0)
+    cL = float(c[iL])
+    cR = float(c[iR])
+    # level 0: depth below the chord L-R, scalar end points (no gathers)
+    d = (f - fL) * (cR - cL) - (c - cL) * (fR - fL)
+    cand = (d > 0.0).nonzero()[0]
+    if cand.size <= _SMALL_HULL:
+        return _hull_sorted(f, c, np.concatenate(([iL, iR], cand)))
+    iP = int(np.argmax(d))  # farthest below the chord: a hull vertex
+    vf = [fL, float(f[iP]), fR]
+    vc = [cL, float(c[iP]), cR]
+    vi = [iL, iP, iR]
+    fc = f[cand]
+    cc = c[cand]
+    for _level in range(12):
+        F = np.array(vf)
+        C = np.array(vc)
+        seg = np.searchsorted(F, fc, side='right')
+        seg -= 1
+        np.minimum(np.maximum(seg, 0, out=seg), F.size - 2, out=seg)
+        fA = F[seg]
+        cA = C[seg]
+        d = (fc - fA) * (C[seg + 1] - cA) - (cc - cA) * (F[seg + 1] - fA)
+        below = (d > 0.0).nonzero()[0]
         cand = cand[below]
         if cand.size <= _SMALL_HULL:
             break
+        fc = fc[below]
+        cc = cc[below]
         seg = seg[below]
         d = d[below]
-        new = []
-        for sgm in range(verts.size - 1):
-            ms = np.flatnonzero(seg == sgm)
-            if ms.size:
-                new.append(int(cand[ms[int(np.argmax(d[ms]))]]))
-        allv = np.concatenate((verts, np.array(new, dtype=np.int64)))
-        verts = allv[np.argsort(f[allv], kind='stable')]
-    return _hull_sorted(f, c, np.concatenate((verts, cand)))
+        if F.size - 1 <= 8:
+            picks = []
+            for sgm in range(F.size - 1):
+                ms = (seg == sgm).nonzero()[0]
+                if ms.size:
+                    picks.append(int(ms[np.argmax(d[ms])]))
+        else:  # many segments: per-segment maxima through a sort of the segment ids
+            order = np.argsort(seg, kind='stable')
+            ss = seg[order]
+            starts = np.concatenate(([0], (ss[1:] != ss[:-1]).nonzero()[0] + 1))
+            dmax = np.maximum.reduceat(d[order], starts)
+            run = np.repeat(np.arange(starts.size), np.diff(np.append(starts, ss.size)))
+            at_max = (d[order] == dmax[run]).nonzero()[0]
+            first = np.concatenate(([True], run[at_max[1:]] != run[at_max[:-1]]))
+            picks = order[at_max[first]].tolist()
+        for t in picks:
+            vf.append(float(fc[t]))
+            vc.append(float(cc[t]))
+            vi.append(int(cand[t]))
+        srt = sorted(range(len(vf)), key=vf.__getitem__)
+        vf = [vf[t] for t in srt]
+        vc = [vc[t] for t in srt]
+        vi = [vi[t] for t in srt]
+    return _hull_sorted(f, c, np.concatenate((np.array(vi, dtype=np.int64), cand)))
 
 
 def _hull_sorted(f: FloatArray, c: FloatArray, pts: IntArray) -> IntArray:
@@ -744,7 +789,7 @@ class _Prep:
     """A validated stage table, pre-processed for the value update."""
 
     __slots__ = ('k', 'n_u', 'empty', 'two_d', 'J', 'c', 'u', 'umin', 'umax', 'groups', 'flat',
-                 'top', 'bot', 'cost2', 'U2', 'fin2', 'umax_row', 'umin_row')
+                 'top', 'bot', 'cost2', 'U2', 'fin2', 'umax_row', 'umin_row', 'dx2', 'h')
 
     def __init__(self) -> None:
         self.k = 0
@@ -765,6 +810,8 @@ class _Prep:
         self.fin2: NDArray[np.bool_] = np.empty((0, 0), dtype=bool)
         self.umax_row: FloatArray = np.empty(0)
         self.umin_row: FloatArray = np.empty(0)
+        self.dx2: FloatArray = np.empty((0, 0))
+        self.h = 1.0
 
 
 def _coerce_table(table: object, k: int | None) -> StageTable:
@@ -785,8 +832,7 @@ def _snapped_floor(u: float) -> int:
     return int(n) + 1 if u - n >= 1.0 - SNAP_TOL else int(n)
 
 
-def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool,
-             build_hull: bool) -> _Prep:
+def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool) -> _Prep:
     """Validate a table against the grid and pre-process it (no cost-to-go needed)."""
     p = _Prep()
     p.k = k
@@ -808,13 +854,19 @@ def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool,
             p.umin_row = p.U2.min(axis=1)
         return p
     cost = table.cost
-    J = np.isfinite(cost).nonzero()[0]
-    if J.size == 0:
-        p.empty = True
-        return p
+    fin = np.isfinite(cost)
+    if bool(fin.all()):
+        J = np.arange(cost.size)
+        p.c = cost
+        u = table.dx / h
+    else:
+        J = fin.nonzero()[0]
+        if J.size == 0:
+            p.empty = True
+            return p
+        p.c = cost[J]
+        u = table.dx[J] / h
     p.J = J
-    p.c = cost[J]
-    u = table.dx[J] / h
     p.u = u
     p.umin = umin = float(u.min())
     p.umax = umax = float(u.max())
@@ -837,19 +889,23 @@ def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool,
         p.flat = True
         return p
     if gmin == gmax:
-        p.groups.append(_Group(gmin, f, p.c, np.arange(J.size), build_hull))
+        p.groups.append(_Group(gmin, f, p.c, np.arange(J.size)))
+    elif gmax == gmin + 1:
+        low = nf == gmin
+        for g, sel in ((gmin, low.nonzero()[0]), (gmax, (~low).nonzero()[0])):
+            p.groups.append(_Group(g, f[sel], p.c[sel], sel))
     elif gmax - gmin + 1 <= 8:
         for g in range(gmin, gmax + 1):
             sel = (nf == g).nonzero()[0]
             if sel.size:
-                p.groups.append(_Group(g, f[sel], p.c[sel], sel, build_hull))
+                p.groups.append(_Group(g, f[sel], p.c[sel], sel))
     else:
         n_int = nf.astype(np.int64)
         order = np.argsort(n_int, kind='stable')
         ns = n_int[order]
         cuts = (ns[1:] != ns[:-1]).nonzero()[0] + 1
         for sel in np.split(order, cuts):
-            p.groups.append(_Group(int(n_int[sel[0]]), f[sel], p.c[sel], sel, build_hull))
+            p.groups.append(_Group(int(n_int[sel[0]]), f[sel], p.c[sel], sel))
     return p
 
 
@@ -859,11 +915,12 @@ def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool,
 
 
 class _Stats:
-    __slots__ = ('groups', 'hull_points', 'hull_queries', 'direct_queries', 'brute_states',
-                 'flat_steps', 'two_d_steps', 'steps')
+    __slots__ = ('groups', 'hulls', 'hull_points', 'hull_queries', 'direct_queries',
+                 'brute_states', 'flat_steps', 'two_d_steps', 'steps')
 
     def __init__(self) -> None:
         self.groups = 0
+        self.hulls = 0
         self.hull_points = 0
         self.hull_queries = 0
         self.direct_queries = 0
@@ -877,7 +934,8 @@ class _Stats:
         return {
             'steps': float(self.steps),
             'groups_per_step': self.groups / steps,
-            'hull_points_per_group': self.hull_points / max(self.groups, 1),
+            'hulls_per_step': self.hulls / steps,
+            'hull_points_per_hull': self.hull_points / max(self.hulls, 1),
             'hull_queries': float(self.hull_queries),
             'direct_queries': float(self.direct_queries),
             'brute_force_states': float(self.brute_states),
@@ -888,10 +946,11 @@ class _Stats:
 
 def _select_in_group(g: _Group, beta: FloatArray, st: _Stats) -> IntArray:
     """Local index minimising ``c + f * beta`` for every slope (ties: lower control index)."""
-    if g.hull is not None and g.sig is not None and beta.size > _DIRECT_MAX_STATES:
+    if beta.size > _DIRECT_MAX_STATES and g.f.size >= _HULL_MIN_POINTS:
+        hull, sig = g.hull()
         st.hull_queries += beta.size
-        sig = g.sig
-        hull = g.hull
+        st.hulls += 1
+        st.hull_points += hull.size
         if sig.size == 0:
             return np.full(beta.size, hull[0], dtype=np.int64)
         p = np.searchsorted(sig, -beta, side='left')
@@ -906,8 +965,10 @@ def _select_in_group(g: _Group, beta: FloatArray, st: _Stats) -> IntArray:
     out = np.empty(beta.size, dtype=np.int64)
     rows = max(1, _CHUNK_ELEMENTS // max(g.f.size, 1))
     for r0 in range(0, beta.size, rows):
-        b = beta[r0:r0 + rows]
-        out[r0:r0 + rows] = np.argmin(g.c[None, :] + g.f[None, :] * b[:, None], axis=1)
+        # outer product then in-place add: same numbers as c + f * b, fewer fresh pages
+        vals = np.multiply.outer(beta[r0:r0 + rows], g.f)
+        vals += g.c
+        out[r0:r0 + rows] = vals.argmin(axis=1)
     return out
 
 
@@ -923,8 +984,6 @@ def _apply_groups(p: _Prep, nodes: _Nodes, n_x: int, st: _Stats) -> tuple[FloatA
     states = np.arange(n_x, dtype=np.float64)
     for g in p.groups:
         st.groups += 1
-        if g.hull is not None:
-            st.hull_points += g.hull.size
         cpos = states + g.n
         lo_q = cpos + g.fmin
         hi_q = cpos + g.fmax
@@ -974,8 +1033,9 @@ def _apply_groups(p: _Prep, nodes: _Nodes, n_x: int, st: _Stats) -> tuple[FloatA
             rows = max(1, _CHUNK_ELEMENTS // g.f.size)
             for r0 in range(0, brute.size, rows):
                 bi = brute[r0:r0 + rows]
-                vals = g.c[None, :] + _interp(nodes, cpos[bi, None] + g.f[None, :])
-                loc = np.argmin(vals, axis=1)
+                vals = _interp(nodes, np.add.outer(cpos[bi], g.f))
+                vals += g.c
+                loc = vals.argmin(axis=1)
                 _update(best, arg, bi, vals[np.arange(bi.size), loc], g.J[loc])
     arg[~np.isfinite(best)] = -1
     return best, _map_local(p, arg)
@@ -1004,9 +1064,9 @@ def _apply_flat(p: _Prep, nodes: _Nodes, n_x: int) -> tuple[FloatArray, IntArray
     rows = max(1, _CHUNK_ELEMENTS // p.u.size)
     states = np.arange(n_x, dtype=np.float64)
     for r0 in range(0, n_x, rows):
-        si = states[r0:r0 + rows]
-        vals = p.c[None, :] + _interp(nodes, si[:, None] + p.u[None, :])
-        a = np.argmin(vals, axis=1)
+        vals = _interp(nodes, np.add.outer(states[r0:r0 + rows], p.u))
+        vals += p.c
+        a = vals.argmin(axis=1)
         best[r0:r0 + rows] = vals[np.arange(a.size), a]
         arg[r0:r0 + rows] = a
     arg = np.where(np.isfinite(best), arg, -1)
@@ -1020,9 +1080,10 @@ def _apply_2d(p: _Prep, nodes: _Nodes, n_x: int) -> tuple[FloatArray, IntArray]:
     rows = max(1, _CHUNK_ELEMENTS // n_u)
     for r0 in range(0, n_x, rows):
         r1 = min(n_x, r0 + rows)
-        si = np.arange(r0, r1, dtype=np.float64)
-        vals = p.cost2[r0:r1] + _interp(nodes, si[:, None] + p.U2[r0:r1])
-        a = np.argmin(vals, axis=1)
+        q = p.U2[r0:r1] + np.arange(r0, r1, dtype=np.float64)[:, None]
+        vals = _interp(nodes, q)
+        vals += p.cost2[r0:r1]
+        a = vals.argmin(axis=1)
         best[r0:r1] = vals[np.arange(a.size), a]
         arg[r0:r1] = a
     arg = np.where(np.isfinite(best), arg, -1)
@@ -1034,6 +1095,18 @@ def _apply_2d(p: _Prep, nodes: _Nodes, n_x: int) -> tuple[FloatArray, IntArray]:
 # ---------------------------------------------------------------------------------------
 
 
+def _row(p: _Prep, i: int) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """Cost, position change and feasibility of row ``i`` of a 2-D table."""
+    if p.U2.size:
+        return p.cost2[i], p.U2[i], p.fin2[i]
+    # look-up: rows of the raw table, converted as _prepare does
+    cost = p.cost2[i]
+    fin = np.isfinite(cost)
+    with np.errstate(over='ignore', invalid='ignore'):
+        u = np.where(fin, p.dx2[i] / p.h, np.inf)
+    return cost, u, fin
+
+
 def _row_tables(p: _Prep, q0: float, n_x: int) -> tuple[FloatArray, FloatArray] | None:
     """Cost and position change of every control of a 2-D table at grid position ``q0``."""
     if q0 < -SNAP_TOL or q0 > (n_x - 1) + SNAP_TOL:
@@ -1041,14 +1114,18 @@ def _row_tables(p: _Prep, q0: float, n_x: int) -> tuple[FloatArray, FloatArray] 
     i0 = min(max(int(math.floor(q0)), 0), n_x - 1)
     t = q0 - i0
     if t <= SNAP_TOL or i0 == n_x - 1:
-        return p.cost2[i0], p.U2[i0]
+        cost, u, _ = _row(p, i0)
+        return cost, u
     if t >= 1.0 - SNAP_TOL:
-        return p.cost2[i0 + 1], p.U2[i0 + 1]
-    fin = p.fin2[i0] & p.fin2[i0 + 1]
-    c0 = np.where(fin, p.cost2[i0], 0.0)
-    c1 = np.where(fin, p.cost2[i0 + 1], 0.0)
-    u0 = np.where(fin, p.U2[i0], 0.0)
-    u1 = np.where(fin, p.U2[i0 + 1], 0.0)
+        cost, u, _ = _row(p, i0 + 1)
+        return cost, u
+    cost_a, u_a, fin_a = _row(p, i0)
+    cost_b, u_b, fin_b = _row(p, i0 + 1)
+    fin = fin_a & fin_b
+    c0 = np.where(fin, cost_a, 0.0)
+    c1 = np.where(fin, cost_b, 0.0)
+    u0 = np.where(fin, u_a, 0.0)
+    u1 = np.where(fin, u_b, 0.0)
     cost = np.where(fin, (1.0 - t) * c0 + t * c1, np.inf)
     du = np.where(fin, (1.0 - t) * u0 + t * u1, np.inf)
     return cost, du
@@ -1196,7 +1273,7 @@ def solve(stages: Stages, grid: DPGrid, terminal: TerminalWindow,
           method: Method = 'boundary_line',
           progress: Callable[[int, int], None] | None = None, *,
           on_infeasible: Literal['return', 'raise'] = 'return',
-          prefetch: bool = True) -> DPSolution:
+          prefetch: bool = False) -> DPSolution:
     """Solve the DP backwards on the grid.
 
     Parameters
@@ -1216,9 +1293,11 @@ def solve(stages: Stages, grid: DPGrid, terminal: TerminalWindow,
     on_infeasible : {'return', 'raise'}, default 'return'
         ``'raise'`` raises :class:`InfeasibleError` (carrying the solution) when no state at
         step 0 can reach the window; ``'return'`` reports it in the solution.
-    prefetch : bool, default True
-        Build (``stage(k)``) and pre-process the table of step ``k-1`` in a background thread
-        while step ``k`` is updated.
+    prefetch : bool, default False
+        Build (``stage(k)``) and pre-process the table of step ``k-1`` in one background
+        thread while step ``k`` is updated. Only worth it for a provider whose ``stage(k)``
+        spends its time in large numpy operations or I/O (which release the GIL); with
+        17 000 controls per step it measured neither faster nor slower on 2 cores.
 
     Returns
     -------
@@ -1249,8 +1328,6 @@ def solve(stages: Stages, grid: DPGrid, terminal: TerminalWindow,
     n_x = grid.n
     h = grid.dx
     boundary = method == 'boundary_line'
-    use_groups = True
-    build_hull = n_x > _DIRECT_MAX_STATES
 
     V = np.full((N + 1, n_x), np.inf)
     pol = np.full((N, n_x), -1, dtype=np.int32)
@@ -1292,9 +1369,7 @@ def solve(stages: Stages, grid: DPGrid, terminal: TerminalWindow,
     light = [infeasible_from is not None]  # after infeasibility only the no-control report
 
     def make(k: int) -> _Prep:
-        if light[0]:
-            return _prepare(k, get(k), h, n_x, False, False)
-        return _prepare(k, get(k), h, n_x, use_groups, build_hull)
+        return _prepare(k, get(k), h, n_x, not light[0])
 
     source: Iterator[_Prep]
     prefetcher: _Prefetcher | None = None
@@ -1444,7 +1519,8 @@ def _report_intervals(grid: DPGrid, V: FloatArray, node_lo: FloatArray, node_hi:
 
 
 def _check_step(solution: DPSolution, k: int) -> None:
-    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < solution.n_steps:
+    if (isinstance(k, bool) or not isinstance(k, (int, np.integer))
+            or not 0 <= k < solution.n_steps):
         raise DPError(f'k = {k!r}: must be an integer step in 0..{solution.n_steps - 1}')
 
 
@@ -1477,7 +1553,16 @@ def lookup(solution: DPSolution, stage_k_table: StageTable, k: int, x: float) ->
         raise DPError(f'x = {x!r}: the state must be finite')
     table = _coerce_table(stage_k_table, k)
     grid = solution.grid
-    p = _prepare(k, table, grid.dx, grid.n, False, False)
+    if table.state_dependent:  # only the two rows around x are needed
+        if table.cost.shape[0] != grid.n:
+            raise TableError(
+                'cost', f'state-dependent table has {table.cost.shape[0]} rows, the grid has '
+                f'{grid.n} states', step=k)
+        p = _Prep()
+        p.k, p.n_u, p.two_d = k, table.n_controls, True
+        p.cost2, p.dx2, p.h = table.cost, table.dx, grid.dx
+    else:
+        p = _prepare(k, table, grid.dx, grid.n, False)
     q0 = (x - grid.x_min) / grid.dx
     return _bellman_at(p, solution._nodes(k + 1), q0, grid.n)
 

@@ -178,7 +178,18 @@ def test_fast_matches_reference_mixed_and_naive():
         assert_same_solution(fast, ref, tables)
 
 
-@settings(max_examples=60, deadline=None, derandomize=True,
+def test_fast_matches_reference_many_offset_groups():
+    """dx spans 100 grid cells (> 64 offset groups): the flat brute-force path."""
+    h = 0.002
+    tables = random_tables(8, 6, 150, 0.1, h=h)
+    grid = grid_of(200, h)
+    term = TerminalWindow.around(0.2, 0.005)
+    fast = solve(tables, grid, term)
+    assert fast.stats['flat_steps'] == 6 and fast.feasible
+    assert_same_solution(fast, reference_solve(tables, grid, term), tables)
+
+
+@settings(max_examples=60, deadline=None, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.too_slow])
 @given(seed=hst.integers(0, 10**6), n_x=hst.integers(2, 30), n_u=hst.integers(1, 70),
        N=hst.integers(1, 6), h=hst.sampled_from([0.1, 0.05, 0.01]),
@@ -237,7 +248,7 @@ def test_lower_hull_minimises_every_slope(kind):
 def test_ties_prefer_lower_control_index():
     """Duplicated optimal controls: the policy names the first one (hull and direct paths)."""
     rng = np.random.default_rng(3)
-    for n_x, h in ((40, 0.01), (8, 0.1)):
+    for n_x, h in ((60, 0.01), (8, 0.1)):
         d = rng.uniform(-0.003, 0.003, 120)
         c = 1.0 + 100.0 * d ** 2 + rng.random(120)
         d[77] = d[5] = 0.0011
@@ -246,8 +257,41 @@ def test_ties_prefer_lower_control_index():
         grid = grid_of(n_x, h)
         term = TerminalWindow(grid.x_min, grid.x_last)
         sol = solve(tables, grid, term)
+        assert (sol.stats['hull_queries'] > 0) == (n_x > 48)
         used = sol.policy[sol.policy >= 0]
         assert 77 not in used and 5 in used
+
+
+def test_exact_ties_across_groups_and_on_hull_edges():
+    """Exactly tied totals (binary-exact numbers): the lower control index wins."""
+    # across offset groups: dx = -0.05 (group -1) and +0.05 (group 0), same cost, V_N = 0
+    grid = DPGrid(0.0, 1.0, 0.1)
+    term = TerminalWindow(0.0, 1.0)
+    for cost, expect in (([1.0, 1.0], 0), ([1.0, 1.0, 0.5], 2)):
+        dx = [-0.05, 0.05, 0.05][:len(cost)]
+        sol = solve([StageTable(np.array(cost), np.array(dx))], grid, term)
+        inner = sol.policy[0, 1:-1]
+        assert np.all(inner == expect), inner
+    # on a hull edge: V_1(x_i) = i exactly (a 2-D step), h = 1/16, so with fractions
+    # f = 0.25 and 0.5 and costs 1.0 and 0.75 both give i + 1.25 exactly (65 states: hull)
+    h = 0.0625
+    grid = DPGrid(0.0, 4.0, h)
+    n_x = grid.n
+    last = StageTable(np.arange(n_x, dtype=float)[:, None], np.zeros((n_x, 1)))
+    rng = np.random.default_rng(0)
+    for first_is_low_f in (True, False):
+        f = rng.uniform(0.0, 0.9, 60)
+        c = 2.0 + rng.random(60)
+        a, b = (10, 40) if first_is_low_f else (40, 10)
+        f[a], c[a] = 0.25, 1.0
+        f[b], c[b] = 0.5, 0.75
+        tables = [StageTable(c, f * h), last]
+        sol = solve(tables, grid, TerminalWindow(0.0, 4.0))
+        assert sol.stats['hull_queries'] > 0
+        ref = reference_solve(tables, grid, TerminalWindow(0.0, 4.0))
+        inner = sol.policy[0, :n_x - 2]
+        assert np.all(inner == 10), inner
+        np.testing.assert_array_equal(sol.policy[0], ref.policy[0])
 
 
 # ---------------------------------------------------------------------------------------
@@ -384,18 +428,24 @@ def test_forward_off_grid_ends_in_window_and_matches_value(two_d):
         traj.total_cost, traj.expected_cost)
     # the look-up's expected cost-to-go is consistent along the trajectory
     assert traj.cost_to_go[0] == pytest.approx(traj.total_cost, rel=2e-3)
+    # each applied step is the one the look-up evaluated: realised stage cost and state
+    # reproduce its value, cost_k(x_k) + V_{k+1}(x_{k+1}) = lookup value, to round-off
+    for k in range(sol.n_steps):
+        again = traj.stage_cost[k] + sol.value_at(k + 1, float(traj.x[k + 1]))
+        assert again == pytest.approx(traj.cost_to_go[k], rel=1e-12, abs=1e-12), k
 
 
 def test_lookup_at_grid_points_agrees_with_policy():
     h, n_x = 0.01, 99
-    tables = random_tables(41, 25, 2000, 0.003, h=h, aligned_frac=0.05)
+    tables = random_tables(41, 40, 2000, 0.01, h=h, aligned_frac=0.05)
     grid = DPGrid(0.01, 0.99, h)
+    assert grid.n == n_x
     term = TerminalWindow.around(0.6, 0.005)
     sol = solve(tables, grid, term)
     assert sol.stats['hull_queries'] > 0  # the hull path is exercised
     xs = grid.points
     checked = 0
-    for k in (0, 7, 24):
+    for k in (0, 7, 39):
         for i in np.flatnonzero(sol.policy[k] >= 0):
             j, v = lookup(sol, tables[k], k, float(xs[i]))
             assert v == pytest.approx(sol.value[k, i], rel=1e-12)
@@ -406,7 +456,27 @@ def test_lookup_at_grid_points_agrees_with_policy():
             checked += 1
     assert checked > 20
     # outside the feasible interval: no control
-    assert lookup(sol, tables[24], 24, 0.2) == (-1, math.inf)
+    assert lookup(sol, tables[39], 39, 0.2) == (-1, math.inf)
+
+
+def test_closed_loop_argument_errors():
+    tables = random_tables(43, 5, 50, 0.003, h=0.01)
+    grid = DPGrid(0.01, 0.99, 0.01)
+    term = TerminalWindow.around(0.6, 0.005)
+    sol = solve(tables, grid, term)
+    with pytest.raises(DPError, match='k = 5'):
+        lookup(sol, tables[0], 5, 0.6)
+    with pytest.raises(DPError, match='x = nan'):
+        lookup(sol, tables[0], 0, float('nan'))
+    with pytest.raises(DPError, match='grid'):
+        forward(sol, tables, DPGrid(0.01, 0.99, 0.02), term, 0.6)
+    with pytest.raises(DPError, match='terminal'):
+        forward(sol, tables, grid, TerminalWindow.around(0.5, 0.005), 0.6)
+    with pytest.raises(DPError, match='steps'):
+        forward(sol, tables[:4], grid, term, 0.6)
+    assert sol.value_at(5, 0.6) == 0.0 and math.isinf(sol.value_at(5, 0.61))
+    lo, hi = sol.feasible_interval(0)
+    assert lo < 0.6 < hi
 
 
 # ---------------------------------------------------------------------------------------

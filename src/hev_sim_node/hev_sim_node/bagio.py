@@ -668,7 +668,10 @@ def _select(info: BagInfo, topics: Iterable[str] | None) -> list[str]:
         if t not in info.topics and t in keys:
             rel = keys[t]
             ns = info.namespace
-            name = rel if rel.startswith('/') else (f'/{rel}' if ns in ('', '/') else f'{ns}/{rel}')
+            if rel.startswith('/'):
+                name = rel
+            else:
+                name = f'/{rel}' if ns in ('', '/') else f'{ns}/{rel}'
         if name not in info.topics:
             have = ', '.join(sorted(info.topics)) or 'none'
             raise BagReadError(f'bag {str(info.path)!r} has no topic {t!r}; topics: {have}')
@@ -748,7 +751,7 @@ class TopicRun:
         return int(self.stamps_ns.shape[0])
 
     def column(self, name: str) -> npt.NDArray[np.float64]:
-        """Column ``name`` of :attr:`values` (flat schemas), e.g. ``run['state'].column('soc')``."""
+        """Column ``name`` of :attr:`values` (flat schemas): ``run['state'].column('soc')``."""
         if self.values is None or not self.columns:
             raise KeyError(f'topic {self.name!r} ({self.msgtype}) has no named columns')
         try:
@@ -1027,7 +1030,11 @@ def _recover_mcap(file: Path) -> tuple[list[tuple[str, str, str, tuple[Qos, ...]
                                         list[tuple[str, int, bytes]]]:
     buf = memoryview(file.read_bytes())
     if bytes(buf[:8]) != b'\x89MCAP0\r\n':
-        raise BagReadError(f'{str(file)!r} is not an MCAP file (bad magic)')
+        what = 'is empty' if not len(buf) else 'does not start with the MCAP magic'
+        raise BagReadError(
+            f'{str(file)!r} {what}: nothing to recover (was the writer killed before its '
+            'first flush?)'
+        )
     scan = _Scan()
     _scan_records(_records(buf, 8), scan, top=True)
     topics = []
@@ -1082,7 +1089,8 @@ def recover_bag(
     type store are left out. Returns the counts per topic written to ``dst``.
 
     Raises:
-        BagReadError: ``src`` missing, or no single .mcap/.db3 file in it.
+        BagReadError: ``src`` missing, no single .mcap/.db3 file in it, or no complete
+            message in it (``dst`` is then not created).
         BagWriteError: ``dst`` exists (and ``overwrite`` is False).
     """
     path = Path(src)
@@ -1108,6 +1116,12 @@ def recover_bag(
         raise BagReadError(f'{str(file)!r} is not a .mcap or .db3 file')
     ts = jazzy_typestore()
     names = [t for t in topics if t[1] in ts.types]
+    known = {t[0] for t in names}
+    if not any(m[0] in known for m in msgs):
+        raise BagReadError(
+            f'{str(file)!r} holds no complete message: nothing to recover (was the writer '
+            'killed before its first flush?)'
+        )
     ns = _infer_namespace({}, {t[0]: TopicInfo(t[0], t[1], 0, '') for t in names})
     custom = {NAMESPACE_KEY: ns} if ns else {}
     with BagWriterSession(dst, storage=storage, overwrite=overwrite, custom_data=custom) as out:

@@ -76,6 +76,9 @@ class Battery:
         self.capacity_c = params.capacity_c
         """Q_b in coulombs (capacity_ah * 3600)."""
         self.table_path: Path | None = None
+        self._constant = params.model == 'constant'
+        self._u_const = float(params.open_circuit_voltage_v)
+        self._r_const = float(params.internal_resistance_ohm)
         if params.model == 'constant':
             self._soc = np.array([0.0, 1.0])
             n = 2
@@ -129,11 +132,15 @@ class Battery:
 
         P_b must lie in [-max_charge, max_discharge]. max_discharge is the parameter
         ``max_discharge_power_w`` capped at U_o^2 / (4 R_b); max_charge is
-        ``max_charge_power_w``. Both are positive.
+        ``max_charge_power_w``. Both are >= 0: discharge is 0 at or below ``soc_min`` and
+        charge 0 at or above ``soc_max`` (the battery management's SoC window).
         """
         soc_a = np.asarray(soc, dtype=float)
         dis = np.minimum(self.params.max_discharge_power_w, self.max_power_w(soc_a))
         chg = np.full(soc_a.shape, self.params.max_charge_power_w)
+        # at the SoC limits the battery management allows no further discharge / charge
+        dis = np.where(soc_a <= self.params.soc_min, 0.0, dis)
+        chg = np.where(soc_a >= self.params.soc_max, 0.0, chg)
         return dis, chg
 
     # -- eqs. (36), (37) ----------------------------------------------------------------
@@ -172,8 +179,21 @@ class Battery:
         return -self.current_a(p_b_w, soc) / self.capacity_c                # eq. (37)
 
     def soc_rate_checked(self, p_b_w: float, soc: float) -> float:
-        """Scalar eq. (37) that raises :class:`BatteryPowerError` above U_o^2 / (4 R_b)."""
-        return float(self.soc_rate_per_s(p_b_w, soc, check=True))
+        """Scalar eq. (37) that raises :class:`BatteryPowerError` above U_o^2 / (4 R_b).
+
+        The plant's right-hand side calls this at every evaluation, so it works on Python
+        floats (the same formula as :meth:`current_a`)."""
+        p = float(p_b_w)
+        if self._constant:
+            u, r = self._u_const, self._r_const
+        else:
+            s_ = float(soc)
+            u = float(np.interp(s_, self._soc, self._voc))
+            r = float(np.interp(s_, self._soc, self._r_chg if p < 0.0 else self._r_dis))
+        disc = u * u - 4.0 * r * p                                       # eq. (34)
+        if not disc >= 0.0:
+            self.check_power(p, soc)
+        return -(2.0 * p / (u + math.sqrt(disc))) / self.capacity_c       # eq. (37)
 
     def check_power(self, p_b_w: npt.ArrayLike, soc: npt.ArrayLike) -> None:
         """Raise :class:`BatteryPowerError` if any P_b exceeds U_o^2 / (4 R_b)."""

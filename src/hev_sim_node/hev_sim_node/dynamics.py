@@ -46,6 +46,23 @@ __all__ = [
 CoefficientSet = Literal['consistent', 'paper']
 
 
+def _num(x):
+    """A Python float for a scalar (fast path of the plant's right-hand side), else an array."""
+    if isinstance(x, float):
+        return x
+    if isinstance(x, (int, np.floating, np.integer)) and not isinstance(x, bool):
+        return float(x)
+    a = np.asarray(x, dtype=float)
+    return float(a) if a.ndim == 0 else a
+
+
+def _where(cond, a, b):
+    """np.where that stays a Python float for scalar conditions."""
+    if isinstance(cond, (bool, np.bool_)):
+        return a if cond else b
+    return np.where(cond, a, b)
+
+
 def mode_from_clutches(u_c1: int, u_c2: int) -> Mode:
     """Mode of a clutch pair, eqs. (27)-(29); ModeError for (1, 0), which is no mode.
 
@@ -131,6 +148,11 @@ class PowertrainModel:
         self.g_rf = params.g_rf_per_m                       # eq. (14)
         self.k = d.eps1 / (1.0 + d.eps1)                    # ring share of tau_e
         self.r_tire = params.body.tire_radius_m
+        b = params.body
+        self._f_roll_n = b.mass_kg * b.gravity_m_s2 * b.rolling_resistance_coefficient \
+            * np.cos(b.road_slope_rad)
+        self._f_slope_n = b.mass_kg * b.gravity_m_s2 * np.sin(b.road_slope_rad)
+        self._c_aero = 0.5 * b.air_density_kg_m3 * b.frontal_area_m2 * b.drag_coefficient
         b_eta = d.efficiency_b_eta
         self._traction = self._coef(b_eta)
         # the paper's linear eq. (20) uses B_eta in both directions
@@ -181,17 +203,14 @@ class PowertrainModel:
     # ------------------------------------------------------------------ road load
     def road_load_n(self, v_m_s: np.ndarray | float, moving: np.ndarray | bool = True) -> np.ndarray:
         """F(v) of eq. (2); the rolling term acts only while the vehicle moves."""
-        b = self.params.body
-        v = np.asarray(v_m_s, dtype=float)
-        rolling = b.mass_kg * b.gravity_m_s2 * b.rolling_resistance_coefficient \
-            * np.cos(b.road_slope_rad) * np.asarray(moving, dtype=float)
-        slope = b.mass_kg * b.gravity_m_s2 * np.sin(b.road_slope_rad)
-        return rolling + slope + 0.5 * b.air_density_kg_m3 * b.frontal_area_m2 \
-            * b.drag_coefficient * v * np.abs(v)
+        v = _num(v_m_s)
+        roll = self._f_roll_n * (moving if isinstance(moving, (bool, np.bool_))
+                                 else np.asarray(moving, dtype=float))
+        return roll + self._f_slope_n + self._c_aero * v * abs(v)
 
     def a_eta_nm(self, v_m_s: np.ndarray | float) -> np.ndarray:
         """A_eta(v) of eq. (20): a drag at the propeller shaft, never a drive."""
-        return -self.params.driveline.spin_loss_nm_per_m_s * np.asarray(v_m_s, dtype=float)
+        return -self.params.driveline.spin_loss_nm_per_m_s * _num(v_m_s)
 
     def f_tilde_n(self, v_m_s: np.ndarray | float, moving: np.ndarray | bool = True) -> np.ndarray:
         """F~(v) = F(v) - A_eta(v) g_f / R_tire, after eq. (21)."""
@@ -204,18 +223,18 @@ class PowertrainModel:
         """Speeds of every part, eqs. (14)-(16), (24); EV has omega_e = omega_g = 0."""
         mode = Mode(mode)
         d = self.params.driveline
-        v = np.asarray(v_m_s, dtype=float)
+        v = _num(v_m_s)
         w_r2 = self.g_rf * v                                        # eq. (14)
         w_m = d.eps2 * w_r2                                         # eq. (15)
         w_t = w_r2 / d.g_r                                          # eq. (12)
         w_wheel = v / self.r_tire
-        zero = np.zeros_like(v)
+        zero = 0.0 * v
         if mode == Mode.EV:                                         # eq. (27b)
             w_e, w_g, w_r1 = zero, zero, zero
         elif mode == Mode.PARALLEL:                                 # eqs. (24), (28b)
             w_e, w_g, w_r1 = self.k * w_r2, zero, w_r2
         else:                                                       # eqs. (16), (29b)
-            w_e = np.asarray(omega_e_rad_s, dtype=float) + zero
+            w_e = _num(omega_e_rad_s) + zero
             w_g = (1 + d.eps1) * w_e - d.eps1 * w_r2
             w_r1 = w_r2
         return Speeds(w_e, w_g, w_m, w_r1, w_r2, w_t, w_wheel)
@@ -239,7 +258,7 @@ class PowertrainModel:
         rhs_v = c.big_a * tau_m - f_t - tau_b / self.r_tire
         if mode == Mode.EV:                                         # eq. (27a)
             dv = rhs_v / c.m_sigma
-            return np.zeros_like(dv), dv
+            return 0.0 * dv, dv
         if mode == Mode.PARALLEL:                                   # eq. (28a)
             dv = (rhs_v + c.drive_e * tau_e) / (c.m_sigma + c.m_e)
             return self.k * self.g_rf * dv, dv
@@ -263,9 +282,8 @@ class PowertrainModel:
         candidate solutions are computed and the self-consistent one is returned.
         """
         mode = Mode(mode)
-        v = np.asarray(v_m_s, dtype=float)
-        tau_e, tau_g, tau_m, tau_b = (np.asarray(x, dtype=float)
-                                      for x in (tau_e_nm, tau_g_nm, tau_m_nm, tau_b_nm))
+        v = _num(v_m_s)
+        tau_e, tau_g, tau_m, tau_b = (_num(x) for x in (tau_e_nm, tau_g_nm, tau_m_nm, tau_b_nm))
         f_t = self.f_tilde_n(v, moving)
         dwe_t, dv_t = self._accel_with(self._traction, mode, tau_e, tau_g, tau_m, tau_b, f_t)
         if self.coefficients == 'paper':
@@ -274,7 +292,7 @@ class PowertrainModel:
         x_t = self._tau_drive_nm(v, dv_t, tau_b, moving) / self.params.driveline.g_f \
             - self.a_eta_nm(v)
         use_t = x_t >= 0.0
-        return np.where(use_t, dwe_t, dwe_r), np.where(use_t, dv_t, dv_r)
+        return _where(use_t, dwe_t, dwe_r), _where(use_t, dv_t, dv_r)
 
     def split_engine_held_accel(self, v_m_s, tau_g_nm, tau_m_nm, tau_b_nm, moving=True):
         """dv/dt in power-split with the engine held at rest (omega_e = 0, d omega_e/dt = 0).
@@ -283,8 +301,8 @@ class PowertrainModel:
         (a22 - b22 a12) dv/dt = A tau_m - b22 b11 tau_g - F~(v) - tau_B/R_tire, so MG1 drives
         through PG1 with the carrier fixed.
         """
-        v = np.asarray(v_m_s, dtype=float)
-        tau_g, tau_m, tau_b = (np.asarray(x, dtype=float) for x in (tau_g_nm, tau_m_nm, tau_b_nm))
+        v = _num(v_m_s)
+        tau_g, tau_m, tau_b = (_num(x) for x in (tau_g_nm, tau_m_nm, tau_b_nm))
         f_t = self.f_tilde_n(v, moving)
 
         def with_coef(c: _Coef) -> np.ndarray:
@@ -296,13 +314,12 @@ class PowertrainModel:
         dv_r = with_coef(self._regen)
         x_t = self._tau_drive_nm(v, dv_t, tau_b, moving) / self.params.driveline.g_f \
             - self.a_eta_nm(v)
-        return np.where(x_t >= 0.0, dv_t, dv_r)
+        return _where(x_t >= 0.0, dv_t, dv_r)
 
     def split_engine_accel_vehicle_held(self, tau_e_nm, tau_g_nm):
         """d omega_e/dt in power-split with the vehicle held at rest: a11 dw_e = tau_e + b11 tau_g."""
         c = self._traction
-        return (np.asarray(tau_e_nm, dtype=float) + c.b11 * np.asarray(tau_g_nm, dtype=float)) \
-            / c.a11
+        return (_num(tau_e_nm) + c.b11 * _num(tau_g_nm)) / c.a11
 
     # ------------------------------------------------------------------ inverse dynamics
     def demand_torques(self, mode: Mode | int, v_d_m_s, dv_d_m_s2, tau_e_nm=0.0,
@@ -403,15 +420,16 @@ class PowertrainModel:
 
     def _eta_for(self, tau_pera: np.ndarray) -> np.ndarray:
         """Efficiency factor by power direction (sign-aware), or B_eta for the paper's (20)."""
+        tau_pera = _num(tau_pera)
         if self.coefficients == 'paper':
-            return np.full_like(np.asarray(tau_pera, dtype=float), self._traction.eta)
-        return np.where(np.asarray(tau_pera) >= 0.0, self._traction.eta, self._regen.eta)
+            return self._traction.eta + 0.0 * tau_pera
+        return _where(tau_pera >= 0.0, self._traction.eta, self._regen.eta)
 
     def driveline_loss_w(self, v_m_s, tau_pera_nm) -> np.ndarray:
         """tau_pera omega_t - tau_drive omega_wheel: never negative with the consistent model."""
         d = self.params.driveline
-        v = np.asarray(v_m_s, dtype=float)
-        tau_pera = np.asarray(tau_pera_nm, dtype=float)
+        v = _num(v_m_s)
+        tau_pera = _num(tau_pera_nm)
         tau_drive = d.g_f * (self.a_eta_nm(v) + self._eta_for(tau_pera) * tau_pera)  # eq. (20)
         w_t = d.g_f * v / self.r_tire
         return tau_pera * w_t - tau_drive * v / self.r_tire
@@ -419,9 +437,8 @@ class PowertrainModel:
     def driveline_loss_from_motion_w(self, v_m_s, dv_m_s2, tau_b_nm, moving=True) -> np.ndarray:
         """Driveline loss (W) for a motion: tau_pera from eq. (1) and eq. (20) inverted."""
         d = self.params.driveline
-        v = np.asarray(v_m_s, dtype=float)
-        x = self._tau_drive_nm(v, np.asarray(dv_m_s2, dtype=float),
-                               np.asarray(tau_b_nm, dtype=float), moving) / d.g_f \
+        v = _num(v_m_s)
+        x = self._tau_drive_nm(v, _num(dv_m_s2), _num(tau_b_nm), moving) / d.g_f \
             - self.a_eta_nm(v)
         return self.driveline_loss_w(v, x / self._eta_for(x))
 

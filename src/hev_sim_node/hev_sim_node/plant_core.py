@@ -213,6 +213,22 @@ class PlantCore:
             self.state = replace(self.state, time_s=self.step_index * self.control_dt_s)
         return self.state
 
+    def advance_step(self) -> list[PlantState]:
+        """Integrate the rest of the control step with the applied command in one solve;
+        returns the states at every remaining sub-step (for publication)."""
+        remaining = self.substeps - self.substep_index
+        dt = self.control_dt_s * remaining / self.substeps
+        res = self.powertrain.step(self.state, self.applied, dt, rtol=1e-7, atol=1e-9,
+                                   n_out=remaining)
+        self.step_index += 1
+        self.substep_index = 0
+        out = list(res.states)
+        out[-1] = replace(out[-1], time_s=self.step_index * self.control_dt_s)
+        self.state = out[-1]
+        self.last_flows = res.flows_end
+        self.substep_flows = list(res.flows)
+        return out
+
     # ------------------------------------------------------------------ output
     def state_message(self) -> PlantStateMsg:
         """The PlantState record of the interface package."""

@@ -97,6 +97,9 @@ class StepResult:
     energy_j: np.ndarray
     """Integrals over the step: machine work, road load, brake, driveline loss (J)."""
     n_rhs: int
+    states: tuple[PlantState, ...] = ()
+    """States at the ``n_out`` output times of the step (the last is ``state``)."""
+    flows: tuple[PowerFlows, ...] = ()
 
 
 def _largest_allowed_factor(excess, zero_bad: bool, excess_at_1: float,
@@ -143,6 +146,11 @@ class Powertrain:
         self.components = components if components is not None else load_components(params)
         base = Path(params.source_path).parent if params.source_path else Path('.')
         self.battery = battery if battery is not None else Battery(params.battery, base)
+        self._limits_const: tuple[float, float] | None = None
+        if params.battery.model == 'constant':
+            dis, chg = self.battery.power_limits_w(0.5 * (params.battery.soc_min
+                                                          + params.battery.soc_max))
+            self._limits_const = (float(dis), float(chg))
 
     # ------------------------------------------------------------------ physics
     def _accel(self, mode: Mode, w_e: float, v: float, u: Command) -> tuple[float, float]:
@@ -177,6 +185,14 @@ class Powertrain:
             w_e = max(w_e, 0.0)
         return w_e, v, soc
 
+    def _power_limits(self, soc: float) -> tuple[float, float]:
+        """(max discharge, max charge) in W, cached for the constant battery model."""
+        if self._limits_const is not None and \
+                self.params.battery.soc_min < soc < self.params.battery.soc_max:
+            return self._limits_const
+        dis, chg = self.battery.power_limits_w(soc)
+        return float(dis), float(chg)
+
     def power_limited(self, x: np.ndarray, u: Command, p_batt_w: float | None = None
                       ) -> Command:
         """The command the inverters realise: machine torques scaled down together so that
@@ -192,23 +208,25 @@ class Powertrain:
         def p_b(scale_m: float, scale_g: float) -> float:
             return float(battery_power_w(u.tau_m_nm * scale_m, w_m, tau_g * scale_g, w_g,
                                          c.motor, c.generator))
-        p_dis, p_chg = (float(a) for a in self.battery.power_limits_w(soc))
+        p_dis, p_chg = self._power_limits(soc)
         power = p_b(1.0, 1.0) if p_batt_w is None else p_batt_w
         if -p_chg <= power <= p_dis:
             return u
         discharging = power > p_dis
-        # scale the machines whose mechanical power has the offending sign
+
+        def excess(f: float, m_on: bool, g_on: bool) -> float:
+            """Power beyond the limit (W, > 0 is too much) with the chosen machines scaled."""
+            value = p_b(f if m_on else 1.0, f if g_on else 1.0)
+            return value - p_dis if discharging else -p_chg - value
+        # scale the machines whose mechanical power has the offending sign; if that is not
+        # enough, scale both machines together
         m_on = (u.tau_m_nm * w_m > 0.0) == discharging
         g_on = (tau_g * w_g > 0.0) == discharging
-
-        def at(f: float) -> float:
-            return p_b(f if m_on else 1.0, f if g_on else 1.0)
-
-        def bad(value: float) -> bool:
-            return value > p_dis if discharging else value < -p_chg
-        target = p_dis if discharging else -p_chg
-        f = _largest_allowed_factor(lambda f_: at(f_) - target, bad(at(0.0)), power - target,
-                                    at(0.0) - target)
+        if excess(0.0, m_on, g_on) > 0.0:
+            m_on = g_on = True
+        e0 = excess(0.0, m_on, g_on)
+        f = _largest_allowed_factor(lambda f_: excess(f_, m_on, g_on), e0 > 0.0,
+                                    excess(1.0, m_on, g_on), e0)
         return replace(u, tau_m_nm=u.tau_m_nm * (f if m_on else 1.0),
                        tau_g_nm=u.tau_g_nm * (f if g_on else 1.0))
 
@@ -221,6 +239,11 @@ class Powertrain:
         """
         mode = u.mode
         w_e, v, soc = self._on_constraints(mode, x)
+        if mode != Mode.EV and u.tau_e_nm > 0.0:
+            # the engine's own limit at its current speed (no torque above max speed)
+            tau_e_max = float(self.components.engine.max_torque_nm(w_e))
+            if u.tau_e_nm > tau_e_max:
+                u = replace(u, tau_e_nm=tau_e_max)
         s = self.model.speeds(mode, w_e, v)
         w_g, w_m = float(s.omega_g_rad_s), float(s.omega_m_rad_s)
         c = self.components
@@ -268,18 +291,35 @@ class Powertrain:
                        v_m_s=max(sw.v_m_s, 0.0),
                        clutch_loss_j=state.clutch_loss_j + sw.energy_loss_j)
 
+    def _on_mode(self, mode: Mode, y: np.ndarray) -> np.ndarray:
+        """Put an integrated state exactly on the mode's constraints (v >= 0, omega_e)."""
+        y = y.copy()
+        y[1] = max(y[1], 0.0)
+        if mode == Mode.EV:
+            y[0] = 0.0
+        elif mode == Mode.PARALLEL:
+            y[0] = self.model.k * self.model.g_rf * y[1]
+        else:
+            y[0] = max(y[0], 0.0)
+        return y
+
     def step(self, state: PlantState, u: Command, dt_s: float, rtol: float = 1e-7,
-             atol: float = 1e-9, max_step: float = math.inf) -> StepResult:
+             atol: float = 1e-9, max_step: float = math.inf, n_out: int = 1) -> StepResult:
         """Integrate over dt_s with u held; switches mode first when the clutches ask it.
 
         A zero crossing of the vehicle speed (or of the engine speed in power-split) ends the
         integration segment; the state is put on v = 0 and integration goes on, so the
-        speed never goes negative.
+        speed never goes negative. With ``n_out > 1`` the states at ``dt_s / n_out``
+        intervals come from the solver's dense output (one integration for the whole step);
+        they are in :attr:`StepResult.states`, the last one being :attr:`StepResult.state`.
         """
         mode = u.mode
         state = self.enter_mode(state, mode)
         y = np.concatenate([state.as_vector(), np.zeros(N_ENERGY)])
-        t, t_end = state.time_s, state.time_s + dt_s
+        t0 = state.time_s
+        t, t_end = t0, t0 + dt_s
+        out_t = [t0 + dt_s * (i + 1) / n_out for i in range(n_out)]
+        out_y: list[np.ndarray] = []
         n_rhs = 0
 
         def v_zero(_t, yy, *_a):
@@ -296,28 +336,31 @@ class Powertrain:
             if t_end - t <= 1e-12:
                 break
             sol = solve_ivp(self._rhs_augmented, (t, t_end), y, args=(u,), method='RK45',
-                            rtol=rtol, atol=atol, events=(v_zero, we_zero), max_step=max_step)
+                            rtol=rtol, atol=atol, events=(v_zero, we_zero), max_step=max_step,
+                            dense_output=n_out > 1)
             n_rhs += sol.nfev
             if sol.status < 0:
                 raise RuntimeError(f'integration failed at t = {t:.3f} s: {sol.message}')
+            t_seg = float(sol.t[-1])
+            while n_out > 1 and len(out_y) < n_out - 1 and out_t[len(out_y)] <= t_seg + 1e-12:
+                out_y.append(self._on_mode(mode, sol.sol(out_t[len(out_y)])))
             y = sol.y[:, -1].copy()
-            t = float(sol.t[-1])
+            t = t_seg
             if sol.status == 1:
                 # event: clip the crossing to exactly zero and continue
                 if sol.t_events[0].size:
                     y[1] = 0.0
                 if sol.t_events[1].size:
                     y[0] = 0.0
-        y[1] = max(y[1], 0.0)
-        if mode == Mode.EV:
-            y[0] = 0.0
-        elif mode == Mode.PARALLEL:
-            y[0] = self.model.k * self.model.g_rf * y[1]
-        else:
-            y[0] = max(y[0], 0.0)
-        new = replace(state, time_s=t_end, omega_e_rad_s=float(y[0]), v_m_s=float(y[1]),
-                      soc=float(y[2]), fuel_g=float(y[3]))
-        return StepResult(new, self.flows(y[:N_STATE], u), y[N_STATE:].copy(), n_rhs)
+        y = self._on_mode(mode, y)
+        while len(out_y) < n_out:
+            out_y.append(y)
+        out_y[-1] = y
+        states = tuple(replace(state, time_s=tk, omega_e_rad_s=float(yk[0]), v_m_s=float(yk[1]),
+                               soc=float(yk[2]), fuel_g=float(yk[3]))
+                       for tk, yk in zip(out_t, out_y))
+        flows = tuple(self.flows(yk[:N_STATE], u) for yk in out_y)
+        return StepResult(states[-1], flows[-1], y[N_STATE:].copy(), n_rhs, states, flows)
 
     def initial_state(self, soc: float, v_m_s: float = 0.0, mode: Mode = Mode.EV) -> PlantState:
         """A consistent state at rest (or at speed) in a mode."""

@@ -1,0 +1,117 @@
+"""The planner's logic without ROS: from a measured plant state to the next command.
+
+At step k the policy gives the mode and the engine operating point at the measured SoC
+(:meth:`PlanResult.lookup`). The machine and brake torques come from the demand-torque
+inversion (30)-(32) at the measured speeds: the acceleration that brings the vehicle from
+its measured speed to the route speed v_d(k+1) within the step and, in power-split, the
+engine acceleration that brings the engine from its measured speed to the planned one
+(the engine-speed transient the DP ignores). ``model='baseline'`` uses the one-dimensional
+model's demand torque instead, all else equal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hev_msgs_py.schemas import PlannedTrajectory, PlantState, PowertrainCommand
+
+from hev_sim_node.dynamics import Mode
+from hev_sim_node.params import RPM_TO_RAD_S
+
+from .planning import PlanResult
+
+__all__ = ['PlannerCore', 'MODEL_CODES', 'plan_message']
+
+MODEL_CODES = {'exact': 0, 'baseline': 1}
+
+
+def plan_message(plan: PlanResult) -> PlannedTrajectory:
+    """The plan as the PlannedTrajectory record published once (transient-local)."""
+    soc_end = plan.soc[1:]
+    return PlannedTrajectory.from_columns(
+        dt_s=plan.problem.dt_s, case_code=int(plan.case or 0),
+        model_code=MODEL_CODES[plan.model], soc0=float(plan.soc[0]),
+        total_cost_g=plan.total_cost_g,
+        time_s=plan.time_s, mode=plan.mode.astype(float), tau_e_nm=plan.tau_e_nm,
+        omega_e_rad_s=plan.omega_e_rad_s, tau_m_nm=plan.tau_m_nm, tau_g_nm=plan.tau_g_nm,
+        tau_b_nm=plan.tau_b_nm, soc=np.clip(soc_end, 0.0, 1.0), cost_g=plan.cost_g,
+        v_m_s=plan.v_m_s[1:])
+
+
+@dataclass
+class PlannerCore:
+    """Commands from the DP policy and the demand-torque inversion."""
+
+    plan: PlanResult
+    sync_tolerance_rad_s: float = 10.0
+    """Engine speed error below which the planner lets a clutch engage or power-split end."""
+
+    def __post_init__(self) -> None:
+        self.problem = self.plan.problem
+        self.params = self.problem.params
+        self.model = self.problem.model          # exact or baseline demand torques
+        self.exact = self.problem.exact
+        self.components = self.problem.components
+        self.lookups_failed = 0
+        self.sync_steps = 0
+
+    @property
+    def n_steps(self) -> int:
+        return self.plan.n_steps
+
+    def command(self, state: PlantState) -> PowertrainCommand | None:
+        """The command for step ``state.step_index``; None once the route is done."""
+        k = int(state.step_index)
+        if k >= self.n_steps:
+            return None
+        p = self.params
+        dt = self.problem.dt_s
+        pc = self.plan.lookup(k, min(max(state.soc, self.plan.grid.soc_min),
+                                     self.plan.grid.soc_max))
+        if pc is None:
+            # no control keeps the window reachable from here: follow the planned trajectory
+            self.lookups_failed += 1
+            mode = Mode(int(self.plan.mode[k]))
+            tau_e_plan, w_e_plan = float(self.plan.tau_e_nm[k]), float(self.plan.omega_e_rad_s[k])
+        else:
+            mode, tau_e_plan, w_e_plan = pc.mode, pc.tau_e_nm, pc.omega_e_rad_s
+        v = max(float(state.v_m_s), 0.0)
+        w_e_meas = float(state.omega_e_rad_s) if int(state.mode) == Mode.SPLIT else 0.0
+        if int(state.mode) == Mode.SPLIT and mode != Mode.SPLIT:
+            # leaving power-split: first bring the engine to the speed the next mode imposes
+            # (0 in EV, k G_rf v in parallel) with MG1, so the clutch does not dissipate the
+            # engine's and MG1's kinetic energy; the policy's mode follows one step later
+            target = 0.0 if mode == Mode.EV else self.exact.k * self.exact.g_rf * v
+            if abs(w_e_meas - target) > self.sync_tolerance_rad_s:
+                self.sync_steps += 1
+                mode, tau_e_plan, w_e_plan = Mode.SPLIT, 0.0, target
+        v_next = float(self.problem.cycle.speed_m_s[k + 1])
+        a = (v_next - v) / dt
+        moving = v > 0.0 or v_next > 0.0
+        eng = self.components.engine
+        idle = p.engine.idle_speed_rpm * RPM_TO_RAD_S
+        dwe = 0.0
+        if mode == Mode.EV:
+            tau_e, w_e = 0.0, 0.0
+        elif mode == Mode.PARALLEL:
+            w_e = self.exact.k * self.exact.g_rf * v
+            tau_e = min(tau_e_plan, float(eng.max_torque_nm(w_e))) if w_e >= idle else 0.0
+        else:
+            w_e = w_e_meas
+            dwe = (w_e_plan - w_e_meas) / dt
+            tau_e = min(tau_e_plan, float(eng.max_torque_nm(w_e))) if w_e >= idle else 0.0
+        dem = self.model.demand_torques(mode, v, a, tau_e_nm=tau_e, omega_e_rad_s=w_e,
+                                        domega_ed_rad_s2=dwe, moving=moving,
+                                        charge_limit_w=p.battery.max_charge_power_w)
+        d = p.driveline
+        w_m = d.eps2 * self.exact.g_rf * v
+        w_g = (1 + d.eps1) * w_e - d.eps1 * self.exact.g_rf * v if mode == Mode.SPLIT else 0.0
+        m_lim = float(p.motor.max_torque_at(w_m))
+        g_lim = float(p.generator.max_torque_at(w_g))
+        tau_m = float(np.clip(dem.tau_m_nm, -m_lim, m_lim))
+        tau_g = float(np.clip(dem.tau_g_nm, -g_lim, g_lim)) if mode == Mode.SPLIT else 0.0
+        return PowertrainCommand.for_mode(
+            mode, step_index=k, tau_e_nm=float(tau_e), omega_e_ref_rad_s=float(w_e_plan),
+            tau_g_nm=tau_g, tau_m_nm=tau_m, tau_b_nm=float(max(dem.tau_b_nm, 0.0)))

@@ -1,0 +1,431 @@
+"""Recorder node: every topic of the HEV namespace and ``/clock`` into a rosbag2 bag.
+
+Executable ``recorder`` (``python -m hev_sim_node.recorder_node``)::
+
+    recorder --ros-args -p output:=out/bags/run_1 -p namespace:=/hev -p storage:=mcap
+
+Parameters (read-only once the node runs; validated at start):
+
+* ``namespace`` (str, ``'/hev'``): the namespace whose topics are recorded;
+* ``output`` (str, ``''``): bag folder; ``''`` makes ``out/bags/run_<YYYYmmdd_HHMMSS>`` under
+  the current directory;
+* ``storage`` (str, ``'mcap'``): ``'mcap'`` or ``'sqlite3'``;
+* ``overwrite`` (bool, False): replace an existing bag folder at ``output``;
+* ``flush_period_s`` (float, 1.0, wall time): how often the bag is made durable; a crash
+  (SIGKILL, power loss) loses at most the messages of the last period, see
+  :mod:`hev_sim_node.bagio` for what that means per storage and how to recover;
+* ``discovery_period_s`` (float, 1.0, wall time): how often new topics under the namespace
+  are looked for (``get_topic_names_and_types``) and subscribed to.
+
+Subscriptions are ``raw=True`` (the CDR bytes go to the bag untouched), reliable, keep-last
+1000, volatile for the per-step topics and ``/clock``, transient-local for the latched
+``plan`` and ``route_done`` (matching :mod:`hev_msgs_py.qos`; a best-effort publisher would
+not be matched and is warned about). Discovered topics get reliable / transient-local only
+if every publisher offers it. Time stamps are the receive time on the node's clock (ROS
+time: with ``use_sim_time:=true`` the ``/clock`` time, 0 before the first ``/clock``).
+
+SIGINT and SIGTERM stop the node: it takes what the middleware already holds, closes the bag
+(summary and ``metadata.yaml``), logs the counts per topic and writes
+``<output>/recorder_counts.json`` (topic -> count). Exit status 0; 2 for a bad parameter or
+an existing output.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+
+from hev_msgs_py.errors import TopicNameError
+from hev_msgs_py.qos import PROFILES
+from hev_msgs_py.topics import DEFAULT_NAMESPACE, TABLE, Topics, validate_namespace
+
+from .bagio import NAMESPACE_KEY, BagWriteError, BagWriterSession, Storage, jazzy_typestore
+
+__all__ = [
+    'RECORD_DEPTH',
+    'COUNTS_FILE',
+    'RecorderConfig',
+    'RecorderNode',
+    'default_output',
+    'bag_qos',
+    'message_class',
+    'main',
+]
+
+RECORD_DEPTH = 1000
+"""Keep-last depth of every recorder subscription (nothing is dropped in lockstep runs)."""
+
+COUNTS_FILE = 'recorder_counts.json'
+"""Written inside the bag folder at close: ``{topic: count}``."""
+
+_DRAIN_IDLE_S = 0.3
+_DRAIN_MAX_S = 3.0
+_INFINITE = QosTime(2147483647, 4294967295)  # how rosbag2 (Jazzy) writes an infinite duration
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    """The recorder's parameters, validated (see the module docstring)."""
+
+    namespace: str = DEFAULT_NAMESPACE
+    output: Path = Path('out/bags/run')
+    storage: Storage = Storage.MCAP
+    overwrite: bool = False
+    flush_period_s: float = 1.0
+    discovery_period_s: float = 1.0
+
+
+def default_output(now: datetime | None = None) -> Path:
+    """``out/bags/run_<YYYYmmdd_HHMMSS>`` under the current directory."""
+    stamp = (now or datetime.now()).strftime('%Y%m%d_%H%M%S')
+    return Path.cwd() / 'out' / 'bags' / f'run_{stamp}'
+
+
+def message_class(msgtype: str) -> Any:
+    """The Python message class of ``'pkg/msg/Type'`` (ImportError/AttributeError if none)."""
+    pkg, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+def _qos_time(duration: Any) -> QosTime:
+    ns = int(getattr(duration, 'nanoseconds', 0))
+    if ns <= 0 or ns >= 2**63 - 1 or ns // 10**9 >= 2147483647:
+        return _INFINITE if ns else QosTime(0, 0)
+    return QosTime(ns // 10**9, ns % 10**9)
+
+
+def bag_qos(profile: QoSProfile) -> Qos:
+    """An rclpy QoS profile as rosbags writes it to ``offered_qos_profiles``."""
+
+    def enum(kind: Any, value: Any) -> Any:
+        try:
+            return kind(int(value))
+        except ValueError:
+            return kind.UNKNOWN
+
+    return Qos(
+        history=enum(QosHistory, profile.history),
+        depth=int(profile.depth),
+        reliability=enum(QosReliability, profile.reliability),
+        durability=enum(QosDurability, profile.durability),
+        deadline=_qos_time(profile.deadline),
+        lifespan=_qos_time(profile.lifespan),
+        liveliness=enum(QosLiveliness, profile.liveliness),
+        liveliness_lease_duration=_qos_time(profile.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
+    )
+
+
+def _sub_qos(reliable: bool, latched: bool) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=RECORD_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+class RecorderNode(Node):
+    """Subscribes (raw) to the namespace's topics and ``/clock`` and writes them to a bag.
+
+    The bag is open from construction to :meth:`close`; call :meth:`close` in a ``finally``.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('hev_recorder', **kwargs)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._declare()
+        self.config = self._read_config()
+        topics = Topics(self.config.namespace)
+        self.session = BagWriterSession(
+            self.config.output,
+            storage=self.config.storage,
+            overwrite=self.config.overwrite,
+            custom_data={NAMESPACE_KEY: self.config.namespace,
+                         'hev_recorder': 'hev_sim_node.recorder_node'},
+        ).open()
+        self._subs: dict[str, Any] = {}
+        self._ignored: set[str] = set()
+        self._checked_hash: set[str] = set()
+        self._received = 0
+        self._counts_file: Path | None = None
+        try:
+            for row in TABLE:
+                name = topics.full(row.key)
+                profile = PROFILES[row.qos]
+                latched = profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                self._subscribe(name, row.msg_type, _sub_qos(True, latched), [bag_qos(profile)])
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self._flush_timer = self.create_timer(
+                self.config.flush_period_s, self.flush, clock=steady
+            )
+            self._discovery_timer = self.create_timer(
+                self.config.discovery_period_s, self.discover, clock=steady
+            )
+        except BaseException:
+            self.session.close()
+            raise
+        self.get_logger().info(
+            f'recording {self.config.namespace}/* and /clock into {self.config.output} '
+            f'({self.config.storage.value}), flush every {self.config.flush_period_s} s'
+        )
+
+    # parameters ------------------------------------------------------------------------
+
+    def _declare(self) -> None:
+        def desc(text: str, **kw: Any) -> ParameterDescriptor:
+            return ParameterDescriptor(description=text, read_only=True, **kw)
+
+        self.declare_parameter(
+            'namespace', DEFAULT_NAMESPACE, desc('namespace whose topics are recorded')
+        )
+        self.declare_parameter(
+            'output', '', desc("bag folder; '' = out/bags/run_<timestamp> under the cwd")
+        )
+        self.declare_parameter('storage', 'mcap', desc("'mcap' or 'sqlite3'"))
+        self.declare_parameter('overwrite', False, desc('replace an existing bag folder'))
+        self.declare_parameter(
+            'flush_period_s', 1.0,
+            desc('wall-time period (s) of making the bag durable; > 0', dynamic_typing=True),
+        )
+        self.declare_parameter(
+            'discovery_period_s', 1.0,
+            desc('wall-time period (s) of looking for new topics; > 0', dynamic_typing=True),
+        )
+
+    @staticmethod
+    def _on_set_parameters(params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            try:
+                if p.name == 'namespace':
+                    validate_namespace(p.value)
+                elif p.name == 'storage':
+                    Storage.parse(p.value)
+                elif p.name in ('output',) and not isinstance(p.value, str):
+                    raise ValueError(f'{p.name} = {p.value!r}: must be a path (a string)')
+                elif p.name in ('flush_period_s', 'discovery_period_s'):
+                    ok = isinstance(p.value, (int, float)) and not isinstance(p.value, bool)
+                    if not (ok and 0.0 < float(p.value) < 3600.0):
+                        raise ValueError(f'{p.name} = {p.value!r}: must be in (0, 3600) s')
+            except (TopicNameError, BagWriteError, ValueError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _read_config(self) -> RecorderConfig:
+        def get(name: str) -> Any:
+            return self.get_parameter(name).value
+
+        output = str(get('output')) or str(default_output())
+        return RecorderConfig(
+            namespace=validate_namespace(get('namespace')),
+            output=Path(output).expanduser(),
+            storage=Storage.parse(get('storage')),
+            overwrite=bool(get('overwrite')),
+            flush_period_s=float(get('flush_period_s')),
+            discovery_period_s=float(get('discovery_period_s')),
+        )
+
+    # recording -------------------------------------------------------------------------
+
+    def _subscribe(
+        self, topic: str, msgtype: str, qos: QoSProfile, offered: list[Qos]
+    ) -> bool:
+        if topic in self._subs or topic in self._ignored:
+            return False
+        try:
+            msg_cls = message_class(msgtype)
+        except (ImportError, AttributeError, ValueError):
+            self._ignore(topic, f'type {msgtype!r} is not installed')
+            return False
+        try:
+            self.session.add_topic(topic, msgtype, offered_qos=offered)
+        except BagWriteError as exc:
+            self._ignore(topic, str(exc))
+            return False
+        self._subs[topic] = self.create_subscription(
+            msg_cls, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True
+        )
+        return True
+
+    def _ignore(self, topic: str, reason: str) -> None:
+        self._ignored.add(topic)
+        self.get_logger().warning(f'not recording {topic}: {reason}')
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        self.session.write(topic, data, self.get_clock().now().nanoseconds)
+        self._received += 1
+
+    @property
+    def received(self) -> int:
+        """Messages recorded so far (all topics)."""
+        return self._received
+
+    def flush(self) -> None:
+        """Make the bag durable up to now (timer callback, wall time)."""
+        if self.session.is_open:
+            self.session.flush()
+
+    def _in_namespace(self, topic: str) -> bool:
+        ns = self.config.namespace
+        return ns == '/' or topic.startswith(ns + '/')
+
+    def discover(self) -> None:
+        """Subscribe to new topics under the namespace; check type hashes (timer callback)."""
+        store = jazzy_typestore()
+        for name, types in self.get_topic_names_and_types():
+            if name in self._subs:
+                self._check_hash(name, store)
+                continue
+            if name in self._ignored or not self._in_namespace(name):
+                continue
+            pubs = self.get_publishers_info_by_topic(name)
+            if not pubs:
+                continue  # only subscribers so far: QoS unknown, look again later
+            if len(types) != 1:
+                self._ignore(name, f'published with several types {types}')
+                continue
+            reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
+            latched = all(
+                p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs
+            )
+            if self._subscribe(name, types[0], _sub_qos(reliable, latched),
+                               [bag_qos(p.qos_profile) for p in pubs]):
+                self.get_logger().info(f'discovered {name} ({types[0]}), recording it')
+                self._check_hash(name, store)
+
+    def _check_hash(self, topic: str, store: Any) -> None:
+        if topic in self._checked_hash:
+            return
+        pubs = self.get_publishers_info_by_topic(topic)
+        if not pubs:
+            return
+        self._checked_hash.add(topic)
+        for p in pubs:
+            if p.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT and topic in self._subs \
+                    and self._subs[topic].qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+                self.get_logger().warning(
+                    f'{topic}: a best-effort publisher ({p.node_namespace}/{p.node_name}) is not '
+                    'matched by the reliable recorder subscription; its messages are not recorded'
+                )
+            try:
+                want = store.hash_rihs01(p.topic_type)
+            except Exception:  # noqa: BLE001 - type unknown to the Jazzy store
+                continue
+            got = str(p.topic_type_hash)
+            if got.startswith('RIHS01_') and got != want:
+                self.get_logger().warning(
+                    f'{topic}: publisher {p.node_name} has type hash {got}, the bag records the '
+                    f'Jazzy hash {want} of {p.topic_type} (another distro?)'
+                )
+
+    def drain(self, executor: SingleThreadedExecutor) -> None:
+        """Take what the middleware already holds (bounded: idle 0.3 s or 3 s in all)."""
+        start = idle_since = time.monotonic()
+        seen = self._received
+        while True:
+            executor.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            if self._received != seen:
+                seen, idle_since = self._received, now
+            if now - idle_since >= _DRAIN_IDLE_S or now - start >= _DRAIN_MAX_S:
+                return
+
+    def close(self) -> dict[str, int]:
+        """Close the bag, log the counts, write ``recorder_counts.json``. Idempotent."""
+        for name in ('_flush_timer', '_discovery_timer'):
+            timer = getattr(self, name, None)
+            if timer is not None:
+                timer.cancel()
+        was_open = self.session.is_open
+        counts = self.session.close()
+        if was_open:
+            out = self.config.output / COUNTS_FILE
+            out.write_text(json.dumps(counts, indent=2, sort_keys=True) + '\n', encoding='utf-8')
+            self._counts_file = out
+            total = sum(counts.values())
+            self.get_logger().info(f'closed {self.config.output}: {total} messages recorded')
+            for topic, n in sorted(counts.items()):
+                self.get_logger().info(f'  {topic}: {n}')
+        return counts
+
+
+class _StopRequest:
+    """Set by SIGINT/SIGTERM; the spin loop polls it."""
+
+    def __init__(self) -> None:
+        self.signal_name = ''
+
+    def __call__(self, signum: int, _frame: FrameType | None) -> None:
+        self.signal_name = signal.Signals(signum).name
+
+    @property
+    def requested(self) -> bool:
+        return bool(self.signal_name)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the recorder until SIGINT/SIGTERM; 0 on a clean close, 2 on a bad configuration."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = _StopRequest()
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    node: RecorderNode | None = None
+    executor: SingleThreadedExecutor | None = None
+    try:
+        try:
+            node = RecorderNode()
+        except (BagWriteError, TopicNameError, ParameterException, ValueError) as exc:
+            print(f'recorder: {" ".join(str(exc).split())}', file=sys.stderr)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            while not stop.requested and rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+            if stop.requested:
+                node.get_logger().info(f'{stop.signal_name}: stopping')
+                node.drain(executor)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        return 0
+    finally:
+        try:
+            if node is not None:
+                node.close()
+        finally:
+            if executor is not None:
+                executor.shutdown(timeout_sec=1.0)
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
