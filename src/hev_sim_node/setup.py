@@ -25,6 +25,7 @@ setup(
     entry_points={
         'console_scripts': [
             'demo = hev_sim_node.demo:main',
+            'plant = hev_sim_node.plant_node:main',
             'fit_component_maps = hev_sim_node.fitting:main',
             'recorder = hev_sim_node.recorder_node:main',
             'replay = hev_sim_node.replay_node:main',

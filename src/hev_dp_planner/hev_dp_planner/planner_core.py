@@ -102,14 +102,23 @@ class PlannerCore:
             w_e = w_e_meas
             dwe = (w_e_plan - w_e_meas) / dt
             tau_e = min(tau_e_plan, float(eng.max_torque_nm(w_e))) if w_e >= idle else 0.0
-        dem = self.model.demand_torques(mode, v, a, tau_e_nm=tau_e, omega_e_rad_s=w_e,
-                                        domega_ed_rad_s2=dwe, moving=moving,
-                                        charge_limit_w=p.battery.max_charge_power_w)
         d = p.driveline
         w_m = d.eps2 * self.exact.g_rf * v
         w_g = (1 + d.eps1) * w_e - d.eps1 * self.exact.g_rf * v if mode == Mode.SPLIT else 0.0
         m_lim = float(p.motor.max_torque_at(w_m))
         g_lim = float(p.generator.max_torque_at(w_g))
+        dem = self.model.demand_torques(mode, v, a, tau_e_nm=tau_e, omega_e_rad_s=w_e,
+                                        domega_ed_rad_s2=dwe, moving=moving,
+                                        charge_limit_w=p.battery.max_charge_power_w)
+        if mode == Mode.SPLIT and tau_e > 0.0 and float(dem.tau_g_nm) < -g_lim:
+            # MG1 cannot hold this engine torque at its speed: lower the engine torque to what
+            # the generator can react (first row of eq. 32 with tau_g = -g_lim), so the engine
+            # does not run away
+            c = self.exact.split_matrix()
+            tau_e = max(0.0, c[0, 0] * dwe + c[0, 1] * a + (1 + d.eps1) * g_lim)
+            dem = self.model.demand_torques(mode, v, a, tau_e_nm=tau_e, omega_e_rad_s=w_e,
+                                            domega_ed_rad_s2=dwe, moving=moving,
+                                            charge_limit_w=p.battery.max_charge_power_w)
         tau_m = float(np.clip(dem.tau_m_nm, -m_lim, m_lim))
         tau_g = float(np.clip(dem.tau_g_nm, -g_lim, g_lim)) if mode == Mode.SPLIT else 0.0
         return PowertrainCommand.for_mode(

@@ -231,9 +231,11 @@ class PlantCore:
 
     # ------------------------------------------------------------------ output
     def state_message(self) -> PlantStateMsg:
-        """The PlantState record of the interface package."""
-        s = self.state
-        f = self.last_flows
+        """The PlantState record of the interface package for the current state."""
+        return self.state_message_for(self.state, self.last_flows)
+
+    def state_message_for(self, s: PlantState, f=None) -> PlantStateMsg:
+        """The PlantState record of a state (e.g. a sub-step of :meth:`advance_step`)."""
         u = self.applied
         speeds = self.powertrain.model.speeds(s.mode, s.omega_e_rad_s, s.v_m_s)
         c1, c2 = clutches_of(s.mode)

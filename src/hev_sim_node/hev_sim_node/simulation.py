@@ -22,12 +22,15 @@ from scipy.integrate import solve_ivp
 from .battery import Battery, battery_power_w
 from .components import Components, load_components
 from .dynamics import CoefficientSet, Mode, PowertrainModel, mode_from_clutches
-from .errors import ModeError
-from .params import VehicleParams
+from .errors import HevModelError, ModeError
+from .params import RPM_TO_RAD_S, VehicleParams
 
-__all__ = ['Command', 'PlantState', 'PowerFlows', 'Powertrain', 'StepResult']
+__all__ = ['Command', 'IntegrationError', 'PlantState', 'PowerFlows', 'Powertrain',
+           'StepResult']
 
 N_STATE = 4
+#: bound on right-hand-side evaluations in one step (a step that needs more is abandoned)
+MAX_RHS_PER_STEP = 20000
 # augmented accounting integrals (J): machine work in, road load, brake, driveline loss
 N_ENERGY = 4
 
@@ -102,27 +105,30 @@ class StepResult:
     flows: tuple[PowerFlows, ...] = ()
 
 
-def _largest_allowed_factor(excess, zero_bad: bool, excess_at_1: float,
-                            excess_at_0: float) -> float:
-    """Factor f in [0, 1] where ``excess(f)`` (monotone, > 0 at f = 1) crosses zero.
+def _largest_allowed_factor(e0: float, e_half: float, e1: float) -> float:
+    """Factor f in [0, 1] where the excess power crosses zero, from its values at f = 0,
+    1/2 and 1 (> 0 at f = 1): the root of the quadratic through them.
 
-    Regula falsi with the Illinois modification, at most 12 evaluations, returning the side
-    that satisfies the limit."""
-    if zero_bad:
+    The excess is the machines' power (mechanical, linear in f, plus losses, close to
+    quadratic in f) beyond the limit, so the quadratic is nearly exact; a closed form keeps
+    the plant's right-hand side smooth and cheap."""
+    if e0 > 0.0:
         return 0.0
-    lo, hi, e_lo, e_hi = 0.0, 1.0, excess_at_0, excess_at_1
-    for _ in range(12):
-        f = hi - e_hi * (hi - lo) / (e_hi - e_lo)
-        e = excess(f)
-        if abs(e) < 1.0:     # within 1 W of the limit
-            return f if e <= 0.0 else lo
-        if (e > 0.0) == (e_hi > 0.0):
-            hi, e_hi = f, e
-            e_lo *= 0.5
-        else:
-            lo, e_lo = f, e
-            e_hi *= 0.5
-    return lo
+    a = 2.0 * e1 - 4.0 * e_half + 2.0 * e0
+    b = 4.0 * e_half - e1 - 3.0 * e0
+    c = e0
+    if abs(a) < 1e-12 * (abs(b) + abs(c) + 1.0):
+        f = -c / b if b != 0.0 else 0.0
+    else:
+        disc = max(b * b - 4.0 * a * c, 0.0)
+        roots = [(-b + sgn * math.sqrt(disc)) / (2.0 * a) for sgn in (1.0, -1.0)]
+        inside = [r for r in roots if 0.0 <= r <= 1.0]
+        f = min(inside) if inside else (e0 / (e0 - e1))
+    return min(max(f, 0.0), 1.0)
+
+
+class IntegrationError(HevModelError, RuntimeError):
+    """A step could not be integrated within the evaluation budget."""
 
 
 class Powertrain:
@@ -142,6 +148,7 @@ class Powertrain:
                  power_limit: bool = True) -> None:
         self.params = params
         self.power_limit = power_limit
+        self._n_eval = 0
         self.model = PowertrainModel(params, coefficients)
         self.components = components if components is not None else load_components(params)
         base = Path(params.source_path).parent if params.source_path else Path('.')
@@ -185,6 +192,19 @@ class Powertrain:
             w_e = max(w_e, 0.0)
         return w_e, v, soc
 
+    def _governed_engine_torque_nm(self, w_e: float) -> float:
+        """The engine's torque limit at its current speed, with the governor's ramps: the
+        torque fades out between 97 % and 100 % of max speed and fades in between 95 % and
+        100 % of idle speed, so the limit is continuous (no chattering at either edge)."""
+        e = self.params.engine
+        w_idle, w_max = e.idle_speed_rpm * RPM_TO_RAD_S, e.max_speed_rpm * RPM_TO_RAD_S
+        if w_e <= 0.95 * w_idle or w_e >= w_max:
+            return 0.0
+        curve = float(self.components.engine.max_torque_nm(min(max(w_e, w_idle), w_max)))
+        ramp = min(1.0, (w_e - 0.95 * w_idle) / (0.05 * w_idle),
+                   (w_max - w_e) / (0.03 * w_max))
+        return curve * ramp
+
     def _power_limits(self, soc: float) -> tuple[float, float]:
         """(max discharge, max charge) in W, cached for the constant battery model."""
         if self._limits_const is not None and \
@@ -196,8 +216,8 @@ class Powertrain:
     def power_limited(self, x: np.ndarray, u: Command, p_batt_w: float | None = None
                       ) -> Command:
         """The command the inverters realise: machine torques scaled down together so that
-        the battery power stays within [-max_charge, max_discharge] (bounded bisection on a
-        common factor of the motoring, or of the generating, machine torques)."""
+        the battery power stays within [-max_charge, max_discharge] (a common factor on the
+        motoring, or the generating, machine torques; both when that is not enough)."""
         mode = u.mode
         w_e, v, soc = self._on_constraints(mode, x)
         s = self.model.speeds(mode, w_e, v)
@@ -225,8 +245,7 @@ class Powertrain:
         if excess(0.0, m_on, g_on) > 0.0:
             m_on = g_on = True
         e0 = excess(0.0, m_on, g_on)
-        f = _largest_allowed_factor(lambda f_: excess(f_, m_on, g_on), e0 > 0.0,
-                                    excess(1.0, m_on, g_on), e0)
+        f = _largest_allowed_factor(e0, excess(0.5, m_on, g_on), excess(1.0, m_on, g_on))
         return replace(u, tau_m_nm=u.tau_m_nm * (f if m_on else 1.0),
                        tau_g_nm=u.tau_g_nm * (f if g_on else 1.0))
 
@@ -240,8 +259,7 @@ class Powertrain:
         mode = u.mode
         w_e, v, soc = self._on_constraints(mode, x)
         if mode != Mode.EV and u.tau_e_nm > 0.0:
-            # the engine's own limit at its current speed (no torque above max speed)
-            tau_e_max = float(self.components.engine.max_torque_nm(w_e))
+            tau_e_max = self._governed_engine_torque_nm(w_e)
             if u.tau_e_nm > tau_e_max:
                 u = replace(u, tau_e_nm=tau_e_max)
         s = self.model.speeds(mode, w_e, v)
@@ -277,6 +295,11 @@ class Powertrain:
         return np.array([f.domega_e_rad_s2, f.dv_m_s2, f.soc_rate_per_s, f.fuel_rate_g_s])
 
     def _rhs_augmented(self, t: float, y: np.ndarray, u: Command) -> np.ndarray:
+        self._n_eval += 1
+        if self._n_eval > MAX_RHS_PER_STEP:
+            raise IntegrationError(f'integration at t = {t:.3f} s needed more than '
+                                   f'{MAX_RHS_PER_STEP} evaluations in one step (stiff or '
+                                   'chattering input); the step was abandoned')
         f = self.flows(y[:N_STATE], u)
         return np.array([f.domega_e_rad_s2, f.dv_m_s2, f.soc_rate_per_s, f.fuel_rate_g_s,
                          f.p_machines_w, f.p_road_w, f.p_brake_w, f.p_driveline_loss_w])
@@ -316,6 +339,7 @@ class Powertrain:
         mode = u.mode
         state = self.enter_mode(state, mode)
         y = np.concatenate([state.as_vector(), np.zeros(N_ENERGY)])
+        self._n_eval = 0
         t0 = state.time_s
         t, t_end = t0, t0 + dt_s
         out_t = [t0 + dt_s * (i + 1) / n_out for i in range(n_out)]
@@ -340,7 +364,7 @@ class Powertrain:
                             dense_output=n_out > 1)
             n_rhs += sol.nfev
             if sol.status < 0:
-                raise RuntimeError(f'integration failed at t = {t:.3f} s: {sol.message}')
+                raise IntegrationError(f'integration failed at t = {t:.3f} s: {sol.message}')
             t_seg = float(sol.t[-1])
             while n_out > 1 and len(out_y) < n_out - 1 and out_t[len(out_y)] <= t_seg + 1e-12:
                 out_y.append(self._on_mode(mode, sol.sol(out_t[len(out_y)])))

@@ -1,0 +1,263 @@
+"""Plant node: integrates the powertrain and publishes speeds, SoC and ``/clock``.
+
+Executable ``plant`` (``ros2 run hev_sim_node plant``)::
+
+    plant --ros-args -p route:=nedc -p pacing:=lockstep -p soc0:=0.6
+
+The physics is :class:`hev_sim_node.simulation.Powertrain`; command handling is
+:class:`hev_sim_node.plant_core.PlantCore`. This node wires parameters, topics and timers.
+
+Parameters (settable with ``--ros-args -p`` or a YAML params file):
+
+* ``vehicle_file`` (str, '' = the built-in paper prototype), ``route`` (str, 'nedc',
+  'japan_10_15' or a CSV path), ``soc0`` (0.6), ``coefficients`` ('consistent' | 'paper');
+* ``namespace`` ('/hev'), ``control_dt_s`` (1.0), ``state_rate_hz`` (10.0, simulated time);
+* ``pacing``: 'lockstep' (as fast as possible: each control step waits for its command, at
+  most ``lockstep_timeout_s`` of wall time, then holds the last one and counts a miss) or
+  'realtime' (``real_time_factor`` x real time, the latest command held);
+* ``hold_timeout_s`` (3.0, simulated): without any accepted command for that long the plant
+  applies the safe command (EV, no machine torque, braking to standstill);
+* ``min_subscribers`` (0): wait (at most ``start_timeout_s`` of wall time) until the state
+  topic has that many subscribers and a command publisher exists before starting;
+* ``exit_when_done`` (True): leave after the route, once ``route_done`` is published.
+
+The plant is the ``/clock`` source; it publishes, per sub-step, ``/clock``, the PlantState,
+and plain ``std_msgs/Float64`` SoC and vehicle speed.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Bool, Float64, Float64MultiArray
+
+from hev_msgs_py.convert import bool_msg, float64_msg, from_msg, to_msg
+from hev_msgs_py.errors import SchemaError
+from hev_msgs_py.qos import CLOCK_QOS, COMMAND_QOS, LATCHED_QOS, STATE_QOS
+from hev_msgs_py.schemas import PowertrainCommand
+from hev_msgs_py.topics import Topics
+
+from .cycles import get_cycle
+from .errors import HevModelError
+from .params import load_vehicle_params
+from .plant_core import PlantCore
+
+__all__ = ['PlantNode', 'main']
+
+
+class PlantNode(Node):
+    """Thin ROS wrapper around :class:`PlantCore`."""
+
+    def __init__(self) -> None:
+        super().__init__('plant')
+        desc = ParameterDescriptor
+        self.declare_parameter('vehicle_file', '', desc(description='vehicle YAML ('' = built-in)'))
+        self.declare_parameter('route', 'nedc', desc(description='nedc, japan_10_15 or a CSV'))
+        self.declare_parameter('soc0', 0.6, desc(description='initial state of charge'))
+        self.declare_parameter('coefficients', 'consistent', desc(description='consistent|paper'))
+        self.declare_parameter('namespace', '/hev', desc(description='topic namespace'))
+        self.declare_parameter('control_dt_s', 1.0, desc(description='control step (s)'))
+        self.declare_parameter('state_rate_hz', 10.0, desc(description='state rate, sim time'))
+        self.declare_parameter('pacing', 'lockstep', desc(description='lockstep|realtime'))
+        self.declare_parameter('real_time_factor', 1.0, desc(description='realtime pacing'))
+        self.declare_parameter('lockstep_timeout_s', 2.0, desc(description='wall wait/step'))
+        self.declare_parameter('hold_timeout_s', 3.0, desc(description='sim s before safe cmd'))
+        self.declare_parameter('min_subscribers', 0, desc(description='state subscribers'))
+        self.declare_parameter('start_timeout_s', 120.0, desc(description='wall wait at start'))
+        self.declare_parameter('exit_when_done', True, desc(description='exit after route'))
+        g = self.get_parameter
+        self.pacing = str(g('pacing').value)
+        if self.pacing not in ('lockstep', 'realtime'):
+            raise HevModelError(f"pacing = {self.pacing!r}: use 'lockstep' or 'realtime'")
+        rate = float(g('state_rate_hz').value)
+        dt = float(g('control_dt_s').value)
+        substeps = int(round(rate * dt))
+        if not (math.isfinite(rate) and rate > 0 and substeps >= 1
+                and abs(substeps - rate * dt) < 1e-9):
+            raise HevModelError(f'state_rate_hz = {rate!r}: must be a positive multiple of '
+                                f'1/control_dt_s = {1 / dt:g} Hz')
+        self.rtf = float(g('real_time_factor').value)
+        if self.pacing == 'realtime' and not (self.rtf > 0 and math.isfinite(self.rtf)):
+            raise HevModelError(f'real_time_factor = {self.rtf!r}: must be positive')
+        params = load_vehicle_params(str(g('vehicle_file').value) or None)
+        cycle = get_cycle(str(g('route').value), dt_s=dt)
+        self.core = PlantCore(params, cycle, float(g('soc0').value), dt, substeps,
+                              str(g('coefficients').value), float(g('hold_timeout_s').value))
+        self.topics = Topics(str(g('namespace').value))
+        self.lockstep_timeout_s = float(g('lockstep_timeout_s').value)
+        self.min_subscribers = int(g('min_subscribers').value)
+        self.start_timeout_s = float(g('start_timeout_s').value)
+        self.exit_when_done = bool(g('exit_when_done').value)
+
+        self.pub_clock = self.create_publisher(Clock, self.topics.clock, CLOCK_QOS)
+        self.pub_state = self.create_publisher(Float64MultiArray, self.topics.state, STATE_QOS)
+        self.pub_soc = self.create_publisher(Float64, self.topics.soc, STATE_QOS)
+        self.pub_speed = self.create_publisher(Float64, self.topics.speed, STATE_QOS)
+        self.pub_done = self.create_publisher(Bool, self.topics.route_done, LATCHED_QOS)
+        self.sub_cmd = self.create_subscription(Float64MultiArray, self.topics.command,
+                                                self._on_command, COMMAND_QOS)
+        self.published = {'state': 0, 'clock': 0, 'soc': 0, 'speed': 0}
+        self.started = False
+        self.finished = False
+        self.t_start_wall = time.monotonic()
+        self.t_wait = 0.0
+        self.t_republish = 0.0
+        self.wall_run_s = 0.0
+        self._t_run0 = 0.0
+        # lockstep runs from main()'s loop; real-time pacing from a wall timer
+        self.timer = None if self.pacing == 'lockstep' else \
+            self.create_timer(dt / substeps / self.rtf, self.tick)
+        self.get_logger().info(
+            f'plant: route {cycle.name} ({self.core.n_steps} steps of {dt:g} s), '
+            f'{self.pacing} pacing, {rate:g} Hz state, namespace {self.topics.namespace}')
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        try:
+            cmd = from_msg(msg, PowertrainCommand)
+        except SchemaError as exc:
+            reason = self.core.reject(exc)
+            self.get_logger().warning(f'command rejected ({reason}): {exc}',
+                                      throttle_duration_sec=1.0)
+            return
+        reason = self.core.offer(cmd)
+        if reason is not None:
+            self.get_logger().warning(f'command for step {cmd.step_index} rejected ({reason})',
+                                      throttle_duration_sec=1.0)
+
+    def _ready(self) -> bool:
+        subs = self.count_subscribers(self.topics.state)
+        pubs = self.count_publishers(self.topics.command)
+        if subs >= self.min_subscribers and pubs >= 1:
+            return True
+        if time.monotonic() - self.t_start_wall > self.start_timeout_s:
+            self.get_logger().warning(f'starting without waiting further: {subs} state '
+                                      f'subscriber(s), {pubs} command publisher(s)')
+            return True
+        return False
+
+    def tick(self) -> None:
+        """Advance whatever is due (called by the timer or by main()'s lockstep loop)."""
+        if self.finished:
+            return
+        if not self.started:
+            if not self._ready():
+                return
+            self.started = True
+            self._t_run0 = time.monotonic()
+            self._publish(self.core.state_message())
+            self.t_wait = self.t_republish = time.monotonic()
+            return
+        if self.core.done:
+            self._finish()
+            return
+        if self.pacing == 'lockstep':
+            self._tick_lockstep()
+        else:
+            self._tick_realtime()
+
+    def _tick_lockstep(self) -> None:
+        core = self.core
+        now = time.monotonic()
+        if not core.has_command_for(core.step_index):
+            if now - self.t_wait < self.lockstep_timeout_s:
+                if now - self.t_republish > 0.5:
+                    # the planner may have missed the state: offer it again
+                    self._publish(core.state_message(), clock=False)
+                    self.t_republish = now
+                return
+        core.begin_step()
+        self._run(core.advance_step)
+        self.t_wait = self.t_republish = time.monotonic()
+
+    def _tick_realtime(self) -> None:
+        core = self.core
+        if core.at_step_boundary:
+            if core.last_command is None or core.last_command.step_index < core.step_index - 1:
+                if core.step_index > 0:
+                    core.counters.missed_commands += 1
+        core.apply_latest()
+        self._run(lambda: [core.advance_substep()])
+
+    def _run(self, advance) -> None:
+        before = self.core.state
+        try:
+            states = advance()
+        except (HevModelError, ValueError, RuntimeError) as exc:
+            # never stop on a bad step: keep the state, apply the safe command next
+            self.core.state = before
+            self.core.applied = self.core.safe_command()
+            self.get_logger().error(f'step {self.core.step_index} failed ({exc}); '
+                                    'safe command applied')
+            return
+        flows = getattr(self.core, 'substep_flows', None)
+        for i, s in enumerate(states):
+            msg = self.core.state_message_for(s, flows[i] if flows and len(flows) == len(states)
+                                              else None)
+            self._publish(msg)
+
+    def _publish(self, state_msg, clock: bool = True) -> None:
+        if clock:
+            c = Clock()
+            ns = int(round(state_msg.time_s * 1e9))
+            c.clock.sec, c.clock.nanosec = divmod(ns, 1_000_000_000)
+            self.pub_clock.publish(c)
+            self.published['clock'] += 1
+        self.pub_state.publish(to_msg(state_msg))
+        self.pub_soc.publish(float64_msg(state_msg.soc))
+        self.pub_speed.publish(float64_msg(state_msg.v_m_s))
+        self.published['state'] += 1
+        self.published['soc'] += 1
+        self.published['speed'] += 1
+
+    def _finish(self) -> None:
+        self.finished = True
+        self.wall_run_s = time.monotonic() - self._t_run0
+        self.pub_done.publish(bool_msg(True))
+        s = self.core.state
+        c = self.core.counters
+        sim_s = self.core.n_steps * self.core.control_dt_s
+        self.get_logger().info(
+            f'route done: {sim_s:g} s simulated in {self.wall_run_s:.2f} s wall '
+            f'({sim_s / max(self.wall_run_s, 1e-9):.1f}x real time); fuel {s.fuel_g:.2f} g, '
+            f'SoC {s.soc:.4f}; published {self.published}; missed {c.missed_commands}, '
+            f'rejected {c.rejected_commands}')
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node: PlantNode | None = None
+    code = 0
+    try:
+        node = PlantNode()
+        lockstep = node.pacing == 'lockstep'
+        while rclpy.ok() and not (node.finished and node.exit_when_done):
+            rclpy.spin_once(node, timeout_sec=0.0005 if lockstep else 0.1)
+            if lockstep:
+                node.tick()
+        if node.finished:
+            # let the last messages and route_done reach the subscribers
+            deadline = time.monotonic() + 1.0
+            while rclpy.ok() and time.monotonic() < deadline:
+                rclpy.spin_once(node, timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except HevModelError as exc:
+        print(f'plant: error: {exc}', file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())
