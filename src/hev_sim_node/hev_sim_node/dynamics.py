@@ -500,7 +500,11 @@ class BaselineModel:
     whatever the mode. It is mapped onto the machines with the static torque relations
     (ring torque = motor torque eps2 + k tau_e, generator reaction -tau_e/(1+eps1)) and the
     same driveline efficiency, so the comparison with :class:`PowertrainModel` isolates the
-    dynamics. Same interface as :meth:`PowertrainModel.demand_torques`.
+    dynamics. The one-dimensional model has no engine-speed state; so that a planner using it
+    can still start and regulate the engine, the generator torque adds the engine shaft's own
+    inertia term, tau_g = (a11 d omega_ed/dt - tau_e)/(1+eps1), without the coupling to the
+    vehicle (a12, a21) that the exact model has (with d omega_ed/dt = 0, as in the DP, it is
+    the static reaction -tau_e/(1+eps1)). Same interface as :meth:`PowertrainModel.demand_torques`.
     """
 
     def __init__(self, params: VehicleParams) -> None:
@@ -528,6 +532,11 @@ class BaselineModel:
         if moving is None:
             moving = (v > 0) | (dv > 0)
         tau_cl = np.zeros_like(v) if mode == Mode.EV else self.k * tau_e
-        tau_g = -tau_e / (1 + d.eps1) if mode == Mode.SPLIT else np.zeros_like(v)
+        if mode == Mode.SPLIT:
+            # engine-speed regulation on the engine shaft alone (a11, no vehicle coupling)
+            a11 = self._exact.split_matrix()[0, 0]
+            tau_g = (a11 * _num(domega_ed_rad_s2) - tau_e) / (1 + d.eps1)
+        else:
+            tau_g = np.zeros_like(v)
         return self._exact._torques_from_ring(mode, v, dv, tau_e, tau_cl, tau_g, omega_e_rad_s,
                                               moving, charge_limit_w, 0.0, 0.0)

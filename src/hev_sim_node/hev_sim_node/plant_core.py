@@ -39,6 +39,8 @@ from .simulation import Command, PlantState, Powertrain
 __all__ = ['PlantCore', 'PlantCounters', 'SAFE_DECEL_M_S2']
 
 SAFE_DECEL_M_S2 = 2.0
+#: absolute tolerances: omega_e (rad/s), v (m/s), SoC, fuel (g), then the energy integrals (J)
+PLANT_ATOL = np.array([1e-4, 1e-6, 1e-9, 1e-7, 1e-2, 1e-2, 1e-2, 1e-2])
 _TORQUE_TOL = 1e-6
 
 
@@ -84,6 +86,8 @@ class PlantCore:
     coefficients: str = 'consistent'
     hold_timeout_s: float = 3.0
     safe_decel_m_s2: float = SAFE_DECEL_M_S2
+    rtol: float = 1e-6
+    """Relative tolerance of the integration (absolute ones: :data:`PLANT_ATOL`)."""
     powertrain: Powertrain = field(init=False)
     state: PlantState = field(init=False)
     counters: PlantCounters = field(default_factory=PlantCounters, init=False)
@@ -202,7 +206,7 @@ class PlantCore:
     def advance_substep(self) -> PlantState:
         """Integrate one sub-step with the applied command; returns the new state."""
         dt = self.control_dt_s / self.substeps
-        res = self.powertrain.step(self.state, self.applied, dt, rtol=1e-7, atol=1e-9)
+        res = self.powertrain.step(self.state, self.applied, dt, rtol=self.rtol, atol=PLANT_ATOL)
         self.state = res.state
         self.last_flows = res.flows_end
         self.substep_index += 1
@@ -218,7 +222,7 @@ class PlantCore:
         returns the states at every remaining sub-step (for publication)."""
         remaining = self.substeps - self.substep_index
         dt = self.control_dt_s * remaining / self.substeps
-        res = self.powertrain.step(self.state, self.applied, dt, rtol=1e-7, atol=1e-9,
+        res = self.powertrain.step(self.state, self.applied, dt, rtol=self.rtol, atol=PLANT_ATOL,
                                    n_out=remaining)
         self.step_index += 1
         self.substep_index = 0
