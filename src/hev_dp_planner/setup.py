@@ -21,6 +21,7 @@ setup(
     entry_points={
         'console_scripts': [
             'hev-dp = hev_dp_planner.cli:main',
+            'planner = hev_dp_planner.planner_node:main',
             'dp_benchmark = hev_dp_planner.benchmark:main',
         ],
     },

@@ -53,16 +53,13 @@ class _CachedStages:
 
 @dataclass(frozen=True)
 class PlannedControl:
-    """One control of the policy: mode and engine operating point, with the torques the DP
-    assumed (demand torques at the route's speed)."""
+    """One control of the policy: the mode and the engine operating point (the machine
+    torques follow from the demand-torque inversion at the measured state)."""
 
     step: int
     mode: Mode
     tau_e_nm: float
     omega_e_rad_s: float
-    tau_m_nm: float
-    tau_g_nm: float
-    tau_b_nm: float
     expected_cost_to_go_g: float
 
 
@@ -150,10 +147,8 @@ class PlanResult:
         j, expected = lookup(self.solution, table, k, float(soc))
         if j < 0:
             return None
-        c = self.problem.controls(k)
-        return PlannedControl(k, Mode(int(c.mode[j])), float(c.tau_e_nm[j]),
-                              float(c.omega_e_rad_s[j]), float(c.tau_m_nm[j]),
-                              float(c.tau_g_nm[j]), float(c.tau_b_nm[j]), float(expected))
+        mode, tau_e, omega_e = self.problem.operating_point(k, j)
+        return PlannedControl(k, mode, tau_e, omega_e, float(expected))
 
 
 def _decode(c: ControlSet, steps: list[int], control: np.ndarray, mode: np.ndarray,

@@ -210,6 +210,18 @@ class HevDpProblem:
     def _soc_rate(self, p_b: np.ndarray, soc) -> np.ndarray:
         return self.battery.soc_rate_per_s(p_b, soc)
 
+    def operating_point(self, k: int, j: int) -> tuple[Mode, float, float]:
+        """(mode, tau_e, omega_e) of control j of step k, from the enumeration order alone
+        (EV, then parallel tau_e, then power-split tau_e x omega_e); no table is built."""
+        n_par = self.tau_e_grid_nm.size
+        if j == 0:
+            return Mode.EV, 0.0, 0.0
+        if j <= n_par:
+            w_par = self.exact.k * self.exact.g_rf * float(self.v_mid_m_s[k])
+            return Mode.PARALLEL, float(self.tau_e_grid_nm[j - 1]), w_par
+        i = j - 1 - n_par
+        return Mode.SPLIT, float(self._split_tau[i]), float(self._split_omega[i])
+
     def _key(self, k: int) -> tuple[float, float]:
         return (float(self.cycle.speed_m_s[k]), float(self.cycle.speed_m_s[k + 1]))
 

@@ -302,7 +302,11 @@ class Schema(Generic[R]):
     @property
     def field_names(self) -> tuple[str, ...]:
         """Field names in wire order."""
-        return tuple(f.name for f in self.fields)
+        names = self.__dict__.get('_field_names')
+        if names is None:
+            names = tuple(f.name for f in self.fields)
+            object.__setattr__(self, '_field_names', names)
+        return names
 
     @property
     def n_fields(self) -> int:
@@ -346,12 +350,56 @@ def _show(x: float, integer: bool) -> float | int:
     return int(x) if integer and float(x).is_integer() else float(x)
 
 
+_BOUNDS_CACHE: dict[int, tuple[Any, ...]] = {}
+
+
+def _bounds(schema: Schema[Any]) -> tuple[Any, ...]:
+    """Per-field bound vectors of a schema, built once (for the vectorised fast check)."""
+    key = id(schema)
+    cached = _BOUNDS_CACHE.get(key)
+    if cached is None or cached[0] is not schema:
+        fs = schema.fields
+        lo = np.array([-np.inf if f.minimum is None else f.minimum for f in fs])
+        hi = np.array([np.inf if f.maximum is None else f.maximum for f in fs])
+        ex = np.array([-np.inf if f.exclusive_minimum is None else f.exclusive_minimum
+                       for f in fs])
+        integer = np.array([bool(f.integer) for f in fs])
+        allowed = [(j, np.asarray(f.allowed, dtype=np.float64)) for j, f in enumerate(fs)
+                   if f.allowed is not None]
+        checks = [(chk, [schema.index(n) for n in chk.fields]) for chk in schema.checks]
+        cached = (schema, lo, hi, ex, integer, allowed, checks)
+        _BOUNDS_CACHE[key] = cached
+    return cached
+
+
+def _rows_ok(schema: Schema[Any], arr: FloatArray) -> bool:
+    """True when ``arr`` violates nothing (a few whole-array comparisons, no messages)."""
+    _, lo, hi, ex, integer, allowed, checks = _bounds(schema)
+    # NaN fails every comparison, so the bounds also reject non-finite values
+    if not ((arr >= lo).all() and (arr <= hi).all() and (arr > ex).all()
+            and np.isfinite(arr).all()):
+        return False
+    ints = arr[:, integer]
+    if not (ints == np.floor(ints)).all():
+        return False
+    for j, values in allowed:
+        if not (arr[:, j, None] == values).any(axis=1).all():
+            return False
+    for chk, idx in checks:
+        if not np.asarray(chk.ok(*(arr[:, i] for i in idx)), dtype=bool).all():
+            return False
+    return True
+
+
 def _check_rows(schema: Schema[Any], arr: FloatArray, *, label: str, rows: bool) -> None:
     """Raise the first violation of ``schema`` in ``arr`` (shape (m, n_fields)).
 
     Order: NaN/inf first (first row, then first field), then each field's integer-ness, set and
-    bounds (in field order, first bad row), then the cross-field checks.
+    bounds (in field order, first bad row), then the cross-field checks. Valid data takes a
+    vectorised fast path; the detailed search below runs only to name the violation.
     """
+    if _rows_ok(schema, arr):
+        return
     finite = np.isfinite(arr)
     if not finite.all():
         r, c = (int(i) for i in np.argwhere(~finite)[0])

@@ -19,7 +19,8 @@ Parameters (settable with ``--ros-args -p`` or a YAML params file):
   applies the safe command (EV, no machine torque, braking to standstill);
 * ``min_subscribers`` (0): wait (at most ``start_timeout_s`` of wall time) until the state
   topic has that many subscribers and a command publisher exists before starting;
-* ``exit_when_done`` (True): leave after the route, once ``route_done`` is published.
+* ``exit_when_done`` (True): leave after the route, once ``route_done`` is published;
+* ``summary_file`` (''): a JSON file for the run's totals (real-time factor, counts).
 
 The plant is the ``/clock`` source; it publishes, per sub-step, ``/clock``, the PlantState,
 and plain ``std_msgs/Float64`` SoC and vehicle speed.
@@ -27,9 +28,11 @@ and plain ``std_msgs/Float64`` SoC and vehicle speed.
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 import time
+from pathlib import Path
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
@@ -72,6 +75,7 @@ class PlantNode(Node):
         self.declare_parameter('min_subscribers', 0, desc(description='state subscribers'))
         self.declare_parameter('start_timeout_s', 120.0, desc(description='wall wait at start'))
         self.declare_parameter('exit_when_done', True, desc(description='exit after route'))
+        self.declare_parameter('summary_file', '', desc(description='run totals JSON'))
         g = self.get_parameter
         self.pacing = str(g('pacing').value)
         if self.pacing not in ('lockstep', 'realtime'):
@@ -95,6 +99,7 @@ class PlantNode(Node):
         self.min_subscribers = int(g('min_subscribers').value)
         self.start_timeout_s = float(g('start_timeout_s').value)
         self.exit_when_done = bool(g('exit_when_done').value)
+        self.summary_file = str(g('summary_file').value)
 
         self.pub_clock = self.create_publisher(Clock, self.topics.clock, CLOCK_QOS)
         self.pub_state = self.create_publisher(Float64MultiArray, self.topics.state, STATE_QOS)
@@ -104,7 +109,9 @@ class PlantNode(Node):
         self.sub_cmd = self.create_subscription(Float64MultiArray, self.topics.command,
                                                 self._on_command, COMMAND_QOS)
         self.published = {'state': 0, 'clock': 0, 'soc': 0, 'speed': 0}
+        self.timing = {'integrate_s': 0.0, 'publish_s': 0.0}
         self.started = False
+        self._ready_since: float | None = None
         self.finished = False
         self.t_start_wall = time.monotonic()
         self.t_wait = 0.0
@@ -134,9 +141,15 @@ class PlantNode(Node):
 
     def _ready(self) -> bool:
         subs = self.count_subscribers(self.topics.state)
+        clock_subs = self.count_subscribers(self.topics.clock)
         pubs = self.count_publishers(self.topics.command)
-        if subs >= self.min_subscribers and pubs >= 1:
-            return True
+        if subs >= self.min_subscribers and clock_subs >= min(self.min_subscribers, 1) \
+                and pubs >= 1:
+            # discovery reports a subscriber before it has matched this publisher: settle
+            if self._ready_since is None:
+                self._ready_since = time.monotonic()
+            return time.monotonic() - self._ready_since >= 0.5
+        self._ready_since = None
         if time.monotonic() - self.t_start_wall > self.start_timeout_s:
             self.get_logger().warning(f'starting without waiting further: {subs} state '
                                       f'subscriber(s), {pubs} command publisher(s)')
@@ -188,6 +201,7 @@ class PlantNode(Node):
 
     def _run(self, advance) -> None:
         before = self.core.state
+        t0 = time.perf_counter()
         try:
             states = advance()
         except (HevModelError, ValueError, RuntimeError) as exc:
@@ -197,11 +211,14 @@ class PlantNode(Node):
             self.get_logger().error(f'step {self.core.step_index} failed ({exc}); '
                                     'safe command applied')
             return
+        t1 = time.perf_counter()
+        self.timing['integrate_s'] += t1 - t0
         flows = getattr(self.core, 'substep_flows', None)
         for i, s in enumerate(states):
             msg = self.core.state_message_for(s, flows[i] if flows and len(flows) == len(states)
                                               else None)
             self._publish(msg)
+        self.timing['publish_s'] += time.perf_counter() - t1
 
     def _publish(self, state_msg, clock: bool = True) -> None:
         if clock:
@@ -224,6 +241,18 @@ class PlantNode(Node):
         s = self.core.state
         c = self.core.counters
         sim_s = self.core.n_steps * self.core.control_dt_s
+        if self.summary_file:
+            summary = {'route_s': sim_s, 'wall_s': round(self.wall_run_s, 3),
+                       'real_time_factor': sim_s / max(self.wall_run_s, 1e-9),
+                       'published': dict(self.published), 'fuel_g': s.fuel_g, 'soc': s.soc,
+                       'clutch_loss_j': s.clutch_loss_j, 'missed_commands': c.missed_commands,
+                       'rejected_commands': c.rejected_commands,
+                       'clamped_commands': c.clamped_commands, 'safe_steps': c.safe_steps,
+                       'pacing': self.pacing,
+                       'timing_s': {k: round(v, 3) for k, v in self.timing.items()}}
+            path = Path(self.summary_file)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(summary, indent=2) + '\n')
         self.get_logger().info(
             f'route done: {sim_s:g} s simulated in {self.wall_run_s:.2f} s wall '
             f'({sim_s / max(self.wall_run_s, 1e-9):.1f}x real time); fuel {s.fuel_g:.2f} g, '

@@ -1,0 +1,213 @@
+#!/usr/bin/env python3
+"""Start the node graph (recorder, planner, plant) for one route and wait for its end.
+
+    python launch_scripts/run_graph.py --route nedc --case 2 --model exact \\
+        --pacing lockstep --out out/run_nedc_exact
+
+Each node runs as its own process, started from its installed executable
+(``install/<pkg>/lib/<pkg>/<exe>``, the files ``ros2 run`` starts). The launcher waits for the
+plant to finish the route (bounded by ``--timeout``), then stops the planner and the recorder
+with SIGINT, and prints a summary read back from the bag. Everything is written under
+``--out``: the bag (``bag/``), the node logs (``*.log``) and ``summary.json``.
+
+Discovery stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set) and the
+graph runs on the ROS_DOMAIN_ID of the environment (``--domain-id`` to choose one).
+Exit code 0 when the route completed and the bag was written, 1 otherwise, 2 for bad
+arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ['GraphRun', 'main', 'run_graph', 'executable']
+
+
+def executable(package: str, name: str) -> Path:
+    """The installed executable of a package, as ``ros2 run`` finds it."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    try:
+        prefix = Path(get_package_prefix(package))
+    except PackageNotFoundError:
+        raise SystemExit(f'run_graph: package {package!r} not found: build the workspace and '
+                         'source scripts/env.sh') from None
+    exe = prefix / 'lib' / package / name
+    if not exe.is_file():
+        raise SystemExit(f'run_graph: {exe} is missing: rebuild the workspace (colcon build)')
+    return exe
+
+
+@dataclass
+class GraphRun:
+    """What a run produced."""
+
+    out: Path
+    bag: Path
+    plant_rc: int | None
+    planner_rc: int | None
+    recorder_rc: int | None
+    wall_s: float
+    completed: bool
+    summary: dict
+
+
+def _start(cmd: list[str], log: Path, env: dict[str, str]) -> subprocess.Popen:
+    handle = log.open('w')
+    return subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT, env=env,
+                            start_new_session=True)
+
+
+def _stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> int | None:
+    """SIGINT, then SIGTERM, then SIGKILL, each with a bounded wait; the process's code."""
+    for sig, wait in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+        if proc.poll() is not None:
+            break
+        try:
+            proc.send_signal(sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(timeout=wait)
+        except subprocess.TimeoutExpired:
+            continue
+    return proc.poll()
+
+
+def run_graph(route: str = 'nedc', case: int = 2, model: str = 'exact',
+              pacing: str = 'lockstep', out: Path = Path('out/run'), namespace: str = '/hev',
+              soc0: float = 0.6, storage: str = 'mcap', real_time_factor: float = 1.0,
+              timeout_s: float = 1800.0, overwrite: bool = False,
+              vehicle_file: str = '', env: dict[str, str] | None = None,
+              quiet: bool = False) -> GraphRun:
+    """Run recorder, planner and plant for one route; returns the run's summary."""
+    out = Path(out).resolve()
+    bag = out / 'bag'
+    if bag.exists() and not overwrite:
+        raise SystemExit(f'run_graph: {bag} exists already; choose another --out or pass '
+                         '--overwrite')
+    out.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ if env is None else env)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    common = ['-p', f'namespace:={namespace}']
+    vehicle = ['-p', f'vehicle_file:={Path(vehicle_file).resolve()}'] if vehicle_file else []
+    say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
+    t0 = time.monotonic()
+    procs: dict[str, subprocess.Popen] = {}
+    try:
+        procs['recorder'] = _start(
+            [str(executable('hev_sim_node', 'recorder')), '--ros-args', *common,
+             '-p', f'output:={bag}', '-p', f'storage:={storage}',
+             '-p', f'overwrite:={str(overwrite).lower()}', '-p', 'use_sim_time:=true'],
+            out / 'recorder.log', env)
+        procs['planner'] = _start(
+            [str(executable('hev_dp_planner', 'planner')), '--ros-args', *common,
+             '-p', f'route:={route}', '-p', f'case:={case}', '-p', f'model:={model}',
+             '-p', f'soc0:={soc0}', *vehicle,
+             '-p', f'summary_file:={out / "plan_summary.json"}', '-p', 'use_sim_time:=true'],
+            out / 'planner.log', env)
+        procs['plant'] = _start(
+            [str(executable('hev_sim_node', 'plant')), '--ros-args', *common,
+             '-p', f'route:={route}', '-p', f'soc0:={soc0}', '-p', f'pacing:={pacing}',
+             '-p', f'real_time_factor:={real_time_factor}', '-p', 'min_subscribers:=2',
+             *vehicle,
+             '-p', f'summary_file:={out / "plant_summary.json"}'],
+            out / 'plant.log', env)
+        say(f'run_graph: started recorder, planner, plant (route {route}, case {case}, model '
+            f'{model}, {pacing}); logs in {out}')
+        deadline = t0 + timeout_s
+        while procs['plant'].poll() is None and time.monotonic() < deadline:
+            for name in ('planner', 'recorder'):
+                if procs[name].poll() is not None:
+                    say(f'run_graph: {name} exited early (code {procs[name].returncode}); '
+                        f'see {out / (name + ".log")}')
+                    deadline = 0.0
+            time.sleep(0.2)
+        completed = procs['plant'].poll() == 0
+    finally:
+        codes = {name: _stop(p) for name, p in procs.items()}
+    wall = time.monotonic() - t0
+    summary = _summarise(out, bag, namespace)
+    summary.update({'wall_s': round(wall, 2), 'exit_codes': codes, 'completed': completed})
+    (out / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
+    return GraphRun(out, bag, codes.get('plant'), codes.get('planner'), codes.get('recorder'),
+                    wall, completed, summary)
+
+
+def _summarise(out: Path, bag: Path, namespace: str) -> dict:
+    summary: dict = {}
+    for name in ('plant_summary', 'plan_summary'):
+        path = out / f'{name}.json'
+        if path.is_file():
+            summary[name.split('_')[0]] = json.loads(path.read_text())
+    try:
+        from hev_sim_node.bagio import read_bag
+        run = read_bag(bag)
+        summary['bag'] = {'path': str(bag), 'counts': dict(run.counts),
+                          'duration_s': run.duration_s}
+        state = run['state']
+        last = state.records[-1]
+        summary['bag']['final_state'] = {'time_s': last.time_s, 'soc': last.soc,
+                                         'fuel_g': last.fuel_g, 'v_m_s': last.v_m_s,
+                                         'missed_commands': last.missed_commands,
+                                         'rejected_commands': last.rejected_commands}
+    except Exception as exc:  # the summary reports what went wrong instead of failing
+        summary['bag'] = {'path': str(bag), 'error': str(exc)}
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p.add_argument('--route', default='nedc')
+    p.add_argument('--case', type=int, default=2, choices=(1, 2, 3, 4))
+    p.add_argument('--model', default='exact', choices=('exact', 'baseline'))
+    p.add_argument('--pacing', default='lockstep', choices=('lockstep', 'realtime'))
+    p.add_argument('--real-time-factor', type=float, default=1.0)
+    p.add_argument('--soc0', type=float, default=0.6)
+    p.add_argument('--namespace', default='/hev')
+    p.add_argument('--storage', default='mcap', choices=('mcap', 'sqlite3'))
+    p.add_argument('--vehicle', default='', help='vehicle parameter YAML')
+    p.add_argument('--out', type=Path, default=Path('out/run'))
+    p.add_argument('--overwrite', action='store_true', help='replace an existing bag in --out')
+    p.add_argument('--domain-id', type=int, default=None)
+    p.add_argument('--timeout', type=float, default=1800.0, help='wall seconds, at most')
+    args = p.parse_args(argv)
+    env = dict(os.environ)
+    if args.domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(args.domain_id)
+    r = run_graph(args.route, args.case, args.model, args.pacing, args.out, args.namespace,
+                  args.soc0, args.storage, args.real_time_factor, args.timeout,
+                  args.overwrite, args.vehicle, env)
+    plan = r.summary.get('plan', {})
+    plant = r.summary.get('plant', {})
+    bag = r.summary.get('bag', {})
+    final = bag.get('final_state', {})
+    print(f'run_graph: route {"completed" if r.completed else "NOT completed"} in '
+          f'{r.wall_s:.1f} s wall')
+    if plan:
+        print(f"  plan (DP):  cost {plan['total_cost_g']:.2f} g, fuel {plan['fuel_g']:.2f} g, "
+              f"{plan['km_per_l']:.2f} km/L, SoC {plan['soc_initial']:.4f} -> "
+              f"{plan['soc_final']:.4f}, solved in {plan['solve_seconds']:.2f} s")
+    if final:
+        print(f"  plant:      fuel {final['fuel_g']:.2f} g, SoC {final['soc']:.4f}, "
+              f"missed {final['missed_commands']}, rejected {final['rejected_commands']}")
+    if plant:
+        print(f"  real time:  {plant.get('real_time_factor', 0):.1f}x, published "
+              f"{plant.get('published', {})}")
+    if 'counts' in bag:
+        print(f"  bag {bag['path']}: {sum(bag['counts'].values())} messages "
+              f"{bag['counts']}")
+    elif 'error' in bag:
+        print(f"  bag: {bag['error']}")
+    return 0 if r.completed and 'counts' in bag else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

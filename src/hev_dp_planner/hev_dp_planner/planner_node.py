@@ -1,0 +1,169 @@
+"""Planner node: solves the DP for the route, publishes the plan once and a command per step.
+
+Executable ``planner`` (``ros2 run hev_dp_planner planner``)::
+
+    planner --ros-args -p route:=nedc -p case:=2 -p model:=exact -p use_sim_time:=true
+
+At start the node solves problem (38)-(39) for the route (:func:`plan_route`), publishes the
+planned trajectory once on ``<ns>/plan`` (transient-local, so late subscribers get it), and
+only then creates its command publisher. For every plant state at a step boundary it
+publishes the command of that step on ``<ns>/command`` (:class:`PlannerCore`: mode and engine
+operating point from the policy at the measured SoC, torques from the demand-torque
+inversion at the measured speeds). A state repeated at the same step gets the same command
+again; a state whose step is below the last one commanded (the plant restarted) makes the
+planner start over from that step.
+
+Parameters: ``vehicle_file`` ('' = built-in), ``route`` ('nedc'), ``case`` (2), ``model``
+('exact' | 'baseline'), ``soc0`` (0.6), ``namespace`` ('/hev'), ``summary_file`` ('': a JSON
+file for the plan's totals), ``exit_when_done`` (False).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from std_msgs.msg import Bool, Float64MultiArray
+
+from hev_msgs_py.convert import from_msg, to_msg
+from hev_msgs_py.errors import SchemaError
+from hev_msgs_py.qos import COMMAND_QOS, LATCHED_QOS, PLAN_QOS, STATE_QOS
+from hev_msgs_py.schemas import PlantState
+from hev_msgs_py.topics import Topics
+
+from hev_sim_node.cycles import get_cycle
+from hev_sim_node.errors import HevModelError
+from hev_sim_node.params import load_vehicle_params
+
+from .errors import DPError
+from .planner_core import PlannerCore, plan_message
+from .planning import plan_route
+
+__all__ = ['PlannerNode', 'main']
+
+_N_STATE_FIELDS = PlantState.SCHEMA.n_fields
+_I_TIME = PlantState.SCHEMA.index('time_s')
+_I_STEP = PlantState.SCHEMA.index('step_index')
+
+
+class PlannerNode(Node):
+    """Thin ROS wrapper around :func:`plan_route` and :class:`PlannerCore`."""
+
+    def __init__(self) -> None:
+        super().__init__('planner')
+        desc = ParameterDescriptor
+        self.declare_parameter('vehicle_file', '', desc(description='vehicle YAML'))
+        self.declare_parameter('route', 'nedc', desc(description='nedc, japan_10_15 or CSV'))
+        self.declare_parameter('case', 2, desc(description='DP grid of Table 2 (1-4)'))
+        self.declare_parameter('model', 'exact', desc(description='exact | baseline'))
+        self.declare_parameter('soc0', 0.6, desc(description='initial SoC of the plan'))
+        self.declare_parameter('namespace', '/hev', desc(description='topic namespace'))
+        self.declare_parameter('summary_file', '', desc(description='plan totals JSON'))
+        self.declare_parameter('exit_when_done', False, desc(description='exit after route'))
+        g = self.get_parameter
+        self.topics = Topics(str(g('namespace').value))
+        params = load_vehicle_params(str(g('vehicle_file').value) or None)
+        cycle = get_cycle(str(g('route').value), dt_s=1.0)
+        case, model = int(g('case').value), str(g('model').value)
+        log = self.get_logger()
+        log.info(f'planner: solving the DP for {cycle.name}, case {case}, model {model}')
+        t0 = time.perf_counter()
+
+        def progress(done: int, total: int) -> None:
+            if done % max(1, total // 5) == 0:
+                log.info(f'  DP backward pass {100 * done // total} %')
+        self.plan = plan_route(params, cycle, case, model, float(g('soc0').value),
+                               progress=progress)
+        s = self.plan.summary()
+        log.info(f'planner: solved in {time.perf_counter() - t0:.2f} s: total cost '
+                 f"{s['total_cost_g']:.2f} g, fuel {s['fuel_g']:.2f} g, {s['km_per_l']:.2f} km/L, "
+                 f"SoC {s['soc_initial']:.4f} -> {s['soc_final']:.4f}")
+        summary_file = str(g('summary_file').value)
+        if summary_file:
+            Path(summary_file).parent.mkdir(parents=True, exist_ok=True)
+            Path(summary_file).write_text(json.dumps(s, indent=2) + '\n')
+        self.core = PlannerCore(self.plan)
+        self.exit_when_done = bool(g('exit_when_done').value)
+        self.pub_plan = self.create_publisher(Float64MultiArray, self.topics.plan, PLAN_QOS)
+        self.pub_plan.publish(to_msg(plan_message(self.plan)))
+        # the command publisher appears only now: the plant waits for it before starting
+        self.pub_cmd = self.create_publisher(Float64MultiArray, self.topics.command, COMMAND_QOS)
+        self.sub_state = self.create_subscription(Float64MultiArray, self.topics.state,
+                                                  self._on_state, STATE_QOS)
+        self.sub_done = self.create_subscription(Bool, self.topics.route_done, self._on_done,
+                                                 LATCHED_QOS)
+        self.last_command = None
+        self.commands_sent = 0
+        self.bad_states = 0
+        self.done = False
+
+    def _on_state(self, msg: Float64MultiArray) -> None:
+        # sub-step states (10 per step) are skipped before the full decode: only a state at a
+        # step boundary asks for a command
+        data = msg.data
+        if len(data) == _N_STATE_FIELDS:
+            t, k = data[_I_TIME], data[_I_STEP]
+            if abs(t - k * self.plan.problem.dt_s) > 1e-6:
+                return
+        try:
+            state = from_msg(msg, PlantState)
+        except SchemaError as exc:
+            self.bad_states += 1
+            self.get_logger().warning(f'ignoring a state message: {exc}',
+                                      throttle_duration_sec=1.0)
+            return
+        dt = self.plan.problem.dt_s
+        if abs(state.time_s - state.step_index * dt) > 1e-6:
+            return                                   # a sub-step, not a step boundary
+        k = state.step_index
+        last = self.last_command
+        if last is not None and k == last.step_index:
+            self.pub_cmd.publish(to_msg(last))       # the plant asked again
+            return
+        if last is not None and k < last.step_index:
+            self.get_logger().warning(f'plant went back from step {last.step_index} to {k} '
+                                      '(restarted?): re-synchronising')
+        cmd = self.core.command(state)
+        if cmd is None:
+            return
+        self.last_command = cmd
+        self.pub_cmd.publish(to_msg(cmd))
+        self.commands_sent += 1
+
+    def _on_done(self, msg: Bool) -> None:
+        if msg.data and not self.done:
+            self.done = True
+            self.get_logger().info(f'route done: {self.commands_sent} commands sent, '
+                                   f'{self.core.sync_steps} engine-synchronisation steps, '
+                                   f'{self.core.lookups_failed} policy look-ups outside the '
+                                   'feasible set')
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node: PlannerNode | None = None
+    code = 0
+    try:
+        node = PlannerNode()
+        while rclpy.ok() and not (node.done and node.exit_when_done):
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (HevModelError, DPError) as exc:
+        print(f'planner: error: {exc}', file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())
