@@ -195,10 +195,13 @@ def print_table(route: str, rows: list[dict[str, Any]], quick: bool) -> None:
             rel_ours = 100.0 * (r['total_cost_g'] / ref4['total_cost_g'] - 1.0)
             rel_paper = 100.0 * (pc / ref4.get('paper', {}).get('total_cost_g', float('nan'))
                                  - 1.0)
-        print(f'  {r["case"]}  | {r["solve_seconds"]:14.2f}  {p.get("calculation_time_min", float("nan")):10.1f}  | '
+        nan = float('nan')
+        print(f'  {r["case"]}  | {r["solve_seconds"]:14.2f}  '
+              f'{p.get("calculation_time_min", nan):10.1f}  | '
               f'{r["total_cost_g"]:12.1f}  {pc:6.1f} | {rel_ours:+9.2f} {rel_paper:+5.2f} | '
-              f'{r["km_per_l"]:9.2f}  {p.get("km_per_l", float("nan")):5.2f} | {r["soc_final"]:.4f}  | '
-              f'{fmt_modes(r["mode_counts"])} | {r["tables_seconds"]:.2f}+{r["solver_seconds"]:.2f}, '
+              f'{r["km_per_l"]:9.2f}  {p.get("km_per_l", nan):5.2f} | '
+              f'{r["soc_final"]:.4f}  | {fmt_modes(r["mode_counts"])} | '
+              f'{r["tables_seconds"]:.2f}+{r["solver_seconds"]:.2f}, '
               f'{r["forward_seconds"]:.2f}')
     for r in rows:
         if r['infeasible_steps']:

@@ -117,6 +117,7 @@ def run_graph(route: str = 'nedc', case: int = 2, model: str = 'exact',
             [str(executable('hev_sim_node', 'plant')), '--ros-args', *common,
              '-p', f'route:={route}', '-p', f'soc0:={soc0}', '-p', f'pacing:={pacing}',
              '-p', f'real_time_factor:={real_time_factor}', '-p', 'min_subscribers:=2',
+             '-p', 'min_clock_subscribers:=2',
              *vehicle,
              '-p', f'summary_file:={out / "plant_summary.json"}'],
             out / 'plant.log', env)

@@ -17,8 +17,9 @@ Parameters (settable with ``--ros-args -p`` or a YAML params file):
   'realtime' (``real_time_factor`` x real time, the latest command held);
 * ``hold_timeout_s`` (3.0, simulated): without any accepted command for that long the plant
   applies the safe command (EV, no machine torque, braking to standstill);
-* ``min_subscribers`` (0): wait (at most ``start_timeout_s`` of wall time) until the state
-  topic has that many subscribers and a command publisher exists before starting;
+* ``min_subscribers`` (0), ``min_clock_subscribers`` (0): wait (at most ``start_timeout_s``
+  of wall time) until the state topic and ``/clock`` have that many subscribers and a command
+  publisher exists before starting (the launcher asks for the recorder and the planner);
 * ``exit_when_done`` (True): leave after the route, once ``route_done`` is published;
 * ``summary_file`` (''): a JSON file for the run's totals (real-time factor, counts).
 
@@ -73,6 +74,7 @@ class PlantNode(Node):
         self.declare_parameter('lockstep_timeout_s', 2.0, desc(description='wall wait/step'))
         self.declare_parameter('hold_timeout_s', 3.0, desc(description='sim s before safe cmd'))
         self.declare_parameter('min_subscribers', 0, desc(description='state subscribers'))
+        self.declare_parameter('min_clock_subscribers', 0, desc(description='/clock subscribers'))
         self.declare_parameter('start_timeout_s', 120.0, desc(description='wall wait at start'))
         self.declare_parameter('exit_when_done', True, desc(description='exit after route'))
         self.declare_parameter('summary_file', '', desc(description='run totals JSON'))
@@ -97,6 +99,7 @@ class PlantNode(Node):
         self.topics = Topics(str(g('namespace').value))
         self.lockstep_timeout_s = float(g('lockstep_timeout_s').value)
         self.min_subscribers = int(g('min_subscribers').value)
+        self.min_clock_subscribers = int(g('min_clock_subscribers').value)
         self.start_timeout_s = float(g('start_timeout_s').value)
         self.exit_when_done = bool(g('exit_when_done').value)
         self.summary_file = str(g('summary_file').value)
@@ -143,7 +146,7 @@ class PlantNode(Node):
         subs = self.count_subscribers(self.topics.state)
         clock_subs = self.count_subscribers(self.topics.clock)
         pubs = self.count_publishers(self.topics.command)
-        if subs >= self.min_subscribers and clock_subs >= min(self.min_subscribers, 1) \
+        if subs >= self.min_subscribers and clock_subs >= self.min_clock_subscribers \
                 and pubs >= 1:
             # discovery reports a subscriber before it has matched this publisher: settle
             if self._ready_since is None:
