@@ -91,6 +91,8 @@ state with the stored ``V_{k+1}`` (about a millisecond for 17 000 controls);
 
 from __future__ import annotations
 
+import copy
+
 import bisect
 import math
 import queue
@@ -1368,8 +1370,21 @@ def solve(stages: Stages, grid: DPGrid, terminal: TerminalWindow,
 
     light = [infeasible_from is not None]  # after infeasibility only the no-control report
 
+    # a provider may return the same table object for several steps (the HEV problem does
+    # for equal route-speed pairs): its pre-processing, hulls included, is then reused
+    prepared: dict[int, tuple[StageTable, bool, _Prep]] = {}
+
     def make(k: int) -> _Prep:
-        return _prepare(k, get(k), h, n_x, not light[0])
+        table = get(k)
+        groups = not light[0]
+        hit = prepared.get(id(table))
+        if hit is not None and hit[0] is table and hit[1] == groups:
+            prep = copy.copy(hit[2])
+            prep.k = k
+            return prep
+        prep = _prepare(k, table, h, n_x, groups)
+        prepared[id(table)] = (table, groups, prep)
+        return prep
 
     source: Iterator[_Prep]
     prefetcher: _Prefetcher | None = None
@@ -1562,9 +1577,22 @@ def lookup(solution: DPSolution, stage_k_table: StageTable, k: int, x: float) ->
         p.k, p.n_u, p.two_d = k, table.n_controls, True
         p.cost2, p.dx2, p.h = table.cost, table.dx, grid.dx
     else:
-        p = _prepare(k, table, grid.dx, grid.n, False)
+        key = id(table)
+        hit = _LOOKUP_CACHE.get(key)
+        if hit is not None and hit[0] is table and hit[1] == (grid.dx, grid.n):
+            p = hit[2]
+        else:
+            p = _prepare(k, table, grid.dx, grid.n, False)
+            if len(_LOOKUP_CACHE) >= _LOOKUP_CACHE_SIZE:
+                _LOOKUP_CACHE.clear()
+            _LOOKUP_CACHE[key] = (table, (grid.dx, grid.n), p)
     q0 = (x - grid.x_min) / grid.dx
     return _bellman_at(p, solution._nodes(k + 1), q0, grid.n)
+
+
+#: pre-processed tables of recent look-ups (steps that share a table object share the entry)
+_LOOKUP_CACHE: dict[int, tuple[StageTable, tuple[float, int], _Prep]] = {}
+_LOOKUP_CACHE_SIZE = 256
 
 
 def _realised(table: StageTable, grid: DPGrid, j: int, x: float) -> tuple[float, float]:
