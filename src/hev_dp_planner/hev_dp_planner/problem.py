@@ -202,8 +202,17 @@ class HevDpProblem:
         tau_g_1d = np.broadcast_to(spl.tau_g_nm, n_spl).reshape(n_tau, -1)[:, 0]
         w_g_1d = (1 + d.eps1) * self.omega_e_grid_rad_s - d.eps1 * self.exact.g_rf * v
         gen_loss = gen.loss_grid_w(tau_g_1d, w_g_1d).ravel()
-        p_b = tau_m * w_m + mot.loss_at_speed_w(tau_m, w_m)
-        p_b[1 + n_par:] += tau_g[1 + n_par:] * w_g[1 + n_par:] + gen_loss
+        # MG2's loss: in power-split tau_m depends on tau_e only unless the battery's charge
+        # limit moved part of a braking torque to the brake; then one column suffices
+        tau_m_spl = tau_m[1 + n_par:].reshape(n_tau, -1)
+        if bool((tau_m_spl == tau_m_spl[:, :1]).all()):
+            loss_spl = np.repeat(mot.loss_at_speed_w(tau_m_spl[:, 0], w_m),
+                                 tau_m_spl.shape[1])
+        else:
+            loss_spl = mot.loss_at_speed_w(tau_m[1 + n_par:], w_m)
+        p_b = tau_m * w_m
+        p_b[:1 + n_par] += mot.loss_at_speed_w(tau_m[:1 + n_par], w_m)
+        p_b[1 + n_par:] += loss_spl + tau_g[1 + n_par:] * w_g[1 + n_par:] + gen_loss
         return ControlSet(mode, tau_e, omega_e, tau_m, tau_g, tau_b, p_b, fuel, ok)
 
     # ------------------------------------------------------------------ tables

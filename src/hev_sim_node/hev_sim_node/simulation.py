@@ -248,17 +248,23 @@ class Powertrain:
         f = _largest_allowed_factor(e0, excess(0.5, m_on, g_on), excess(1.0, m_on, g_on))
         # the quadratic is close; a few regula-falsi steps from the allowed side make sure the
         # limit holds (within 1 W below it), never above it
-        lo, e_lo = 0.0, e0
-        for _ in range(4):
+        if e0 <= 0.0:
             e_f = excess(f, m_on, g_on)
-            if -1.0 <= e_f <= 0.0 or e0 > 0.0:
-                break
-            if e_f < 0.0:
-                lo, e_lo = f, e_f
-                break
-            f = lo + (f - lo) * (-e_lo) / (e_f - e_lo)
-        else:
-            f = lo
+            if e_f > 0.0:
+                # Illinois regula falsi on [0 (allowed), f (too much)]; keep the allowed side
+                lo, e_lo, hi, e_hi = 0.0, e0, f, e_f
+                for _ in range(8):
+                    f = hi - e_hi * (hi - lo) / (e_hi - e_lo)
+                    e_f = excess(f, m_on, g_on)
+                    if e_f <= 0.0:
+                        lo, e_lo = f, e_f
+                        e_hi *= 0.5
+                        if e_f >= -1.0:
+                            break
+                    else:
+                        hi, e_hi = f, e_f
+                        e_lo *= 0.5
+                f = lo
         return replace(u, tau_m_nm=u.tau_m_nm * (f if m_on else 1.0),
                        tau_g_nm=u.tau_g_nm * (f if g_on else 1.0))
 
