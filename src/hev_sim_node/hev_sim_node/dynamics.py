@@ -63,6 +63,17 @@ def _where(cond, a, b):
     return np.where(cond, a, b)
 
 
+def _demand_inputs(mode, v_d_m_s, dv_d_m_s2, tau_e_nm, moving):
+    """Common argument handling of the demand-torque inversions (exact and baseline)."""
+    mode = Mode(mode)
+    v = np.asarray(v_d_m_s, dtype=float)
+    dv = np.asarray(dv_d_m_s2, dtype=float)
+    tau_e = np.asarray(tau_e_nm, dtype=float) if mode != Mode.EV else np.zeros(())
+    if moving is None:
+        moving = (v > 0) | (dv > 0)
+    return mode, v, dv, tau_e, moving
+
+
 def mode_from_clutches(u_c1: int, u_c2: int) -> Mode:
     """Mode of a clutch pair, eqs. (27)-(29); ModeError for (1, 0), which is no mode.
 
@@ -344,13 +355,8 @@ class PowertrainModel:
             tau_b >= 0 that absorbs what the motor cannot regenerate, feasibility where the
             motor torque limit is not exceeded in traction.
         """
-        mode = Mode(mode)
+        mode, v, dv, tau_e, moving = _demand_inputs(mode, v_d_m_s, dv_d_m_s2, tau_e_nm, moving)
         d = self.params.driveline
-        v = np.asarray(v_d_m_s, dtype=float)
-        dv = np.asarray(dv_d_m_s2, dtype=float)
-        tau_e = np.asarray(tau_e_nm, dtype=float) if mode != Mode.EV else np.zeros(())
-        if moving is None:
-            moving = (v > 0) | (dv > 0)
         g, r = self.g_rf, self.r_tire
         i_e, i_g, i_r1 = d.inertia_engine_kg_m2, d.inertia_generator_kg_m2, d.inertia_ring1_kg_m2
         i_rot = (d.eps2 ** 2 * d.inertia_motor_kg_m2 + d.inertia_ring2_kg_m2) * g   # at ring
@@ -524,13 +530,8 @@ class BaselineModel:
                        omega_e_rad_s=0.0, domega_ed_rad_s2=0.0, moving=None,
                        charge_limit_w: float | None = None) -> DemandTorques:
         """Machine torques from the one-dimensional demand torque of eq. (1)."""
-        mode = Mode(mode)
+        mode, v, dv, tau_e, moving = _demand_inputs(mode, v_d_m_s, dv_d_m_s2, tau_e_nm, moving)
         d = self.params.driveline
-        v = np.asarray(v_d_m_s, dtype=float)
-        dv = np.asarray(dv_d_m_s2, dtype=float)
-        tau_e = np.asarray(tau_e_nm, dtype=float) if mode != Mode.EV else np.zeros(())
-        if moving is None:
-            moving = (v > 0) | (dv > 0)
         tau_cl = np.zeros_like(v) if mode == Mode.EV else self.k * tau_e
         if mode == Mode.SPLIT:
             # engine-speed regulation on the engine shaft alone (a11, no vehicle coupling)
