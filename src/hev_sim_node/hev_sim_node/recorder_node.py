@@ -40,7 +40,6 @@ import time
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import rclpy
@@ -66,6 +65,7 @@ from hev_msgs_py.qos import PROFILES
 from hev_msgs_py.topics import DEFAULT_NAMESPACE, TABLE, Topics, validate_namespace
 
 from .bagio import NAMESPACE_KEY, BagWriteError, BagWriterSession, Storage, jazzy_typestore
+from .node_signals import StopRequest
 
 __all__ = [
     'RECORD_DEPTH',
@@ -375,24 +375,10 @@ class RecorderNode(Node):
         return counts
 
 
-class _StopRequest:
-    """Set by SIGINT/SIGTERM; the spin loop polls it."""
-
-    def __init__(self) -> None:
-        self.signal_name = ''
-
-    def __call__(self, signum: int, _frame: FrameType | None) -> None:
-        self.signal_name = signal.Signals(signum).name
-
-    @property
-    def requested(self) -> bool:
-        return bool(self.signal_name)
-
-
 def main(args: list[str] | None = None) -> int:
     """Run the recorder until SIGINT/SIGTERM; 0 on a clean close, 2 on a bad configuration."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = _StopRequest()
+    stop = StopRequest()
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     node: RecorderNode | None = None
     executor: SingleThreadedExecutor | None = None

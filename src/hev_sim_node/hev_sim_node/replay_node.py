@@ -38,7 +38,6 @@ import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from types import FrameType
 from typing import Any
 
 import rclpy
@@ -57,6 +56,7 @@ from hev_msgs_py.qos import qos_for
 from hev_msgs_py.topics import CLOCK_TOPIC, TABLE, validate_namespace
 
 from .bagio import CLOCK, BagInfo, BagReadError, bag_info, iter_messages, value_cdr
+from .node_signals import StopRequest
 from .recorder_node import message_class
 
 __all__ = ['ReplayTopic', 'remap', 'plan_topics', 'ReplayNode', 'main']
@@ -271,22 +271,10 @@ class ReplayNode(Node):
         return dict(self.counts)
 
 
-class _StopRequest:
-    def __init__(self) -> None:
-        self.signal_name = ''
-
-    def __call__(self, signum: int, _frame: FrameType | None) -> None:
-        self.signal_name = signal.Signals(signum).name
-
-    @property
-    def requested(self) -> bool:
-        return bool(self.signal_name)
-
-
 def main(args: list[str] | None = None) -> int:
     """Replay the bag once; 0 when done (or stopped by SIGINT/SIGTERM), 2 on a bad setup."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = _StopRequest()
+    stop = StopRequest()
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     node: ReplayNode | None = None
     try:
