@@ -265,7 +265,3 @@ class PlantCore:
     def at_step_boundary(self) -> bool:
         return self.substep_index == 0
 
-    def route_speed(self, k: int) -> float:
-        """Route speed at the start of step k (m/s)."""
-        return float(np.interp(k * self.control_dt_s, self.cycle.time_s, self.cycle.speed_m_s))
-

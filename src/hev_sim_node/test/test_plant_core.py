@@ -1,0 +1,94 @@
+"""The plant's command rules without ROS: accept, reject, clamp, hold, safe command."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from hev_msgs_py.errors import SchemaError
+from hev_msgs_py.schemas import PowertrainCommand, decode
+
+from hev_sim_node.cycles import get_cycle
+from hev_sim_node.dynamics import Mode
+from hev_sim_node.params import load_vehicle_params
+from hev_sim_node.plant_core import PlantCore
+
+
+@pytest.fixture()
+def core():
+    return PlantCore(load_vehicle_params(), get_cycle('japan_10_15'), soc0=0.6, substeps=5,
+                     hold_timeout_s=2.0)
+
+
+def _cmd(k, **kw):
+    return PowertrainCommand.for_mode(kw.pop('mode', Mode.EV), step_index=k, **kw)
+
+
+def test_accepted_command_drives_the_step(core):
+    assert core.offer(_cmd(0, tau_m_nm=60.0)) is None
+    assert core.has_command_for(0)
+    core.begin_step()
+    states = core.advance_step()
+    assert len(states) == 5 and core.step_index == 1
+    assert states[-1].time_s == 1.0 and states[-1].v_m_s > 0
+    assert core.counters.missed_commands == 0
+
+
+def test_stale_and_out_of_rating_commands_are_rejected(core):
+    core.offer(_cmd(0, tau_m_nm=10.0))
+    core.begin_step()
+    core.advance_step()
+    assert core.offer(_cmd(0, tau_m_nm=10.0)) == 'rejected_stale_step'
+    assert core.offer(_cmd(1, tau_m_nm=1e4)) == 'rejected_torque_limit'
+    assert core.offer(_cmd(1, mode=Mode.SPLIT, tau_e_nm=500.0)) == 'rejected_torque_limit'
+    assert core.counters.rejected_stale_step == 1
+    assert core.counters.rejected_torque_limit == 2
+    assert core.state_message().rejected_commands == 3
+
+
+def test_undecodable_messages_are_counted_by_reason(core):
+    label = PowertrainCommand.SCHEMA.label
+    for data, counter in (([0, 0, 0, 0, 0, 0, math.nan, 0], 'rejected_nonfinite'),
+                          ([0, 1, 0, 0, 0, 0, 0, 0], 'rejected_bad_clutch'),
+                          ([0, 0, 0], 'rejected_bad_schema')):
+        with pytest.raises(SchemaError) as info:
+            decode(label, data)
+        assert core.reject(info.value) == counter
+    msg = core.state_message()
+    assert (msg.rejected_nonfinite, msg.rejected_bad_clutch, msg.rejected_bad_schema) == (1, 1, 1)
+
+
+def test_torques_are_clamped_to_the_speed_dependent_limits(core):
+    core.offer(_cmd(0, tau_m_nm=207.0))
+    u = core.begin_step()
+    assert u.tau_m_nm <= 207.0
+    core.advance_step()
+    # at speed, 207 Nm exceeds the power-limited torque: the applied command is clamped
+    core.state = core.state.__class__(core.state.time_s, Mode.EV, 0.0, 20.0, 0.6, 0.0)
+    core.offer(_cmd(1, tau_m_nm=207.0))
+    u = core.begin_step()
+    w_m = core.params.driveline.eps2 * core.powertrain.model.g_rf * 20.0
+    assert u.tau_m_nm == pytest.approx(core.params.motor.max_torque_at(w_m))
+    assert core.counters.clamped_commands >= 1
+
+
+def test_missing_commands_hold_then_safe_command(core):
+    core.offer(_cmd(0, tau_m_nm=80.0))
+    core.begin_step()
+    core.advance_step()
+    held = core.begin_step()                         # no command for step 1: hold it
+    assert held.tau_m_nm == pytest.approx(80.0)
+    core.advance_step()
+    assert core.counters.missed_commands == 1
+    v_before = core.state.v_m_s
+    assert v_before > 1.0
+    # hold_timeout_s = 2 s after the last accepted command (t = 0): the safe command
+    safe = core.begin_step()
+    assert safe.mode == Mode.EV and safe.tau_m_nm == 0.0 and safe.tau_b_nm > 0.0
+    assert core.counters.safe_steps == 1 and core.counters.missed_commands == 2
+    core.advance_step()
+    assert core.state.v_m_s == 0.0                   # braked to standstill, never negative
+    # a fresh command ends the safe state
+    core.offer(_cmd(core.step_index, tau_m_nm=50.0))
+    assert core.begin_step().tau_m_nm == pytest.approx(50.0)
