@@ -147,10 +147,15 @@ class Battery:
 
     def current_a(self, p_b_w: npt.ArrayLike, soc: npt.ArrayLike) -> FloatArray:
         """Battery current I_b in A from eq. (34) (NaN above U_o^2 / (4 R_b))."""
-        p, soc_a = np.broadcast_arrays(np.asarray(p_b_w, dtype=float),
-                                       np.asarray(soc, dtype=float))
-        u = self.ocv_v(soc_a)
-        r = self.resistance_ohm(soc_a, p)
+        if self._constant:
+            # constant U_o and R_b: no interpolation over the (DP-sized) arrays
+            p = np.asarray(p_b_w, dtype=float) + 0.0 * np.asarray(soc, dtype=float)
+            u, r = self._u_const, self._r_const
+        else:
+            p, soc_a = np.broadcast_arrays(np.asarray(p_b_w, dtype=float),
+                                           np.asarray(soc, dtype=float))
+            u = self.ocv_v(soc_a)
+            r = self.resistance_ohm(soc_a, p)
         disc = u * u - 4.0 * r * p                                       # eq. (34)
         root = np.sqrt(np.where(disc >= 0.0, disc, np.nan))
         # (U - sqrt(U^2 - 4 R P)) / (2 R), written as 2 P / (U + sqrt(..)) (no cancellation)
