@@ -358,7 +358,7 @@ class PowertrainModel:
         mode, v, dv, tau_e, moving = _demand_inputs(mode, v_d_m_s, dv_d_m_s2, tau_e_nm, moving)
         d = self.params.driveline
         g, r = self.g_rf, self.r_tire
-        i_e, i_g, i_r1 = d.inertia_engine_kg_m2, d.inertia_generator_kg_m2, d.inertia_ring1_kg_m2
+        i_e, i_r1 = d.inertia_engine_kg_m2, d.inertia_ring1_kg_m2
         i_rot = (d.eps2 ** 2 * d.inertia_motor_kg_m2 + d.inertia_ring2_kg_m2) * g   # at ring
         i_t = d.inertia_differential_kg_m2 * d.g_f / r
 
