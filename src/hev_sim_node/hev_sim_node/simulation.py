@@ -221,8 +221,13 @@ class Powertrain:
         mode = u.mode
         w_e, v, soc = self._on_constraints(mode, x)
         s = self.model.speeds(mode, w_e, v)
-        w_g, w_m = float(s.omega_g_rad_s), float(s.omega_m_rad_s)
-        tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
+        return self._power_limited(u, float(s.omega_g_rad_s), float(s.omega_m_rad_s), soc,
+                                   p_batt_w)
+
+    def _power_limited(self, u: Command, w_g: float, w_m: float, soc: float,
+                       p_batt_w: float | None) -> Command:
+        """:meth:`power_limited` with the machine speeds already known (the rhs has them)."""
+        tau_g = u.tau_g_nm if u.mode == Mode.SPLIT else 0.0
         c = self.components
 
         def p_b(scale_m: float, scale_g: float) -> float:
@@ -287,7 +292,7 @@ class Powertrain:
         tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
         p_b = float(battery_power_w(u.tau_m_nm, w_m, tau_g, w_g, c.motor, c.generator))   # eq. (35)
         if self.power_limit:
-            limited = self.power_limited(x, u, p_b)
+            limited = self._power_limited(u, w_g, w_m, soc, p_b)
             if limited is not u:
                 u = limited
                 tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
