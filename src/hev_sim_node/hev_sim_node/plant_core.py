@@ -98,6 +98,8 @@ class PlantCore:
     pending: dict[int, PowertrainCommand] = field(default_factory=dict, init=False)
     applied: Command = field(init=False)
     last_flows: object = field(default=None, init=False)
+    substep_flows: list = field(default_factory=list, init=False)
+    """Power flows at the states the last advance returned (one per state)."""
 
     def __post_init__(self) -> None:
         if self.substeps < 1:
@@ -167,20 +169,28 @@ class PlantCore:
         tau_b = self.params.body.mass_kg * self.safe_decel_m_s2 * self.params.body.tire_radius_m
         return Command(0, 0, 0.0, 0.0, 0.0, tau_b)
 
+    def _take(self, cmd: PowertrainCommand) -> None:
+        """Make an accepted command the applied one (clamped at the current speeds)."""
+        self.last_command = cmd
+        self.last_accept_time_s = self.state.time_s
+        self.applied = self._clamped(cmd)
+
+    def _hold_expired(self) -> bool:
+        """No command yet, or none accepted for ``hold_timeout_s``: time for the safe command."""
+        return self.last_command is None or \
+            self.state.time_s - self.last_accept_time_s >= self.hold_timeout_s
+
     def begin_step(self) -> Command:
         """Choose the command of the step about to run; counts a miss when there is none."""
         k = self.step_index
         cmd = self.pending.pop(k, None)
         for old in [i for i in self.pending if i < k]:
             del self.pending[old]
-        now = self.state.time_s
         if cmd is not None:
-            self.last_command = cmd
-            self.last_accept_time_s = now
-            self.applied = self._clamped(cmd)
+            self._take(cmd)
         else:
             self.counters.missed_commands += 1
-            if self.last_command is None or now - self.last_accept_time_s >= self.hold_timeout_s:
+            if self._hold_expired():
                 self.counters.safe_steps += 1
                 self.applied = self.safe_command()
             else:
@@ -195,11 +205,8 @@ class PlantCore:
             cmd = self.pending.pop(max(ready))
             for old in ready:
                 self.pending.pop(old, None)
-            self.last_command = cmd
-            self.last_accept_time_s = self.state.time_s
-            self.applied = self._clamped(cmd)
-        elif self.last_command is None or \
-                self.state.time_s - self.last_accept_time_s >= self.hold_timeout_s:
+            self._take(cmd)
+        elif self._hold_expired():
             self.applied = self.safe_command()
 
     # ------------------------------------------------------------------ stepping
@@ -209,6 +216,7 @@ class PlantCore:
         res = self.powertrain.step(self.state, self.applied, dt, rtol=self.rtol, atol=PLANT_ATOL)
         self.state = res.state
         self.last_flows = res.flows_end
+        self.substep_flows = [res.flows_end]
         self.substep_index += 1
         if self.substep_index >= self.substeps:
             self.substep_index = 0

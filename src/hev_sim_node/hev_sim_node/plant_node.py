@@ -216,11 +216,8 @@ class PlantNode(Node):
             return
         t1 = time.perf_counter()
         self.timing['integrate_s'] += t1 - t0
-        flows = getattr(self.core, 'substep_flows', None)
-        for i, s in enumerate(states):
-            msg = self.core.state_message_for(s, flows[i] if flows and len(flows) == len(states)
-                                              else None)
-            self._publish(msg)
+        for s, f in zip(states, self.core.substep_flows):
+            self._publish(self.core.state_message_for(s, f))
         self.timing['publish_s'] += time.perf_counter() - t1
 
     def _publish(self, state_msg, clock: bool = True) -> None:
