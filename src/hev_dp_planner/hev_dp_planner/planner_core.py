@@ -28,7 +28,11 @@ MODEL_CODES = {'exact': 0, 'baseline': 1}
 
 
 def plan_message(plan: PlanResult) -> PlannedTrajectory:
-    """The plan as the PlannedTrajectory record published once (transient-local)."""
+    """The plan as the PlannedTrajectory record published once (transient-local).
+
+    Row k follows :class:`~hev_msgs_py.schemas.PlanPoint`: ``time_s`` and ``v_m_s`` at the
+    start of step k (the route at k dt), ``soc`` at its end.
+    """
     soc_end = plan.soc[1:]
     return PlannedTrajectory.from_columns(
         dt_s=plan.problem.dt_s, case_code=int(plan.case or 0),
@@ -37,7 +41,7 @@ def plan_message(plan: PlanResult) -> PlannedTrajectory:
         time_s=plan.time_s, mode=plan.mode.astype(float), tau_e_nm=plan.tau_e_nm,
         omega_e_rad_s=plan.omega_e_rad_s, tau_m_nm=plan.tau_m_nm, tau_g_nm=plan.tau_g_nm,
         tau_b_nm=plan.tau_b_nm, soc=np.clip(soc_end, 0.0, 1.0), cost_g=plan.cost_g,
-        v_m_s=plan.v_m_s[1:])
+        v_m_s=plan.v_m_s[:-1])
 
 
 @dataclass
