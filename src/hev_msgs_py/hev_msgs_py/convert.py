@@ -16,10 +16,11 @@ from typing import Any, TypeVar
 from std_msgs.msg import Bool, Float64, Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 from .errors import BadValue, NonFinite
-from .schemas import Record, Schema, from_multiarray, to_wire
+from .schemas import Record, Schema, check_rows, from_multiarray, schema_of, to_wire
 
 __all__ = [
     'to_msg',
+    'rows_to_msgs',
     'from_msg',
     'float64_msg',
     'float64_value',
@@ -38,6 +39,24 @@ def to_msg(record: Record) -> Float64MultiArray:
     )
     # array.array('d') is taken as is by the generated setter (a list is checked per element)
     return Float64MultiArray(layout=layout, data=array.array('d', wire.data.tobytes()))
+
+
+def rows_to_msgs(schema: Schema[Any] | type[Any], rows: Any) -> list[Float64MultiArray]:
+    """One ``Float64MultiArray`` per row of a flat schema, validated in one vectorised pass.
+
+    Equal to ``[to_msg(record) for record in records]`` for the records of ``rows``, without
+    building the records (the plant publishes ten states per control step this way).
+
+    Raises:
+        WrongLength, NonFinite, BadValue: see :func:`hev_msgs_py.schemas.check_rows`.
+    """
+    sch = schema_of(schema)
+    arr = check_rows(sch, rows)
+    n = sch.n_fields
+    layout = MultiArrayLayout(dim=[MultiArrayDimension(label=sch.label, size=n, stride=n)],
+                              data_offset=0)
+    return [Float64MultiArray(layout=layout, data=array.array('d', row.tobytes()))
+            for row in arr]
 
 
 def from_msg(msg: Float64MultiArray | Any, schema: Schema[R] | type[R]) -> R:

@@ -113,6 +113,8 @@ __all__ = [
     'to_wire',
     'from_wire',
     'from_multiarray',
+    'check_rows',
+    'records_from_rows',
 ]
 
 PACKAGE = 'hev_msgs_py'
@@ -558,6 +560,61 @@ def _init_fields(rec: Record) -> None:
         elif f.integer:
             value = int(x)
         object.__setattr__(rec, f.name, value)
+
+
+_CONVERTERS: dict[int, tuple[Any, ...]] = {}
+
+
+def _converters(schema: Schema[Any]) -> tuple[tuple[str, Any], ...]:
+    """(field name, converter) per field: ``float``, ``int`` or the field's IntEnum."""
+    key = id(schema)
+    cached = _CONVERTERS.get(key)
+    if cached is None or cached[0] is not schema:
+        conv = tuple((f.name, f.enum if f.enum is not None else int if f.integer else float)
+                     for f in schema.fields)
+        cached = (schema, conv)
+        _CONVERTERS[key] = cached
+    return cast(tuple[tuple[str, Any], ...], cached[1])
+
+
+def _trusted_record(schema: Schema[R], values: Sequence[float]) -> R:
+    """The record of a flat schema from values that :func:`_check_rows` has just accepted.
+
+    Skips the second validation of the constructor (same coercions: int fields to ``int``,
+    enum fields to their IntEnum); only for values already checked against ``schema``.
+    """
+    rec = object.__new__(schema.record_type)
+    for (name, conv), x in zip(_converters(schema), values):
+        object.__setattr__(rec, name, conv(x))
+    return cast(R, rec)
+
+
+def check_rows(schema: Schema[Any] | type[Any], rows: npt.ArrayLike) -> FloatArray:
+    """Validate rows of a flat schema at once: a (m, n_fields) float64 array, or the error.
+
+    For publishers of many messages (the plant's sub-step states): one vectorised check
+    instead of one record per row. The error names the row, the field and the value.
+
+    Raises:
+        WrongLength: rows is not (m, n_fields).
+        NonFinite, BadValue: as the record constructor would for that row.
+    """
+    sch = schema_of(schema)
+    if sch.row_schema is not None:
+        raise TypeError(f'check_rows() takes a flat schema, not {sch.label}')
+    arr = np.asarray(rows, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != sch.n_fields:
+        raise WrongLength(sch.label, 'rows', arr.shape,
+                          f'must be (m, {sch.n_fields}): one row of {sch.n_fields} fields per message')
+    _check_rows(sch, arr, label=sch.label, rows=True)
+    return arr
+
+
+def records_from_rows(schema: Schema[R] | type[R], rows: npt.ArrayLike) -> list[R]:
+    """The records of validated rows (:func:`check_rows`), one per row."""
+    sch = schema_of(schema)
+    arr = check_rows(sch, rows)
+    return [_trusted_record(sch, row) for row in arr.tolist()]
 
 
 _ANNOTATIONS_INT = {'int'}
@@ -1062,7 +1119,7 @@ def _decode_array(schema: Schema[R], arr: FloatArray) -> R:
         if arr.size != n:
             raise WrongLength(label, 'data', arr.size, _length_reason(schema, arr.size))
         _check_rows(schema, arr.reshape(1, n), label=label, rows=False)
-        return schema.record_type(**dict(zip(schema.field_names, arr.tolist())))
+        return _trusted_record(schema, arr.tolist())
     if arr.size < n:
         raise WrongLength(label, 'data', arr.size, _length_reason(schema, arr.size))
     head = arr[:n]
@@ -1154,6 +1211,10 @@ def to_wire(record: Record) -> Wire:
 
 
 def _expected_dims(record: Record) -> tuple[tuple[Dim, ...], int]:
+    schema = record.SCHEMA
+    if schema.row_schema is None:
+        n = schema.n_fields
+        return (Dim(schema.label, n, n),), 0
     wire = to_wire(record)
     return wire.dims, wire.data_offset
 

@@ -20,6 +20,7 @@ from hev_msgs_py.schemas import (
     PLAN_POINT,
     PLANNED_TRAJECTORY,
     PLANT_STATE,
+    Mode,
     PlannedTrajectory,
     PlantState,
     PowertrainCommand,
@@ -148,3 +149,44 @@ def test_duck_typed_layout_errors_are_schema_errors() -> None:
     )
     with pytest.raises(WrongLayout, match='size'):
         from_multiarray(fake, PlantState)
+
+
+def test_rows_to_msgs_equals_to_msg_of_each_record() -> None:
+    from hev_msgs_py.convert import rows_to_msgs
+    from hev_msgs_py.schemas import records_from_rows
+    recs = [sample_state(time_s=float(i), step_index=i, soc=0.5 + 0.01 * i) for i in range(7)]
+    rows = np.array([r.values() for r in recs])
+    msgs = rows_to_msgs(PlantState, rows)
+    assert len(msgs) == 7
+    for rec, msg in zip(recs, msgs):
+        ref = to_msg(rec)
+        assert serialize_message(msg) == serialize_message(ref)
+        assert from_msg(msg, PlantState) == rec
+    back = records_from_rows(PlantState, rows)
+    assert back == recs
+    assert all(type(r.mode) is Mode and type(r.step_index) is int for r in back)
+
+
+@pytest.mark.parametrize('field, value, error', [
+    ('soc', float('nan'), NonFinite),
+    ('tau_b_nm', -1.0, BadValue),
+    ('step_index', 2.5, BadValue),
+    ('u_c1', 1.0, BadValue),        # (1, 1) with mode SPLIT: mode does not match the clutches
+])
+def test_rows_to_msgs_names_the_bad_row_and_field(field: str, value: float, error: type) -> None:
+    from hev_msgs_py.convert import rows_to_msgs
+    rows = np.array([sample_state(step_index=i).values() for i in range(4)])
+    rows[2, PLANT_STATE.index(field)] = value
+    with pytest.raises(error) as info:
+        rows_to_msgs(PlantState, rows)
+    assert info.value.row == 2
+    assert field in info.value.field
+
+
+def test_rows_to_msgs_rejects_a_wrong_shape() -> None:
+    from hev_msgs_py.convert import rows_to_msgs
+    from hev_msgs_py.errors import WrongLength
+    with pytest.raises(WrongLength, match='must be'):
+        rows_to_msgs(PlantState, np.zeros((3, PLANT_STATE.n_fields - 1)))
+    with pytest.raises(TypeError, match='flat schema'):
+        rows_to_msgs(PlannedTrajectory, np.zeros((1, 6)))

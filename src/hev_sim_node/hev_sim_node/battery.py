@@ -56,6 +56,14 @@ def battery_power_w(tau_m_nm: npt.ArrayLike, omega_m_rad_s: npt.ArrayLike,
             + generator.electric_power_w(tau_g_nm, omega_g_rad_s))
 
 
+def battery_power_scalar_w(tau_m_nm: float, omega_m_rad_s: float, tau_g_nm: float,
+                           omega_g_rad_s: float, motor: ElectricMachine,
+                           generator: ElectricMachine) -> float:
+    """:func:`battery_power_w` at one operating point with Python floats, eq. (35)."""
+    return (motor.electric_power_scalar_w(tau_m_nm, omega_m_rad_s)
+            + generator.electric_power_scalar_w(tau_g_nm, omega_g_rad_s))
+
+
 class Battery:
     """Battery of eqs. (34)-(37), vectorised over numpy arrays.
 

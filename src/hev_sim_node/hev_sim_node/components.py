@@ -35,7 +35,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -90,6 +90,36 @@ class Axis:
         return (value - self.offset) / self.scale
 
 
+def _horner_function(terms: tuple[tuple[int, int, float], ...]) -> Callable[[float, float], float]:
+    """A Python function (x, y) -> sum c x**i y**j in nested Horner form.
+
+    The expression is generated from the coefficients (``repr`` of each float, so exact) and
+    compiled once; it runs about ten times faster than a loop over the terms, which matters
+    in the plant's right-hand side (a few hundred thousand evaluations per route).
+    """
+    by_i: dict[int, dict[int, float]] = {}
+    for i, j, c in terms:
+        row = by_i.setdefault(i, {})
+        row[j] = row.get(j, 0.0) + c
+
+    def horner(coef: dict[int, float], var: str) -> str:
+        top = max(coef)
+        expr = repr(float(coef.get(top, 0.0)))
+        for k in range(top - 1, -1, -1):
+            expr = f'({repr(float(coef.get(k, 0.0)))} + {var} * {expr})'
+        return expr
+
+    if not by_i:
+        return lambda x, y: 0.0
+    inner = {i: horner(row, 'y') for i, row in by_i.items()}
+    top = max(inner)
+    expr = inner[top]
+    for i in range(top - 1, -1, -1):
+        expr = f'({inner.get(i, "0.0")} + x * {expr})'
+    fn = eval(f'lambda x, y: {expr}', {'__builtins__': {}})  # noqa: S307 - numbers only
+    return cast(Callable[[float, float], float], fn)
+
+
 @dataclass(frozen=True)
 class PolyTerms:
     """A sparse 2-D polynomial ``sum_k c_k x**i_k * y**j_k``.
@@ -109,19 +139,12 @@ class PolyTerms:
             (int(i), int(j), float(c)) for (i, j), c in zip(self.exponents, self.coefficients)))
         object.__setattr__(self, '_nx', max((i for i, _ in self.exponents), default=0))
         object.__setattr__(self, '_ny', max((j for _, j in self.exponents), default=0))
+        object.__setattr__(self, '_horner', _horner_function(self._terms))  # type: ignore[attr-defined]
 
     def scalar(self, x: float, y: float) -> float:
-        """Evaluate at one point with Python floats (the plant's right-hand side)."""
-        xp = [1.0]
-        for _ in range(self._nx):  # type: ignore[attr-defined]
-            xp.append(xp[-1] * x)
-        yp = [1.0]
-        for _ in range(self._ny):  # type: ignore[attr-defined]
-            yp.append(yp[-1] * y)
-        total = 0.0
-        for i, j, c in self._terms:  # type: ignore[attr-defined]
-            total += c * xp[i] * yp[j]
-        return total
+        """Evaluate at one point with Python floats (the plant's right-hand side): a nested
+        Horner scheme, in x of polynomials in y, compiled once from the coefficients."""
+        return self._horner(x, y)  # type: ignore[attr-defined,no-any-return]
 
     def outer(self, x: FloatArray, y: FloatArray) -> FloatArray:
         """Evaluate on the grid ``x[:, None], y[None, :]`` of two 1-D arrays: X C Y^T."""
@@ -197,6 +220,21 @@ class EngineFit:
         w = np.clip(np.asarray(omega_rad_s, dtype=float), lo, hi)
         t = np.maximum(np.asarray(tau_nm, dtype=float), 0.0)
         return np.maximum(self.fuel(self.fuel_speed(w), self.fuel_torque(t)), 0.0)
+
+    def fuel_rate_scalar_g_s(self, omega_rad_s: float, tau_nm: float) -> float:
+        """:meth:`fuel_rate_g_s` at one point with Python floats (same formula)."""
+        lo, hi = self.fuel_speed_domain_rad_s
+        w = min(max(omega_rad_s, lo), hi)
+        t = max(tau_nm, 0.0)
+        sp, tq = self.fuel_speed, self.fuel_torque
+        return max(self.fuel.scalar((w - sp.offset) / sp.scale, (t - tq.offset) / tq.scale), 0.0)
+
+    def max_torque_scalar_nm(self, omega_rad_s: float) -> float:
+        """:meth:`max_torque_nm` at one speed with Python floats (same formula)."""
+        lo, hi = self.wot_speed_domain_rad_s
+        w = min(max(omega_rad_s, lo), hi)
+        sp = self.wot_speed
+        return max(self.wot.scalar((w - sp.offset) / sp.scale, 0.0), 0.0)
 
     def max_torque_nm(self, omega_rad_s: npt.ArrayLike) -> FloatArray:
         """Wide-open-throttle torque of the map in Nm, speed clamped to the fitted range."""
@@ -557,6 +595,22 @@ class Engine:
         out = np.where((omega > 0) & (firing | (tau > 0)), fuel, 0.0)
         return out
 
+    def fuel_rate_scalar_g_s(self, omega_e_rad_s: float, tau_e_nm: float) -> float:
+        """:meth:`fuel_rate_g_s` at one point with Python floats (the plant's right-hand side)."""
+        if omega_e_rad_s <= 0.0:
+            return 0.0
+        if omega_e_rad_s < self.idle_speed_rad_s * (1.0 - _SPEED_TOL) and tau_e_nm <= 0.0:
+            return 0.0
+        return self.torque_scale * self.speed_scale * self.fit.fuel_rate_scalar_g_s(
+            omega_e_rad_s / self.speed_scale, tau_e_nm / self.torque_scale)
+
+    def max_torque_scalar_nm(self, omega_e_rad_s: float) -> float:
+        """:meth:`max_torque_nm` at one speed with Python floats."""
+        if not (self.idle_speed_rad_s * (1.0 - _SPEED_TOL) <= omega_e_rad_s
+                <= self.max_speed_rad_s * (1.0 + _SPEED_TOL)):
+            return 0.0
+        return self.torque_scale * self.fit.max_torque_scalar_nm(omega_e_rad_s / self.speed_scale)
+
     @property
     def idle_fuel_g_s(self) -> float:
         """Fuel rate in g/s at idle speed and zero torque."""
@@ -636,6 +690,12 @@ class ElectricMachine:
         return self.torque_scale * self.speed_scale * self.fit.loss_grid_w(
             np.asarray(tau_nm, dtype=float) / self.torque_scale,
             np.asarray(omega_rad_s, dtype=float) / self.speed_scale)
+
+    def electric_power_scalar_w(self, tau_nm: float, omega_rad_s: float) -> float:
+        """:meth:`electric_power_w` at one point with Python floats (the plant's rhs)."""
+        ts, ss = self.torque_scale, self.speed_scale
+        return tau_nm * omega_rad_s + ts * ss * self.fit.loss_scalar_w(tau_nm / ts,
+                                                                        omega_rad_s / ss)
 
     def electric_power_w(self, tau_nm: npt.ArrayLike, omega_rad_s: npt.ArrayLike) -> FloatArray:
         """Electric power drawn, tau omega + P_loss(tau, omega) in W (a term of eq. (35))."""

@@ -232,7 +232,7 @@ class PowertrainModel:
     def speeds(self, mode: Mode | int, omega_e_rad_s: np.ndarray | float,
                v_m_s: np.ndarray | float) -> Speeds:
         """Speeds of every part, eqs. (14)-(16), (24); EV has omega_e = omega_g = 0."""
-        mode = Mode(mode)
+        mode = mode if type(mode) is Mode else Mode(mode)
         d = self.params.driveline
         v = _num(v_m_s)
         w_r2 = self.g_rf * v                                        # eq. (14)
@@ -292,7 +292,7 @@ class PowertrainModel:
         the propeller-shaft torque (B_eta in traction, 1/B_eta in regeneration); the two
         candidate solutions are computed and the self-consistent one is returned.
         """
-        mode = Mode(mode)
+        mode = mode if type(mode) is Mode else Mode(mode)
         v = _num(v_m_s)
         tau_e, tau_g, tau_m, tau_b = (_num(x) for x in (tau_e_nm, tau_g_nm, tau_m_nm, tau_b_nm))
         f_t = self.f_tilde_n(v, moving)

@@ -269,6 +269,28 @@ class PlantCore:
             rejected_torque_limit=c.rejected_torque_limit,
             rejected_stale_step=c.rejected_stale_step)
 
+    def state_rows(self, states, flows) -> np.ndarray:
+        """The PlantState wire rows (m, n_fields) of states and their flows, unvalidated:
+        the values :meth:`state_message_for` gives, for :func:`hev_msgs_py.convert.rows_to_msgs`
+        to check and send in one pass."""
+        u = self.applied
+        c = self.counters
+        counters = (self.step_index, c.rejected_commands, c.missed_commands,
+                    c.rejected_bad_schema, c.rejected_nonfinite, c.rejected_bad_clutch,
+                    c.rejected_torque_limit, c.rejected_stale_step)
+        rows = []
+        for s, f in zip(states, flows):
+            mode = s.mode
+            c1, c2 = clutches_of(mode)
+            rows.append((
+                s.time_s, s.v_m_s, s.omega_e_rad_s, f.omega_g_rad_s, f.omega_m_rad_s,
+                u.tau_e_nm if mode != Mode.EV else 0.0,
+                u.tau_g_nm if mode == Mode.SPLIT else 0.0,
+                u.tau_m_nm, u.tau_b_nm, min(max(s.soc, 0.0), 1.0), f.p_batt_w,
+                max(f.fuel_rate_g_s, 0.0), max(s.fuel_g, 0.0), float(mode), c1, c2,
+                max(s.clutch_loss_j, 0.0)) + counters)
+        return np.array(rows, dtype=np.float64)
+
     @property
     def at_step_boundary(self) -> bool:
         return self.substep_index == 0

@@ -42,10 +42,10 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
-from hev_msgs_py.convert import bool_msg, float64_msg, from_msg, to_msg
+from hev_msgs_py.convert import bool_msg, from_msg, rows_to_msgs, to_msg
 from hev_msgs_py.errors import SchemaError
 from hev_msgs_py.qos import CLOCK_QOS, COMMAND_QOS, LATCHED_QOS, STATE_QOS
-from hev_msgs_py.schemas import PowertrainCommand
+from hev_msgs_py.schemas import PlantState, PowertrainCommand
 from hev_msgs_py.topics import Topics
 
 from .cycles import get_cycle
@@ -54,6 +54,8 @@ from .params import load_vehicle_params
 from .plant_core import PlantCore
 
 __all__ = ['PlantNode', 'main']
+
+_TIME, _V, _SOC = (PlantState.SCHEMA.index(n) for n in ('time_s', 'v_m_s', 'soc'))
 
 
 class PlantNode(Node):
@@ -203,33 +205,44 @@ class PlantNode(Node):
         self._run(lambda: [core.advance_substep()])
 
     def _run(self, advance) -> None:
-        before = self.core.state
+        core = self.core
+        before = (core.state, core.step_index, core.substep_index, core.last_flows)
         t0 = time.perf_counter()
         try:
             states = advance()
+            t1 = time.perf_counter()
+            # one vectorised validation of the step's states (a NaN is caught here, before
+            # anything is sent), then clock, state, SoC and speed per state
+            rows = core.state_rows(states, core.substep_flows)
+            msgs = rows_to_msgs(PlantState, rows)
         except (HevModelError, ValueError, RuntimeError) as exc:
             # never stop on a bad step: keep the state, apply the safe command next
-            self.core.state = before
-            self.core.applied = self.core.safe_command()
-            self.get_logger().error(f'step {self.core.step_index} failed ({exc}); '
+            core.state, core.step_index, core.substep_index, core.last_flows = before
+            core.applied = core.safe_command()
+            self.get_logger().error(f'step {core.step_index} failed ({exc}); '
                                     'safe command applied')
             return
-        t1 = time.perf_counter()
         self.timing['integrate_s'] += t1 - t0
-        for s, f in zip(states, self.core.substep_flows):
-            self._publish(self.core.state_message_for(s, f))
+        for row, msg in zip(rows.tolist(), msgs):
+            self._send(row[_TIME], row[_SOC], row[_V], msg)
         self.timing['publish_s'] += time.perf_counter() - t1
 
     def _publish(self, state_msg, clock: bool = True) -> None:
+        """Publish one PlantState record (start, re-offers) with its clock, SoC and speed."""
+        self._send(state_msg.time_s, state_msg.soc, state_msg.v_m_s, to_msg(state_msg),
+                   clock=clock)
+
+    def _send(self, time_s: float, soc: float, v_m_s: float, msg: Float64MultiArray,
+              clock: bool = True) -> None:
         if clock:
             c = Clock()
-            ns = int(round(state_msg.time_s * 1e9))
+            ns = int(round(time_s * 1e9))
             c.clock.sec, c.clock.nanosec = divmod(ns, 1_000_000_000)
             self.pub_clock.publish(c)
             self.published['clock'] += 1
-        self.pub_state.publish(to_msg(state_msg))
-        self.pub_soc.publish(float64_msg(state_msg.soc))
-        self.pub_speed.publish(float64_msg(state_msg.v_m_s))
+        self.pub_state.publish(msg)
+        self.pub_soc.publish(Float64(data=soc))
+        self.pub_speed.publish(Float64(data=v_m_s))
         self.published['state'] += 1
         self.published['soc'] += 1
         self.published['speed'] += 1

@@ -13,13 +13,13 @@ turn backwards either (omega_e >= 0; its reaction is taken by the engine's frict
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .battery import Battery, battery_power_w
+from .battery import Battery, battery_power_scalar_w
 from .components import Components, load_components
 from .dynamics import CoefficientSet, Mode, PowertrainModel, mode_from_clutches
 from .errors import HevModelError, ModeError
@@ -46,9 +46,11 @@ class Command:
     tau_m_nm: float
     tau_b_nm: float
 
-    @property
-    def mode(self) -> Mode:
-        return mode_from_clutches(self.u_c1, self.u_c2)
+    mode: Mode = field(init=False, repr=False, compare=False)
+    """Mode of the clutch pair (checked at construction: an invalid pair raises)."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, 'mode', mode_from_clutches(self.u_c1, self.u_c2))
 
     def as_array(self) -> np.ndarray:
         return np.array([self.u_c1, self.u_c2, self.tau_e_nm, self.tau_g_nm, self.tau_m_nm,
@@ -149,6 +151,7 @@ class Powertrain:
         self.params = params
         self.power_limit = power_limit
         self._n_eval = 0
+        self._h_last = 0.0
         self.model = PowertrainModel(params, coefficients)
         self.components = components if components is not None else load_components(params)
         base = Path(params.source_path).parent if params.source_path else Path('.')
@@ -200,7 +203,7 @@ class Powertrain:
         w_idle, w_max = e.idle_speed_rpm * RPM_TO_RAD_S, e.max_speed_rpm * RPM_TO_RAD_S
         if w_e <= 0.95 * w_idle or w_e >= w_max:
             return 0.0
-        curve = float(self.components.engine.max_torque_nm(min(max(w_e, w_idle), w_max)))
+        curve = self.components.engine.max_torque_scalar_nm(min(max(w_e, w_idle), w_max))
         ramp = min(1.0, (w_e - 0.95 * w_idle) / (0.05 * w_idle),
                    (w_max - w_e) / (0.03 * w_max))
         return curve * ramp
@@ -231,8 +234,8 @@ class Powertrain:
         c = self.components
 
         def p_b(scale_m: float, scale_g: float) -> float:
-            return float(battery_power_w(u.tau_m_nm * scale_m, w_m, tau_g * scale_g, w_g,
-                                         c.motor, c.generator))
+            return battery_power_scalar_w(u.tau_m_nm * scale_m, w_m, tau_g * scale_g, w_g,
+                                          c.motor, c.generator)
         p_dis, p_chg = self._power_limits(soc)
         power = p_b(1.0, 1.0) if p_batt_w is None else p_batt_w
         if -p_chg <= power <= p_dis:
@@ -290,13 +293,13 @@ class Powertrain:
         w_g, w_m = float(s.omega_g_rad_s), float(s.omega_m_rad_s)
         c = self.components
         tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
-        p_b = float(battery_power_w(u.tau_m_nm, w_m, tau_g, w_g, c.motor, c.generator))   # eq. (35)
+        p_b = battery_power_scalar_w(u.tau_m_nm, w_m, tau_g, w_g, c.motor, c.generator)   # eq. (35)
         if self.power_limit:
             limited = self._power_limited(u, w_g, w_m, soc, p_b)
             if limited is not u:
                 u = limited
                 tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
-                p_b = float(battery_power_w(u.tau_m_nm, w_m, tau_g, w_g, c.motor, c.generator))
+                p_b = battery_power_scalar_w(u.tau_m_nm, w_m, tau_g, w_g, c.motor, c.generator)
         dwe, dv = self._accel(mode, w_e, v, u)
         tau_e = u.tau_e_nm if mode != Mode.EV else 0.0
         p_mach = tau_e * w_e + tau_g * w_g + u.tau_m_nm * w_m
@@ -305,7 +308,7 @@ class Powertrain:
         # driveline loss of eq. (20) from the propeller-shaft torque the vehicle receives
         p_loss = float(self.model.driveline_loss_from_motion_w(v, dv, u.tau_b_nm, v > 0.0))
         soc_rate = self.battery.soc_rate_checked(p_b, soc)                                # eq. (37)
-        fuel = float(c.engine.fuel_rate_g_s(w_e, tau_e)) if mode != Mode.EV else 0.0
+        fuel = c.engine.fuel_rate_scalar_g_s(w_e, tau_e) if mode != Mode.EV else 0.0
         return PowerFlows(w_e, w_g, w_m, dwe, dv, p_mach, p_road, p_brake, p_loss, p_b,
                           soc_rate, fuel)
 
@@ -383,10 +386,15 @@ class Powertrain:
         for _segment in range(8):
             if t_end - t <= 1e-12:
                 break
+            # start from the step size the last integration ended with (saves scipy's
+            # initial-step probe, two rhs evaluations); the error control adapts from there
+            first = min(self._h_last, max_step, t_end - t) if self._h_last else None
             sol = solve_ivp(self._rhs_augmented, (t, t_end), y, args=(u,), method='RK45',
                             rtol=rtol, atol=atol, events=(v_zero, we_zero), max_step=max_step,
-                            dense_output=n_out > 1)
+                            dense_output=n_out > 1, first_step=first)
             n_rhs += sol.nfev
+            if sol.t.size >= 2 and sol.status == 0:
+                self._h_last = float(np.max(np.diff(sol.t)))
             if sol.status < 0:
                 raise IntegrationError(f'integration failed at t = {t:.3f} s: {sol.message}')
             t_seg = float(sol.t[-1])

@@ -274,3 +274,28 @@ def test_fast_loss_evaluations_equal_the_elementwise_formula():
         for w in (0.0, float(omega[0]), float(omega[5])):
             np.testing.assert_allclose(machine.loss_at_speed_w(tau, w), machine.loss_w(tau, w),
                                        rtol=1e-9, atol=1e-6)
+
+
+def test_scalar_paths_equal_the_vectorised_functions(comps: Components) -> None:
+    """The plant's float-only paths (compiled Horner polynomials) are the same functions as
+    the vectorised ones, over and beyond the envelopes, in all four quadrants."""
+    rng = np.random.default_rng(11)
+    for machine in (comps.generator, comps.motor):
+        tau = rng.uniform(-1.3, 1.3, 400) * machine.params.max_torque_nm
+        omega = rng.uniform(-1.1, 1.1, 400) * machine.params.max_speed_rad_s
+        tau[:3], omega[3:6] = 0.0, 0.0
+        fast = [machine.electric_power_scalar_w(t, w) for t, w in zip(tau.tolist(), omega.tolist())]
+        np.testing.assert_allclose(fast, machine.electric_power_w(tau, omega),
+                                   rtol=1e-12, atol=1e-8)
+    eng = comps.engine
+    w = rng.uniform(-20.0, 1.1 * eng.max_speed_rad_s, 400)
+    t = rng.uniform(-20.0, 160.0, 400)
+    w[:4] = (0.0, eng.idle_speed_rad_s, eng.max_speed_rad_s, 0.5 * eng.idle_speed_rad_s)
+    fuel = [eng.fuel_rate_scalar_g_s(a, b) for a, b in zip(w.tolist(), t.tolist())]
+    np.testing.assert_allclose(fuel, eng.fuel_rate_g_s(w, t), rtol=1e-12, atol=1e-12)
+    wot = [eng.max_torque_scalar_nm(a) for a in w.tolist()]
+    np.testing.assert_allclose(wot, eng.max_torque_nm(w), rtol=1e-12, atol=1e-10)
+    poly = comps.fits.engine.fuel
+    x, y = rng.uniform(-1, 1, 50), rng.uniform(-1, 1, 50)
+    np.testing.assert_allclose([poly.scalar(a, b) for a, b in zip(x.tolist(), y.tolist())],
+                               poly(x, y), rtol=1e-12, atol=1e-14)

@@ -92,3 +92,23 @@ def test_missing_commands_hold_then_safe_command(core):
     # a fresh command ends the safe state
     core.offer(_cmd(core.step_index, tau_m_nm=50.0))
     assert core.begin_step().tau_m_nm == pytest.approx(50.0)
+
+
+def test_state_rows_equal_the_state_records(core):
+    """The batch rows the node publishes equal state_message_for, state by state."""
+    from hev_msgs_py.schemas import PlantState as PlantStateMsg
+    from hev_msgs_py.schemas import records_from_rows
+    core.offer(_cmd(0, tau_m_nm=60.0))
+    core.begin_step()
+    core.advance_step()
+    core.offer(_cmd(1, mode=Mode.SPLIT, tau_e_nm=40.0, tau_g_nm=-10.0, tau_m_nm=30.0))
+    core.begin_step()
+    states = core.advance_step()
+    rows = core.state_rows(states, core.substep_flows)
+    assert rows.shape == (5, PlantStateMsg.SCHEMA.n_fields)
+    recs = records_from_rows(PlantStateMsg, rows)
+    for s, f, rec in zip(states, core.substep_flows, recs):
+        ref = core.state_message_for(s, f)
+        for name in PlantStateMsg.SCHEMA.field_names:
+            assert getattr(rec, name) == pytest.approx(getattr(ref, name), rel=1e-12, abs=1e-9), name
+    assert recs[-1].mode == Mode.SPLIT and recs[-1].step_index == 2
