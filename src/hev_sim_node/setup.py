@@ -15,7 +15,7 @@ setup(
         ('share/' + package_name + '/config', glob(package_name + '/data/*.yaml')
          + glob(package_name + '/data/*.json')),
     ],
-    install_requires=['setuptools', 'numpy', 'scipy', 'PyYAML'],
+    install_requires=['setuptools', 'numpy', 'scipy', 'PyYAML', 'matplotlib'],
     extras_require={'test': ['pytest', 'hypothesis']},
     zip_safe=False,
     maintainer='HEV two-PG DP team',
@@ -29,6 +29,7 @@ setup(
             'fit_component_maps = hev_sim_node.fitting:main',
             'recorder = hev_sim_node.recorder_node:main',
             'replay = hev_sim_node.replay_node:main',
+            'hev-compare = hev_sim_node.compare:main',
         ],
     },
 )

@@ -14,6 +14,7 @@ __all__ = [
     'BatteryPowerError',
     'ModeError',
     'FitDataError',
+    'CompareError',
 ]
 
 
@@ -52,6 +53,11 @@ class ModeError(HevModelError, ValueError):
 
 class FitDataError(HevModelError, ValueError):
     """A component-map file or a fitted-coefficient file is invalid."""
+
+
+class CompareError(HevModelError, ValueError):
+    """Bags or options that ``hev-compare`` cannot report on (a plan without steps, too few
+    states, a route that does not cover the run, an output path that is a file, ...)."""
 
 
 class _NoValue:
