@@ -40,6 +40,7 @@ from hev_msgs_py.topics import Topics
 from hev_sim_node.cycles import get_cycle
 from hev_sim_node.errors import HevModelError
 from hev_sim_node.params import load_vehicle_params
+from hev_sim_node.ros_executor import make_executor
 
 from .errors import DPError
 from .planner_core import PlannerCore, plan_message
@@ -148,17 +149,22 @@ class PlannerNode(Node):
 def main(args: list[str] | None = None) -> int:
     rclpy.init(args=args)
     node: PlannerNode | None = None
+    executor = None
     code = 0
     try:
         node = PlannerNode()
+        executor = make_executor()
+        executor.add_node(node)
         while rclpy.ok() and not (node.done and node.exit_when_done):
-            rclpy.spin_once(node, timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (HevModelError, DPError) as exc:
         print(f'planner: error: {exc}', file=sys.stderr)
         code = 2
     finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -52,6 +52,7 @@ from .cycles import get_cycle
 from .errors import HevModelError
 from .params import load_vehicle_params
 from .plant_core import PlantCore
+from .ros_executor import make_executor
 
 __all__ = ['PlantNode', 'main']
 
@@ -276,25 +277,30 @@ class PlantNode(Node):
 def main(args: list[str] | None = None) -> int:
     rclpy.init(args=args)
     node: PlantNode | None = None
+    executor = None
     code = 0
     try:
         node = PlantNode()
+        executor = make_executor()
+        executor.add_node(node)
         lockstep = node.pacing == 'lockstep'
         while rclpy.ok() and not (node.finished and node.exit_when_done):
-            rclpy.spin_once(node, timeout_sec=0.0005 if lockstep else 0.1)
+            executor.spin_once(timeout_sec=0.0005 if lockstep else 0.1)
             if lockstep:
                 node.tick()
         if node.finished:
             # let the last messages and route_done reach the subscribers
             deadline = time.monotonic() + 1.0
             while rclpy.ok() and time.monotonic() < deadline:
-                rclpy.spin_once(node, timeout_sec=0.05)
+                executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except HevModelError as exc:
         print(f'plant: error: {exc}', file=sys.stderr)
         code = 2
     finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

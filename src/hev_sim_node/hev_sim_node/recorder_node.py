@@ -46,7 +46,7 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -66,6 +66,7 @@ from hev_msgs_py.topics import DEFAULT_NAMESPACE, TABLE, Topics, validate_namesp
 
 from .bagio import NAMESPACE_KEY, BagWriteError, BagWriterSession, Storage, jazzy_typestore
 from .node_signals import StopRequest
+from .ros_executor import make_executor
 
 __all__ = [
     'RECORD_DEPTH',
@@ -344,7 +345,7 @@ class RecorderNode(Node):
                     f'Jazzy hash {want} of {p.topic_type} (another distro?)'
                 )
 
-    def drain(self, executor: SingleThreadedExecutor) -> None:
+    def drain(self, executor: Executor) -> None:
         """Take what the middleware already holds (bounded: idle 0.3 s or 3 s in all)."""
         start = idle_since = time.monotonic()
         seen = self._received
@@ -381,14 +382,14 @@ def main(args: list[str] | None = None) -> int:
     stop = StopRequest()
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     node: RecorderNode | None = None
-    executor: SingleThreadedExecutor | None = None
+    executor: Executor | None = None
     try:
         try:
             node = RecorderNode()
         except (BagWriteError, TopicNameError, ParameterException, ValueError) as exc:
             print(f'recorder: {" ".join(str(exc).split())}', file=sys.stderr)
             return 2
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         try:
             while not stop.requested and rclpy.ok():
