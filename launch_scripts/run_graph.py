@@ -3,12 +3,18 @@
 
     python launch_scripts/run_graph.py --route nedc --case 2 --model exact \\
         --pacing lockstep --out out/run_nedc_exact
+    python launch_scripts/run_graph.py --compare --route nedc --case 2 --out out/run_nedc
 
 Each node runs as its own process, started from its installed executable
 (``install/<pkg>/lib/<pkg>/<exe>``, the files ``ros2 run`` starts). The launcher waits for the
 plant to finish the route (bounded by ``--timeout``), then stops the planner and the recorder
 with SIGINT, and prints a summary read back from the bag. Everything is written under
 ``--out``: the bag (``bag/``), the node logs (``*.log``) and ``summary.json``.
+
+``--compare`` runs the graph twice on the same route and DP case, with the planner's
+``model=exact`` into ``--out/exact`` and ``model=baseline`` into ``--out/baseline`` (one after
+the other, never two graphs at once), then writes the report of ``hev-compare`` on both bags
+into ``--out/report`` and prints where it is.
 
 Discovery stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set) and the
 graph runs on the ROS_DOMAIN_ID of the environment (``--domain-id`` to choose one).
@@ -28,7 +34,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ['GraphRun', 'main', 'run_graph', 'executable']
+__all__ = ['GraphRun', 'Comparison', 'main', 'run_graph', 'run_comparison', 'executable']
+
+#: the planner's two models, in the order --compare runs them (A, then B of the report)
+COMPARE_MODELS = ('exact', 'baseline')
 
 
 def executable(package: str, name: str) -> Path:
@@ -142,6 +151,51 @@ def run_graph(route: str = 'nedc', case: int = 2, model: str = 'exact',
                     wall, completed, summary)
 
 
+@dataclass
+class Comparison:
+    """What ``--compare`` produced: a run per model and the report."""
+
+    runs: dict[str, GraphRun]
+    report_dir: Path
+    report: Path | None
+    compare_rc: int
+
+    @property
+    def ok(self) -> bool:
+        return all(r.completed for r in self.runs.values()) and self.report is not None
+
+
+def run_comparison(route: str = 'nedc', case: int = 2, pacing: str = 'lockstep',
+                   out: Path = Path('out/run_compare'), namespace: str = '/hev',
+                   soc0: float = 0.6, storage: str = 'mcap', real_time_factor: float = 1.0,
+                   timeout_s: float = 1800.0, overwrite: bool = False,
+                   vehicle_file: str = '', env: dict[str, str] | None = None,
+                   quiet: bool = False) -> Comparison:
+    """The graph on one route with each planner model in turn, then ``hev-compare``.
+
+    Both bags are checked before the first run starts: without ``overwrite`` an existing bag
+    stops everything (nothing is run, nothing is replaced).
+    """
+    out = Path(out).resolve()
+    for model in COMPARE_MODELS:
+        bag = out / model / 'bag'
+        if bag.exists() and not overwrite:
+            raise SystemExit(f'run_graph: {bag} exists already; choose another --out or pass '
+                             '--overwrite')
+    runs = {model: run_graph(route, case, model, pacing, out / model, namespace, soc0, storage,
+                             real_time_factor, timeout_s, overwrite, vehicle_file, env, quiet)
+            for model in COMPARE_MODELS}
+    report_dir = out / 'report'
+    args = [str(runs[m].bag) for m in COMPARE_MODELS] + ['--out', str(report_dir),
+                                                         '--route', route]
+    if vehicle_file:
+        args += ['--vehicle', str(Path(vehicle_file).resolve())]
+    from hev_sim_node.compare import main as compare_main
+    rc = compare_main(args)
+    report = report_dir / 'report.md'
+    return Comparison(runs, report_dir, report if rc == 0 and report.is_file() else None, rc)
+
+
 def _summarise(out: Path, bag: Path, namespace: str) -> dict:
     summary: dict = {}
     for name in ('plant_summary', 'plan_summary'):
@@ -164,33 +218,12 @@ def _summarise(out: Path, bag: Path, namespace: str) -> dict:
     return summary
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    p.add_argument('--route', default='nedc')
-    p.add_argument('--case', type=int, default=2, choices=(1, 2, 3, 4))
-    p.add_argument('--model', default='exact', choices=('exact', 'baseline'))
-    p.add_argument('--pacing', default='lockstep', choices=('lockstep', 'realtime'))
-    p.add_argument('--real-time-factor', type=float, default=1.0)
-    p.add_argument('--soc0', type=float, default=0.6)
-    p.add_argument('--namespace', default='/hev')
-    p.add_argument('--storage', default='mcap', choices=('mcap', 'sqlite3'))
-    p.add_argument('--vehicle', default='', help='vehicle parameter YAML')
-    p.add_argument('--out', type=Path, default=Path('out/run'))
-    p.add_argument('--overwrite', action='store_true', help='replace an existing bag in --out')
-    p.add_argument('--domain-id', type=int, default=None)
-    p.add_argument('--timeout', type=float, default=1800.0, help='wall seconds, at most')
-    args = p.parse_args(argv)
-    env = dict(os.environ)
-    if args.domain_id is not None:
-        env['ROS_DOMAIN_ID'] = str(args.domain_id)
-    r = run_graph(args.route, args.case, args.model, args.pacing, args.out, args.namespace,
-                  args.soc0, args.storage, args.real_time_factor, args.timeout,
-                  args.overwrite, args.vehicle, env)
+def _print_run(r: GraphRun, title: str = '') -> None:
     plan = r.summary.get('plan', {})
     plant = r.summary.get('plant', {})
     bag = r.summary.get('bag', {})
     final = bag.get('final_state', {})
-    print(f'run_graph: route {"completed" if r.completed else "NOT completed"} in '
+    print(f'run_graph: {title}route {"completed" if r.completed else "NOT completed"} in '
           f'{r.wall_s:.1f} s wall')
     if plan:
         print(f"  plan (DP):  cost {plan['total_cost_g']:.2f} g, fuel {plan['fuel_g']:.2f} g, "
@@ -207,7 +240,49 @@ def main(argv: list[str] | None = None) -> int:
               f"{bag['counts']}")
     elif 'error' in bag:
         print(f"  bag: {bag['error']}")
-    return 0 if r.completed and 'counts' in bag else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p.add_argument('--route', default='nedc')
+    p.add_argument('--case', type=int, default=2, choices=(1, 2, 3, 4))
+    p.add_argument('--model', default=None, choices=('exact', 'baseline'),
+                   help='planner model (default exact); not with --compare')
+    p.add_argument('--compare', action='store_true',
+                   help='run the route with model exact, then baseline, into OUT/exact and '
+                   'OUT/baseline, and write the hev-compare report into OUT/report')
+    p.add_argument('--pacing', default='lockstep', choices=('lockstep', 'realtime'))
+    p.add_argument('--real-time-factor', type=float, default=1.0)
+    p.add_argument('--soc0', type=float, default=0.6)
+    p.add_argument('--namespace', default='/hev')
+    p.add_argument('--storage', default='mcap', choices=('mcap', 'sqlite3'))
+    p.add_argument('--vehicle', default='', help='vehicle parameter YAML')
+    p.add_argument('--out', type=Path, default=Path('out/run'))
+    p.add_argument('--overwrite', action='store_true', help='replace an existing bag in --out')
+    p.add_argument('--domain-id', type=int, default=None)
+    p.add_argument('--timeout', type=float, default=1800.0, help='wall seconds, at most')
+    args = p.parse_args(argv)
+    if args.compare and args.model is not None:
+        p.error('--compare runs both models; leave out --model')
+    env = dict(os.environ)
+    if args.domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(args.domain_id)
+    if args.compare:
+        c = run_comparison(args.route, args.case, args.pacing, args.out, args.namespace,
+                           args.soc0, args.storage, args.real_time_factor, args.timeout,
+                           args.overwrite, args.vehicle, env)
+        for model, r in c.runs.items():
+            _print_run(r, f'model {model}: ')
+        if c.report is None:
+            print(f'run_graph: no report: hev-compare exited with code {c.compare_rc}')
+        else:
+            print(f'run_graph: report {c.report}')
+        return 0 if c.ok else 1
+    r = run_graph(args.route, args.case, args.model or 'exact', args.pacing, args.out,
+                  args.namespace, args.soc0, args.storage, args.real_time_factor, args.timeout,
+                  args.overwrite, args.vehicle, env)
+    _print_run(r)
+    return 0 if r.completed and 'counts' in r.summary.get('bag', {}) else 1
 
 
 if __name__ == '__main__':
