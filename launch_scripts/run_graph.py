@@ -173,7 +173,7 @@ def run_comparison(route: str = 'nedc', case: int = 2, pacing: str = 'lockstep',
                    quiet: bool = False) -> Comparison:
     """The graph on one route with each planner model in turn, then ``hev-compare``.
 
-    Both bags are checked before the first run starts: without ``overwrite`` an existing bag
+    Each run's summary is printed when it ends (unless ``quiet``). Both bags are checked before the first run starts: without ``overwrite`` an existing bag
     stops everything (nothing is run, nothing is replaced).
     """
     out = Path(out).resolve()
@@ -182,9 +182,13 @@ def run_comparison(route: str = 'nedc', case: int = 2, pacing: str = 'lockstep',
         if bag.exists() and not overwrite:
             raise SystemExit(f'run_graph: {bag} exists already; choose another --out or pass '
                              '--overwrite')
-    runs = {model: run_graph(route, case, model, pacing, out / model, namespace, soc0, storage,
-                             real_time_factor, timeout_s, overwrite, vehicle_file, env, quiet)
-            for model in COMPARE_MODELS}
+    runs = {}
+    for model in COMPARE_MODELS:
+        runs[model] = run_graph(route, case, model, pacing, out / model, namespace, soc0,
+                                storage, real_time_factor, timeout_s, overwrite, vehicle_file,
+                                env, quiet)
+        if not quiet:
+            _print_run(runs[model], f'model {model}: ')
     report_dir = out / 'report'
     args = [str(runs[m].bag) for m in COMPARE_MODELS] + ['--out', str(report_dir),
                                                          '--route', route]
@@ -271,8 +275,6 @@ def main(argv: list[str] | None = None) -> int:
         c = run_comparison(args.route, args.case, args.pacing, args.out, args.namespace,
                            args.soc0, args.storage, args.real_time_factor, args.timeout,
                            args.overwrite, args.vehicle, env)
-        for model, r in c.runs.items():
-            _print_run(r, f'model {model}: ')
         if c.report is None:
             print(f'run_graph: no report: hev-compare exited with code {c.compare_rc}')
         else:

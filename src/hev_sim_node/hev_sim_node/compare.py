@@ -41,6 +41,7 @@ import numpy as np
 from hev_msgs_py.schemas import PLAN_COLUMNS, Mode, PlannedTrajectory
 
 from .bagio import BagReadError, BagRun, bag_info, read_bag
+from .battery import Battery
 from .cycles import get_cycle
 from .dynamics import PowertrainModel
 from .errors import CompareError, HevModelError
@@ -243,6 +244,7 @@ class RunMetrics:
     engine_ref_samples: int
     mode_agreement: float
     fuel_g: float
+    equivalent_cost_g: float
     distance_km: float
     km_per_l: float
     fuel_density_g_per_l: float
@@ -323,6 +325,12 @@ def run_metrics(run: RunData, params: VehicleParams) -> RunMetrics:
     litres = fuel_g / density
     _, half = _planner_conventions()
     soc0, soc_n = float(s['soc'][0]), float(s['soc'][-1])
+    # fuel-equivalent cost of eq. (33): m_e = -U_o Q_b dSoC/dt (36) summed over the states
+    battery = Battery(params.battery, params.resolve('.'))
+    soc = s['soc']
+    electric_j = float(np.sum(battery.ocv_v(0.5 * (soc[1:] + soc[:-1])) * battery.capacity_c
+                              * (soc[:-1] - soc[1:])))
+    equivalent_g = fuel_g + params.cost.gamma_e_g_per_kj * 1e-3 * electric_j
     reasons = {name: int(s[name][-1]) for name in s
                if name.startswith('rejected_') and name != 'rejected_commands'}
     return RunMetrics(
@@ -335,7 +343,7 @@ def run_metrics(run: RunData, params: VehicleParams) -> RunMetrics:
         engine_ref_max_error_rpm=float(np.max(np.abs(ref_err))) if ref_err.size
         else float('nan'),
         engine_ref_samples=int(ref_err.size), mode_agreement=agree,
-        fuel_g=fuel_g, distance_km=distance_m / 1000.0,
+        fuel_g=fuel_g, equivalent_cost_g=equivalent_g, distance_km=distance_m / 1000.0,
         km_per_l=(distance_m / 1000.0) / litres if litres > 0 else float('inf'),
         fuel_density_g_per_l=float(density),
         soc_initial=soc0, soc_final=soc_n, soc_change=soc_n - soc0, terminal_half_width=half,
@@ -564,6 +572,7 @@ class Comparison:
     metrics: tuple[RunMetrics, ...]
     demand: tuple[DemandAnalysis, ...]
     params_source: str
+    gamma_e_g_per_kj: float
     notes: tuple[str, ...] = field(default=())
 
     def as_dict(self) -> dict[str, object]:
@@ -615,7 +624,8 @@ def compare_bags(bags: Sequence[str | os.PathLike[str]], route: str | None = Non
             notes.append(f'the two plans use different DP cases ({a.case_code} and '
                          f'{b.case_code})')
     return Comparison(tuple(runs), metrics, demand,
-                      str(vehicle) if vehicle else 'built-in paper_prototype.yaml', tuple(notes))
+                      str(vehicle) if vehicle else 'built-in paper_prototype.yaml',
+                      params.cost.gamma_e_g_per_kj, tuple(notes))
 
 
 # --------------------------------------------------------------------------------------------

@@ -257,6 +257,7 @@ _METRIC_ROWS: tuple[tuple[str, _Getter, int], ...] = (
      lambda m: m.engine_ref_max_error_rpm, 1),
     ('plant mode = planned mode (share of steps)', lambda m: m.mode_agreement, 3),
     ('fuel (g)', lambda m: m.fuel_g, 2),
+    ('fuel-equivalent cost with the SoC change (g), eq. (33)', lambda m: m.equivalent_cost_g, 2),
     ('distance (km)', lambda m: m.distance_km, 3),
     ('fuel economy (km/L)', lambda m: m.km_per_l, 2),
     ('SoC initial', lambda m: m.soc_initial, 4),
@@ -370,7 +371,11 @@ How the metrics are measured:
   the planner sent for that step (`omega_e_ref_rad_s` of the command).
 - **Fuel**: `fuel_g` of the last state. **Distance**: the plant speed integrated over time
   (trapezoids). **km/L** = distance / (fuel / density), density {density:g} g/L from the
-  vehicle file (`cost.fuel_density_g_per_l`).
+  vehicle file (`cost.fuel_density_g_per_l`). **Fuel-equivalent cost**: the cost (33) of the
+  run, fuel plus Gamma_e times the electric energy drawn from the battery,
+  U_o(SoC) Q_b (SoC_0 - SoC_N) summed over the states (eq. (36)); Gamma_e = {gamma:g} g/kJ from
+  the vehicle file; it puts runs that end at different SoC on one scale, as the plan's total
+  cost does.
 - **Terminal-window violation**: |SoC_N - SoC_0| - {half:g} when positive, else 0 (problem
   (38)); SoC_0 and SoC_N are the first and last states.
 - **Clutch energy loss**: `clutch_loss_j` of the last state (plastic engagements).
@@ -434,7 +439,8 @@ def write_report(c: Comparison, out: Path, top: int = 10) -> Path:
     lines += _table(header, _metric_rows(c))
     m0 = c.metrics[0]
     lines += ['', _DEFINITIONS.format(density=m0.fuel_density_g_per_l,
-                                      half=m0.terminal_half_width), '## Figures', '']
+                                      half=m0.terminal_half_width, gamma=c.gamma_e_g_per_kj),
+              '## Figures', '']
     captions = ['Vehicle speed against the route', 'Engine speed against the plan',
                 'The three machine torques', 'Clutch and mode sequence', 'State of charge',
                 'Cumulative fuel']

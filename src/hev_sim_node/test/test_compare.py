@@ -357,6 +357,11 @@ def test_scripted_run_metrics(tmp_path):
     assert m.engine_ref_samples == 2 and m.engine_ref_rms_error_rpm == pytest.approx(100.0)
     assert m.mode_agreement == pytest.approx(1.0)                # steps 0, 1, 2 as planned
     assert m.fuel_g == 2.6 and m.clutch_loss_j == 55.0
+    # eq. (33) with the constant U_o: fuel + Gamma_e U_o Q_b (SoC_0 - SoC_N)
+    p = load_vehicle_params()
+    electric_j = p.battery.open_circuit_voltage_v * p.battery.capacity_ah * 3600.0 * 0.01
+    assert m.equivalent_cost_g == pytest.approx(2.6 + p.cost.gamma_e_g_per_kj * electric_j
+                                                / 1000.0, rel=1e-9)
     assert m.soc_final == 0.59 and m.soc_change == pytest.approx(-0.01)
     assert m.terminal_violation == pytest.approx(0.005)
     assert m.mode_switches == 2 and m.plan_mode_switches == 2
