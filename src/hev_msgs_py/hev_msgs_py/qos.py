@@ -4,14 +4,20 @@ Use :func:`qos_for` (a fresh copy per call) or the module constants (do not muta
 
     node.create_publisher(Float64MultiArray, topics.state, qos_for('state'))
 
-* ``STATE_QOS`` / ``COMMAND_QOS``: reliable, keep-last 50, volatile. One message per plant
-  step; reliable so the recorder and the plant see every step; depth 50 absorbs bursts (a
-  faster-than-real-time plant, a slow callback) without blocking the publisher. Volatile: a
-  late joiner must not act on old commands.
+* ``STATE_QOS``: reliable, keep-last 1000, volatile. One message per plant sub-step;
+  reliable so the recorder and the planner see every step. A reliable keep-last writer
+  never blocks: a reader that falls more than ``depth`` samples behind loses the oldest. The
+  plant runs NEDC at over 100x real time (40 messages per control step), so the depth covers
+  100 control steps, about one second of wall time, of a recorder held up by the scheduler
+  (a depth of 50 did lose messages on a loaded 2-core machine). Volatile: a late joiner
+  gets no old states.
+* ``COMMAND_QOS``: reliable, keep-last 50, volatile. One message per control step, and the
+  plant waits for it in lockstep: it never runs far ahead. Volatile: a late joiner must not
+  act on old commands.
 * ``PLAN_QOS`` / ``LATCHED_QOS``: reliable, keep-last 1, transient-local ("latched"): the plan
   and the end-of-route flag are published once, a late subscriber (the recorder, a tool)
   still gets the last one. A subscriber must also ask for transient-local to get it.
-* ``CLOCK_QOS`` (publisher of ``/clock``): reliable, keep-last 10, volatile. rclpy's
+* ``CLOCK_QOS`` (publisher of ``/clock``): reliable, keep-last 1000 (as the state), volatile. rclpy's
   TimeSource (and rclcpp's ClockQoS) *subscribe* to ``/clock`` best-effort, keep-last 1; a
   reliable publisher is compatible with best-effort and reliable subscribers alike, while a
   best-effort publisher would not match a reliable subscriber. The rosbag2 recorder adapts
@@ -29,6 +35,7 @@ from .topics import TABLE
 
 __all__ = [
     'STATE_DEPTH',
+    'COMMAND_DEPTH',
     'STATE_QOS',
     'COMMAND_QOS',
     'PLAN_QOS',
@@ -40,8 +47,11 @@ __all__ = [
     'describe',
 ]
 
-STATE_DEPTH = 50
-"""Keep-last depth of the per-step topics (messages)."""
+STATE_DEPTH = 1000
+"""Keep-last depth of the per-sub-step topics (state, soc, speed, /clock), in messages."""
+
+COMMAND_DEPTH = 50
+"""Keep-last depth of the command topic (one message per control step), in messages."""
 
 
 def _profile(
@@ -56,9 +66,9 @@ def _profile(
 
 
 STATE_QOS = _profile(STATE_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
-"""PlantState, soc, speed: reliable, keep-last 50, volatile."""
+"""PlantState, soc, speed: reliable, keep-last 1000, volatile."""
 
-COMMAND_QOS = _profile(STATE_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
+COMMAND_QOS = _profile(COMMAND_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
 """PowertrainCommand: reliable, keep-last 50, volatile."""
 
 PLAN_QOS = _profile(1, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
@@ -67,8 +77,8 @@ PLAN_QOS = _profile(1, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LO
 LATCHED_QOS = _profile(1, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
 """route_done: reliable, keep-last 1, transient-local."""
 
-CLOCK_QOS = _profile(10, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
-"""/clock publisher: reliable, keep-last 10, volatile (see the module docstring)."""
+CLOCK_QOS = _profile(STATE_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
+"""/clock publisher: reliable, keep-last 1000, volatile (see the module docstring)."""
 
 CLOCK_SUB_QOS = _profile(1, ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE)
 """/clock subscriber as rclpy's TimeSource makes it: best-effort, keep-last 1, volatile."""

@@ -71,19 +71,20 @@ class TopicRow:
     description: str
 
 
+_RELIABLE_1000 = 'reliable, keep-last 1000, volatile'
 _RELIABLE_50 = 'reliable, keep-last 50, volatile'
 _LATCHED_1 = 'reliable, keep-last 1, transient-local'
 
 TABLE: tuple[TopicRow, ...] = (
     TopicRow(
-        'state', 'state', FLOAT64_MULTI_ARRAY, PLANT_STATE.label, 'STATE_QOS', _RELIABLE_50,
-        _PLANT, f'{_PLANNER}, {_RECORDER}', 'once per plant step',
-        'plant state after each step (speeds rad/s, torques N*m, SOC, fuel g, mode, clutches, '
+        'state', 'state', FLOAT64_MULTI_ARRAY, PLANT_STATE.label, 'STATE_QOS', _RELIABLE_1000,
+        _PLANT, f'{_PLANNER}, {_RECORDER}', '10 Hz of simulated time (state_rate_hz)',
+        'plant state after each sub-step (speeds rad/s, torques N*m, SOC, fuel g, mode, clutches, '
         'command counters)',
     ),
     TopicRow(
         'command', 'command', FLOAT64_MULTI_ARRAY, POWERTRAIN_COMMAND.label, 'COMMAND_QOS',
-        _RELIABLE_50, _PLANNER, f'{_PLANT}, {_RECORDER}', 'once per plant step',
+        _RELIABLE_50, _PLANNER, f'{_PLANT}, {_RECORDER}', 'once per control step (1 Hz)',
         'clutch pair and torque/speed requests for plant step step_index',
     ),
     TopicRow(
@@ -92,12 +93,12 @@ TABLE: tuple[TopicRow, ...] = (
         'the DP planned trajectory: header + one PlanPoint row per step (2-D layout)',
     ),
     TopicRow(
-        'soc', 'soc', FLOAT64, '', 'STATE_QOS', _RELIABLE_50, _PLANT, f'{_RECORDER}, tools',
-        'once per plant step', 'battery state of charge (fraction, 0..1) = PlantState.soc',
+        'soc', 'soc', FLOAT64, '', 'STATE_QOS', _RELIABLE_1000, _PLANT, f'{_RECORDER}, tools',
+        '10 Hz of simulated time (state_rate_hz)', 'battery state of charge (fraction, 0..1) = PlantState.soc',
     ),
     TopicRow(
-        'speed', 'speed', FLOAT64, '', 'STATE_QOS', _RELIABLE_50, _PLANT, f'{_RECORDER}, tools',
-        'once per plant step', 'vehicle speed, m/s = PlantState.v_m_s',
+        'speed', 'speed', FLOAT64, '', 'STATE_QOS', _RELIABLE_1000, _PLANT, f'{_RECORDER}, tools',
+        '10 Hz of simulated time (state_rate_hz)', 'vehicle speed, m/s = PlantState.v_m_s',
     ),
     TopicRow(
         'route_done', 'route_done', BOOL, '', 'LATCHED_QOS', _LATCHED_1, _PLANT,
@@ -105,8 +106,9 @@ TABLE: tuple[TopicRow, ...] = (
         'true once the plant has run the last step of the route',
     ),
     TopicRow(
-        'clock', CLOCK_TOPIC, CLOCK, '', 'CLOCK_QOS', 'reliable, keep-last 10, volatile',
-        _PLANT, 'every node with use_sim_time, rosbag2 recorder', 'once per plant step',
+        'clock', CLOCK_TOPIC, CLOCK, '', 'CLOCK_QOS', _RELIABLE_1000,
+        _PLANT, 'every node with use_sim_time, rosbag2 recorder',
+        'with every state (10 Hz of simulated time)',
         'simulation time (s, ns) of the plant; global, not namespaced',
     ),
 )

@@ -95,10 +95,11 @@ def test_best_effort_clock_publisher_would_not_serve_a_reliable_subscriber() -> 
 
 
 def test_profiles() -> None:
-    for p in (qos.STATE_QOS, qos.COMMAND_QOS):
+    for p in (qos.STATE_QOS, qos.COMMAND_QOS, qos.CLOCK_QOS):
         assert p.reliability == ReliabilityPolicy.RELIABLE
         assert p.durability == DurabilityPolicy.VOLATILE
-        assert p.depth == qos.STATE_DEPTH == 50
+    assert qos.STATE_QOS.depth == qos.CLOCK_QOS.depth == qos.STATE_DEPTH == 1000
+    assert qos.COMMAND_QOS.depth == qos.COMMAND_DEPTH == 50
     assert qos.PLAN_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert qos.PLAN_QOS.reliability == ReliabilityPolicy.RELIABLE and qos.PLAN_QOS.depth == 1
     assert qos.LATCHED_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL
@@ -120,3 +121,12 @@ def test_latched_publisher_serves_volatile_and_latched_subscribers() -> None:
     for sub in (qos.PLAN_QOS, qos.STATE_QOS):
         compat, reason = qos_check_compatible(qos.PLAN_QOS, sub)
         assert compat.name != 'ERROR', reason
+
+
+def test_readme_topic_table_is_the_generated_one() -> None:
+    """The README's topic table is markdown_table('/hev'), so the two cannot drift."""
+    from pathlib import Path
+    readme = Path(__file__).resolve().parents[3] / 'README.md'
+    if not readme.is_file():
+        pytest.skip('README.md not beside the package sources (installed elsewhere)')
+    assert markdown_table('/hev').strip() in readme.read_text(encoding='utf-8')

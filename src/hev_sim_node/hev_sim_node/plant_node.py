@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -274,7 +275,14 @@ class PlantNode(Node):
             f'rejected {c.rejected_commands}')
 
 
+PUBLICATION_MODE_ENV = 'RMW_FASTRTPS_PUBLICATION_MODE'
+
+
 def main(args: list[str] | None = None) -> int:
+    # Fast DDS sends the plant's 40 messages per control step from its own thread, so the
+    # integration is not held up by delivery to every subscriber (reliable QoS and the
+    # history depth are unchanged); set the variable to SYNCHRONOUS to send in the caller
+    os.environ.setdefault(PUBLICATION_MODE_ENV, 'ASYNCHRONOUS')
     rclpy.init(args=args)
     node: PlantNode | None = None
     executor = None
