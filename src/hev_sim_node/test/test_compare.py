@@ -270,6 +270,30 @@ def test_route_option_tracks_the_given_route(bags, route_csv, tmp_path):
         'speed_max_error_m_s'] > 2.0
 
 
+def test_bag_of_another_recorder(bags, tmp_path):
+    """The run as another machine records it (a plain rosbags Writer: no custom_data, another
+    namespace, sqlite3, no route_done): the same metrics."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    foreign = tmp_path / 'car_7_run'
+    ts = bagio.jazzy_typestore()
+    writer = Writer(foreign, version=9, storage_plugin=StoragePlugin.SQLITE3)
+    conns = {}
+    with writer:
+        for msg in bagio.iter_messages(bags['exact']):
+            if msg.topic.endswith('/route_done'):
+                continue
+            topic = msg.topic.replace(NS + '/', '/car_7/')
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, msg.msgtype, typestore=ts)
+            writer.write(conns[topic], msg.timestamp_ns, msg.data)
+    ours = compare.compare_bags([bags['exact']])
+    theirs = compare.compare_bags([foreign])
+    assert theirs.runs[0].namespace == '/car_7' and theirs.runs[0].storage == 'sqlite3'
+    assert theirs.metrics[0] == ours.metrics[0]
+    np.testing.assert_array_equal(theirs.demand[0].exact_nm, ours.demand[0].exact_nm)
+
+
 # -------------------------------------------------------------------------------------------
 # a run written record by record: every metric has a known value
 
