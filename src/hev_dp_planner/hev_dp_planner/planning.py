@@ -22,18 +22,27 @@ from hev_sim_node.params import VehicleParams
 from .dp_core import DPGrid, DPSolution, StageTable, TerminalWindow, forward, lookup, solve
 from .errors import GridError, InfeasibleError
 from .problem import CASES, ControlSet, GridSpec, HevDpProblem, ModelKind
+from .table_worker import TableWorker, workers_wanted
 
 __all__ = ['PlanResult', 'PlannedControl', 'plan_route', 'TERMINAL_HALF_WIDTH']
 
 #: |SoC(N) - SoC(0)| <= 0.005, problem (38)
 TERMINAL_HALF_WIDTH = 0.005
 
+# below this many distinct tables the fork costs more than the worker saves
+_MIN_TABLES_FOR_WORKER = 8
+
 
 class _CachedStages:
-    """Stage provider that keeps every table (needed by the forward pass and by lookups)."""
+    """Stage provider that keeps every table (needed by the forward pass and by lookups).
 
-    def __init__(self, problem: HevDpProblem) -> None:
+    With a :class:`TableWorker` the tables come from it (built here or by the worker
+    process); ``build_seconds`` is the main process's time spent getting tables.
+    """
+
+    def __init__(self, problem: HevDpProblem, worker: TableWorker | None = None) -> None:
         self.problem = problem
+        self.worker = worker
         self.tables: dict[int, StageTable] = {}
         self.build_seconds = 0.0
 
@@ -45,10 +54,21 @@ class _CachedStages:
         table = self.tables.get(k)
         if table is None:
             t0 = time.perf_counter()
-            table = self.problem.stage(k)
+            if self.worker is not None:
+                table = self.worker.get(self.problem._key(k))
+            else:
+                table = self.problem.stage(k)
             self.build_seconds += time.perf_counter() - t0
             self.tables[k] = table
         return table
+
+
+def _backward_order(problem: HevDpProblem) -> list[tuple[tuple[float, float], int]]:
+    """Distinct table keys with a step each, in the order the backward pass needs them."""
+    seen: dict[tuple[float, float], int] = {}
+    for k in range(problem.n_steps - 1, -1, -1):
+        seen.setdefault(problem._key(k), k)
+    return list(seen.items())
 
 
 @dataclass(frozen=True)
@@ -169,7 +189,8 @@ def _decode(c: ControlSet, steps: list[int], control: np.ndarray, mode: np.ndarr
 def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 2,
                model: ModelKind = 'exact', soc0: float = 0.6,
                terminal_half_width: float = TERMINAL_HALF_WIDTH,
-               progress: Callable[[int, int], None] | None = None) -> PlanResult:
+               progress: Callable[[int, int], None] | None = None,
+               workers: int | None = None) -> PlanResult:
     """Solve the DP for a route and simulate the optimal policy from ``soc0``.
 
     Args:
@@ -180,6 +201,9 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
         soc0: initial SoC, inside the grid bounds.
         terminal_half_width: |SoC(N) - SoC(0)| bound (0.005 in the paper).
         progress: called as ``progress(done, total)`` during the backward pass.
+        workers: 1 to build stage tables in a forked second process during the backward
+            pass, 0 not to; default :func:`~hev_dp_planner.table_worker.workers_wanted`
+            (1 on two or more cores, ``HEV_DP_WORKERS`` overrides). Same result either way.
 
     Raises:
         GridError: a grid that makes no sense, or soc0 outside the bounds.
@@ -198,9 +222,17 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
     problem = HevDpProblem(params, cycle, spec, model)
     dp_grid = DPGrid(spec.soc_min, spec.soc_max, spec.dx_soc)
     window = TerminalWindow(soc0 - terminal_half_width, soc0 + terminal_half_width)
-    stages = _CachedStages(problem)
     t0 = time.perf_counter()
-    solution = solve(stages, dp_grid, window, progress=progress)
+    order = _backward_order(problem)
+    use_worker = (workers_wanted() if workers is None else int(workers)) > 0 \
+        and len(order) >= _MIN_TABLES_FOR_WORKER
+    worker = TableWorker(problem.stage, order) if use_worker else None
+    stages = _CachedStages(problem, worker)
+    try:
+        solution = solve(stages, dp_grid, window, progress=progress)
+    finally:
+        if worker is not None:
+            worker.close()
     solve_s = time.perf_counter() - t0
     if not solution.feasible:
         raise InfeasibleError(solution.message)

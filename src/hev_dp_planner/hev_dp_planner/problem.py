@@ -139,6 +139,16 @@ class HevDpProblem:
         firing = self._split_omega >= idle
         self._split_engine_ok = (off & (self._split_tau == 0.0)) | (
             firing & (self._split_tau <= eng.max_torque_nm(self._split_omega) + 1e-9))
+        # the mode and engine-point columns of the candidate list, the same for every step
+        # (the parallel engine speed is filled in per step)
+        n_par = self.tau_e_grid_nm.size
+        self._mode_all = np.concatenate([[Mode.EV], np.full(n_par, Mode.PARALLEL),
+                                         np.full(self._split_tau.size, Mode.SPLIT)]
+                                        ).astype(np.int8)
+        self._tau_e_all = np.concatenate([[0.0], self.tau_e_grid_nm, self._split_tau])
+        self._omega_e_all = np.concatenate([[0.0], np.zeros(n_par), self._split_omega])
+        for arr in (self._mode_all, self._tau_e_all):
+            arr.setflags(write=False)
         self.soc_grid = np.arange(grid.soc_min, grid.soc_max + 1e-12, grid.dx_soc)
         self._tables: dict[tuple[float, float], StageTable] = {}
         self._controls: dict[tuple[float, float], ControlSet] = {}
@@ -154,7 +164,11 @@ class HevDpProblem:
         a = float(self.a_m_s2[k])
         moving = bool(self.cycle.speed_m_s[k] > 0 or self.cycle.speed_m_s[k + 1] > 0)
         eng = self.components.engine
+        mot, gen = self.components.motor, self.components.generator
         charge = p.battery.max_charge_power_w
+        d = p.driveline
+        w_m = d.eps2 * self.exact.g_rf * v                                   # eq. (15)
+        motor_speed_ok = abs(w_m) <= p.motor.max_speed_rad_s
         # EV
         ev = self.model.demand_torques(Mode.EV, v, a, moving=moving, charge_limit_w=charge)
         # parallel: engine speed fixed by the vehicle speed, eq. (24)
@@ -168,52 +182,62 @@ class HevDpProblem:
         else:   # not firing: only dragged with fuel cut
             par_engine_ok = tau_par == 0.0
         par_fuel = eng.fuel_rate_g_s(np.full_like(tau_par, w_par), tau_par)
-        # power-split, d omega_e/dt = 0 (paper section 4.2)
-        spl = self.model.demand_torques(Mode.SPLIT, v, a, tau_e_nm=self._split_tau,
-                                        omega_e_rad_s=self._split_omega, domega_ed_rad_s2=0.0,
+        # power-split, d omega_e/dt = 0 (paper section 4.2), on the grid tau_e x omega_e:
+        # tau_g depends on tau_e only and omega_g on omega_e only (eq. 16), so both stay 1-D
+        # and only what needs both is evaluated on the whole grid
+        tau_1d, w_e_1d = self.tau_e_grid_nm, self.omega_e_grid_rad_s
+        n_tau, n_w = tau_1d.size, w_e_1d.size
+        spl = self.model.demand_torques(Mode.SPLIT, v, a, tau_e_nm=tau_1d[:, None],
+                                        omega_e_rad_s=w_e_1d[None, :], domega_ed_rad_s2=0.0,
                                         moving=moving, charge_limit_w=charge)
-        n_par, n_spl = tau_par.size, self._split_tau.size
-        mode = np.concatenate([[Mode.EV], np.full(n_par, Mode.PARALLEL),
-                               np.full(n_spl, Mode.SPLIT)]).astype(np.int8)
-        tau_e = np.concatenate([[0.0], tau_par, self._split_tau])
-        omega_e = np.concatenate([[0.0], np.full(n_par, w_par), self._split_omega])
-        tau_m = np.concatenate([np.atleast_1d(ev.tau_m_nm), np.broadcast_to(par.tau_m_nm, n_par),
-                                np.broadcast_to(spl.tau_m_nm, n_spl)])
-        tau_g = np.concatenate([[0.0], np.zeros(n_par), np.broadcast_to(spl.tau_g_nm, n_spl)])
-        tau_b = np.concatenate([np.atleast_1d(ev.tau_b_nm), np.broadcast_to(par.tau_b_nm, n_par),
-                                np.broadcast_to(spl.tau_b_nm, n_spl)])
-        ok = np.concatenate([np.atleast_1d(ev.feasible), np.broadcast_to(par.feasible, n_par)
-                             & par_engine_ok,
-                             np.broadcast_to(spl.feasible, n_spl) & self._split_engine_ok])
-        fuel = np.concatenate([[0.0], par_fuel, self._split_fuel])
-        # machine speeds and limits, eqs. (15), (16), (38)
-        d = p.driveline
-        w_m = d.eps2 * self.exact.g_rf * v
-        w_g = np.where(mode == Mode.SPLIT, (1 + d.eps1) * omega_e - d.eps1 * self.exact.g_rf * v,
-                       0.0)
-        mot, gen = self.components.motor, self.components.generator
-        ok &= abs(w_m) <= p.motor.max_speed_rad_s
-        ok &= np.abs(w_g) <= p.generator.max_speed_rad_s
-        ok &= np.abs(tau_g) <= gen.max_torque_nm(w_g) + 1e-9
-        ok &= omega_e <= p.engine.max_speed_rpm * RPM_TO_RAD_S + 1e-9
-        # battery power, eq. (35); in power-split tau_g depends on tau_e only and omega_g on
-        # omega_e only, so MG1's loss is evaluated on that grid (two small matrix products)
-        n_tau = self.tau_e_grid_nm.size
-        tau_g_1d = np.broadcast_to(spl.tau_g_nm, n_spl).reshape(n_tau, -1)[:, 0]
-        w_g_1d = (1 + d.eps1) * self.omega_e_grid_rad_s - d.eps1 * self.exact.g_rf * v
-        gen_loss = gen.loss_grid_w(tau_g_1d, w_g_1d).ravel()
-        # MG2's loss: in power-split tau_m depends on tau_e only unless the battery's charge
-        # limit moved part of a braking torque to the brake; then one column suffices
-        tau_m_spl = tau_m[1 + n_par:].reshape(n_tau, -1)
+        tau_g_1d = np.broadcast_to(spl.tau_g_nm, (n_tau, n_w))[:, 0]
+        w_g_1d = (1 + d.eps1) * w_e_1d - d.eps1 * self.exact.g_rf * v           # eq. (16)
+        gen_ok_1d = ((np.abs(w_g_1d) <= p.generator.max_speed_rad_s)
+                     & (w_e_1d <= p.engine.max_speed_rpm * RPM_TO_RAD_S + 1e-9))
+        spl_ok = (np.broadcast_to(spl.feasible, (n_tau, n_w))
+                  & self._split_engine_ok.reshape(n_tau, n_w)
+                  & (np.abs(tau_g_1d)[:, None] <= gen.max_torque_nm(w_g_1d)[None, :] + 1e-9)
+                  & gen_ok_1d[None, :])
+        tau_m_spl = np.broadcast_to(spl.tau_m_nm, (n_tau, n_w))
+        # battery power, eq. (35): MG1's loss on the 1-D grids (two small matrix products);
+        # MG2's loss depends on tau_e only unless the battery's charge limit moved part of
+        # a braking torque to the brake, then on the whole grid
         if bool((tau_m_spl == tau_m_spl[:, :1]).all()):
-            loss_spl = np.repeat(mot.loss_at_speed_w(tau_m_spl[:, 0], w_m),
-                                 tau_m_spl.shape[1])
+            loss_m = mot.loss_at_speed_w(tau_m_spl[:, 0], w_m)[:, None]
         else:
-            loss_spl = mot.loss_at_speed_w(tau_m[1 + n_par:], w_m)
-        p_b = tau_m * w_m
-        p_b[:1 + n_par] += mot.loss_at_speed_w(tau_m[:1 + n_par], w_m)
-        p_b[1 + n_par:] += loss_spl + tau_g[1 + n_par:] * w_g[1 + n_par:] + gen_loss
-        return ControlSet(mode, tau_e, omega_e, tau_m, tau_g, tau_b, p_b, fuel, ok)
+            loss_m = mot.loss_at_speed_w(tau_m_spl, w_m)
+        p_b_spl = (loss_m + tau_g_1d[:, None] * w_g_1d[None, :]) + gen.loss_grid_w(tau_g_1d,
+                                                                                   w_g_1d)
+        p_b_spl += tau_m_spl * w_m
+        # the candidate list: EV, parallel tau_e, power-split tau_e x omega_e
+        n_par = tau_par.size
+        tau_m_front = np.concatenate([np.atleast_1d(ev.tau_m_nm),
+                                      np.broadcast_to(par.tau_m_nm, n_par)])
+        p_b_front = tau_m_front * w_m + mot.loss_at_speed_w(tau_m_front, w_m)
+        omega_e = self._omega_e_all.copy()
+        omega_e[1:1 + n_par] = w_par
+        ok = np.concatenate([
+            np.atleast_1d(ev.feasible),
+            np.broadcast_to(par.feasible, n_par) & par_engine_ok
+            & (w_par <= p.engine.max_speed_rpm * RPM_TO_RAD_S + 1e-9),
+            spl_ok.ravel()])
+        if not motor_speed_ok:
+            ok[:] = False
+        return ControlSet(
+            self._mode_all, self._tau_e_all, omega_e,
+            np.concatenate([tau_m_front, tau_m_spl.ravel()]),
+            self._tau_g_zero_front_with(tau_g_1d, n_w),
+            np.concatenate([np.atleast_1d(ev.tau_b_nm), np.broadcast_to(par.tau_b_nm, n_par),
+                            np.broadcast_to(spl.tau_b_nm, (n_tau, n_w)).ravel()]),
+            np.concatenate([p_b_front, p_b_spl.ravel()]),
+            np.concatenate([[0.0], par_fuel, self._split_fuel]),
+            ok)
+
+    def _tau_g_zero_front_with(self, tau_g_1d: np.ndarray, n_w: int) -> np.ndarray:
+        """tau_g of every candidate: 0 for EV and parallel, tau_g(tau_e) in power-split."""
+        out = np.zeros(self._mode_all.size)
+        out[1 + self.tau_e_grid_nm.size:] = np.repeat(tau_g_1d, n_w)
+        return out
 
     # ------------------------------------------------------------------ tables
     def _soc_rate(self, p_b: np.ndarray, soc) -> np.ndarray:
