@@ -17,7 +17,9 @@ In the same run:
   (tables built once, not timed), with both costs V_0(SoC0) and the agreement;
 - the baseline model (eq. 1) for case 2: its own DP cost and km/L, and its control sequence
   replayed open loop in the exact model's tables (cost and final SoC it really gets);
-- the peak memory: max RSS of the process (``ru_maxrss``) and the peak traced allocation of
+- the table worker: NEDC case 1 built in one process, against the default (a forked worker
+  builds tables during the backward pass), with the ratio;
+- the peak memory: max RSS of the process (``ru_maxrss``), of its table worker, and the peak traced allocation of
   the biggest case re-run under ``tracemalloc``;
 - PASS/FAIL against the targets: case 4 NEDC <= 10 s, case 1 NEDC <= 1 s, peak memory < 2 GB.
 
@@ -97,6 +99,12 @@ def max_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
 
 
+def max_child_rss_mib() -> float:
+    """Largest peak RSS of a finished child: the forked table workers (they share the
+    parent's pages copy-on-write, so parent + child over-counts)."""
+    return resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+
+
 def progress(label: str) -> Callable[[int, int], None]:
     state = {'t0': time.perf_counter(), 'last': 0.0}
 
@@ -152,11 +160,12 @@ def replay_in(problem: HevDpProblem, j: np.ndarray, soc0: float) -> dict[str, An
 
 
 def run_case(params: VehicleParams, route: str, cycle: DriveCycle, case: int,
-             model: str = 'exact') -> tuple[dict[str, Any], PlanResult]:
+             model: str = 'exact', workers: int | None = None
+             ) -> tuple[dict[str, Any], PlanResult]:
     gc.collect()
     t0 = time.perf_counter()
     r = plan_route(params, cycle, case, model, SOC0,  # type: ignore[arg-type]
-                   progress=progress(f'{route} case {case} {model}'))
+                   progress=progress(f'{route} case {case} {model}'), workers=workers)
     wall = time.perf_counter() - t0
     s = r.summary()
     s.update({
@@ -164,7 +173,10 @@ def run_case(params: VehicleParams, route: str, cycle: DriveCycle, case: int,
         'tables_seconds': r._stages.build_seconds,
         'solver_seconds': r.solve_seconds - r._stages.build_seconds,
         'forward_seconds': r.forward_seconds, 'wall_seconds': wall,
-        'distinct_tables': len(r.problem._tables),
+        'distinct_tables': len({r.problem._key(k) for k in range(r.n_steps)}),
+        'table_worker': None if r._stages.worker is None else {
+            'built_in_main': r._stages.worker.built_here,
+            'built_by_worker': r._stages.worker.built_by_worker},
         'max_rss_mib_after': max_rss_mib(), 'dp_stats': r.solution.stats,
     })
     if route in PAPER and case in PAPER[route]:
@@ -268,7 +280,10 @@ def bench_memory(params: VehicleParams, route: str, cycle: DriveCycle, case: int
     out = {'route': route, 'case': case, 'n_steps': r.n_steps,
            'n_soc': int(r.problem.soc_grid.size),
            'n_controls_max': int(r.problem.n_controls_max),
-           'distinct_tables': len(r.problem._tables),
+           'distinct_tables': len({r.problem._key(k) for k in range(r.n_steps)}),
+        'table_worker': None if r._stages.worker is None else {
+            'built_in_main': r._stages.worker.built_here,
+            'built_by_worker': r._stages.worker.built_by_worker},
            'peak_traced_mib': peak / 2**20}
     del r
     return out
@@ -345,6 +360,25 @@ def main(argv: list[str] | None = None) -> int:
         if rows:
             print_table(route, rows, args.quick)
 
+    # ---- the background table worker against one process, same run
+    if 'nedc' in routes and 1 in cases and 'nedc' in results['routes'] \
+            and '1' in results['routes']['nedc']['cases']:
+        print('\n== stage tables built by a forked worker during the backward pass (NEDC, case 1)')
+        try:
+            one, _ = run_case(params, 'nedc', cycles['nedc'], 1, workers=0)
+            two = results['routes']['nedc']['cases']['1']
+            ratio = one['solve_seconds'] / max(two['solve_seconds'], 1e-9)
+            tw = two.get('table_worker') or {}
+            print(f"  one process {one['solve_seconds']:.2f} s, with the worker "
+                  f"{two['solve_seconds']:.2f} s ({tw.get('built_in_main', 0)} tables built in "
+                  f"the main process, {tw.get('built_by_worker', 0)} by the worker): "
+                  f'{ratio:.2f}x; same total cost: {one["total_cost_g"] == two["total_cost_g"]}')
+            results['table_worker'] = {'one_process_s': one['solve_seconds'],
+                                       'with_worker_s': two['solve_seconds'], 'ratio': ratio}
+        except Exception as exc:
+            failures.append(f'table worker comparison: {type(exc).__name__}: {exc}')
+            print(f'  FAILED: {exc}', file=sys.stderr)
+
     # ---- baseline model, case 2
     print('\n== baseline model (eq. 1) vs exact model, case 2')
     for route in routes:
@@ -407,7 +441,10 @@ def main(argv: list[str] | None = None) -> int:
     # ---- memory
     rss = max_rss_mib()
     results['memory']['max_rss_mib'] = rss
-    print(f'\n== peak memory\n  max RSS of the process over the whole run: {rss:.0f} MiB')
+    child = max_child_rss_mib()
+    results['memory']['max_table_worker_rss_mib'] = child
+    print(f'\n== peak memory\n  max RSS of the process over the whole run: {rss:.0f} MiB; '
+          f'of a table worker: {child:.0f} MiB (sum, an over-count: {rss + child:.0f} MiB)')
     done = [(route, int(c)) for route, v in results['routes'].items() for c in v['cases']]
     if done and not args.no_tracemalloc and not args.quick:
         def size(rc: tuple[str, int]) -> float:
@@ -424,7 +461,9 @@ def main(argv: list[str] | None = None) -> int:
             failures.append(f'tracemalloc run: {type(exc).__name__}: {exc}')
     rss = max_rss_mib()
     results['memory']['max_rss_mib'] = rss
-    peak_mib = max(rss, results['memory'].get('biggest_case', {}).get('peak_traced_mib', 0.0))
+    # the target counts the process and its table worker together (an upper bound)
+    peak_mib = max(rss + max_child_rss_mib(),
+                   results['memory'].get('biggest_case', {}).get('peak_traced_mib', 0.0))
 
     # ---- targets
     def case_seconds(route: str, case: int) -> float | None:

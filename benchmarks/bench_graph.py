@@ -6,7 +6,10 @@
 Prints the wall time and real-time factor of the route (DP solve time reported separately),
 messages per second through the recorder, misses and rejections, and where the plant's time
 went (integration, publication, waiting for commands). Target: at least 100x real time.
-Run it after `. scripts/env.sh` on a built workspace.
+As a reference in the same run, the same closed loop in one process without ROS (PlantCore
+and PlannerCore called directly, the plant's state rows built but not sent): the graph's
+wall time against it is what the three processes and DDS cost. Run it after
+`. scripts/env.sh` on a built workspace.
 """
 
 from __future__ import annotations
@@ -15,10 +18,38 @@ import argparse
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'launch_scripts'))
 from run_graph import run_graph  # noqa: E402
+
+
+def in_process_reference(route: str, case: int) -> dict[str, float]:
+    """The lockstep loop of the graph in this process, without ROS: wall time and fuel."""
+    from hev_dp_planner.planner_core import PlannerCore
+    from hev_dp_planner.planning import plan_route
+    from hev_msgs_py.schemas import PlantState, records_from_rows
+    from hev_sim_node.cycles import get_cycle
+    from hev_sim_node.params import load_vehicle_params
+    from hev_sim_node.plant_core import PlantCore
+
+    params = load_vehicle_params(None)
+    cycle = get_cycle(route, dt_s=1.0)
+    planner = PlannerCore(plan_route(params, cycle, case))
+    core = PlantCore(params, cycle, 0.6, 1.0, 10)
+    state = core.state_message()
+    t0 = time.perf_counter()
+    while not core.done:
+        cmd = planner.command(state)
+        if cmd is not None:
+            core.offer(cmd)
+        core.begin_step()
+        states = core.advance_step()
+        state = records_from_rows(PlantState, core.state_rows(states, core.substep_flows))[-1]
+    wall = time.perf_counter() - t0
+    return {'wall_s': wall, 'fuel_g': state.fuel_g, 'soc': state.soc,
+            'real_time_factor': core.n_steps * core.control_dt_s / wall}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -56,9 +87,14 @@ def main(argv: list[str] | None = None) -> int:
           f'{plant.get("rejected_commands")}')
     print(f'  fuel / SoC            plant {plant.get("fuel_g", 0):.2f} g, {plant.get("soc", 0):.4f}; '
           f'DP {plan.get("fuel_g", 0):.2f} g, {plan.get("soc_final", 0):.4f}')
+    ref = in_process_reference(args.route, args.case)
+    print(f'  reference             the same loop in one process without ROS: '
+          f'{ref["wall_s"]:.2f} s ({ref["real_time_factor"]:.0f}x real time, fuel '
+          f'{ref["fuel_g"]:.2f} g); the graph takes {wall / ref["wall_s"]:.2f}x its time')
     out = args.out / 'bench_graph.json'
     out.write_text(json.dumps({'summary': s, 'real_time_factor': rtf,
-                               'messages_per_s': n_msgs / max(wall, 1e-9)}, indent=2) + '\n')
+                               'messages_per_s': n_msgs / max(wall, 1e-9),
+                               'in_process_reference': ref}, indent=2) + '\n')
     print(f'  written {out}')
     return 0 if r.completed else 1
 
