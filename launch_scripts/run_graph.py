@@ -18,8 +18,16 @@ into ``--out/report`` and prints where it is.
 
 Discovery stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set) and the
 graph runs on the ROS_DOMAIN_ID of the environment (``--domain-id`` to choose one).
+``--namespaced-clock`` remaps ``/clock`` to ``<namespace>/clock`` in all three nodes, so
+several graphs with their own namespaces can share one domain without mixing their
+simulation times.
+
+Files are written only under ``--out``: the ROS log files too (``ROS_LOG_DIR`` is set to
+``--out/ros_log`` unless the environment sets it). An existing bag is never replaced
+without ``--overwrite``.
+
 Exit code 0 when the route completed and the bag was written, 1 otherwise, 2 for bad
-arguments.
+arguments (an existing bag without ``--overwrite`` included).
 """
 
 from __future__ import annotations
@@ -34,7 +42,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ['GraphRun', 'Comparison', 'main', 'run_graph', 'run_comparison', 'executable']
+__all__ = ['GraphRun', 'GraphSpec', 'Comparison', 'main', 'run_graph', 'run_comparison',
+           'executable', 'start_graph', 'start_node', 'stop_process']
 
 #: the planner's two models, in the order --compare runs them (A, then B of the report)
 COMPARE_MODELS = ('exact', 'baseline')
@@ -68,12 +77,6 @@ class GraphRun:
     summary: dict
 
 
-def _start(cmd: list[str], log: Path, env: dict[str, str]) -> subprocess.Popen:
-    handle = log.open('w')
-    return subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT, env=env,
-                            start_new_session=True)
-
-
 def _stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> int | None:
     """SIGINT, then SIGTERM, then SIGKILL, each with a bounded wait; the process's code."""
     for sig, wait in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
@@ -90,46 +93,136 @@ def _stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> int | None:
     return proc.poll()
 
 
+@dataclass(frozen=True)
+class GraphSpec:
+    """What the three nodes of one graph are started with (see :func:`run_graph`)."""
+
+    route: str = 'nedc'
+    case: int = 2
+    model: str = 'exact'
+    pacing: str = 'lockstep'
+    out: Path = Path('out/run')
+    namespace: str = '/hev'
+    soc0: float = 0.6
+    storage: str = 'mcap'
+    real_time_factor: float = 1.0
+    overwrite: bool = False
+    vehicle_file: str = ''
+    namespaced_clock: bool = False
+    node_args: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    """Extra ``--ros-args`` per node: ``(('plant', ('-p', 'x:=1')),)``."""
+
+    @property
+    def out_dir(self) -> Path:
+        return Path(self.out).resolve()
+
+    @property
+    def bag(self) -> Path:
+        return self.out_dir / 'bag'
+
+    def command(self, name: str) -> list[str]:
+        """The command line of node ``name`` ('recorder', 'planner' or 'plant')."""
+        out = self.out_dir
+        common = ['-p', f'namespace:={self.namespace}']
+        if self.namespaced_clock:
+            common += ['-r', f'/clock:={self.namespace.rstrip("/")}/clock']
+        vehicle = (['-p', f'vehicle_file:={Path(self.vehicle_file).resolve()}']
+                   if self.vehicle_file else [])
+        extra = [a for node, args in self.node_args if node == name for a in args]
+        if name == 'recorder':
+            return [str(executable('hev_sim_node', 'recorder')), '--ros-args', *common,
+                    '-p', f'output:={self.bag}', '-p', f'storage:={self.storage}',
+                    '-p', f'overwrite:={str(self.overwrite).lower()}',
+                    '-p', 'use_sim_time:=true', *extra]
+        if name == 'planner':
+            return [str(executable('hev_dp_planner', 'planner')), '--ros-args', *common,
+                    '-p', f'route:={self.route}', '-p', f'case:={self.case}',
+                    '-p', f'model:={self.model}', '-p', f'soc0:={self.soc0}', *vehicle,
+                    '-p', f'summary_file:={out / "plan_summary.json"}',
+                    '-p', 'use_sim_time:=true', *extra]
+        if name == 'plant':
+            return [str(executable('hev_sim_node', 'plant')), '--ros-args', *common,
+                    '-p', f'route:={self.route}', '-p', f'soc0:={self.soc0}',
+                    '-p', f'pacing:={self.pacing}',
+                    '-p', f'real_time_factor:={self.real_time_factor}',
+                    '-p', 'min_subscribers:=2', '-p', 'min_clock_subscribers:=2', *vehicle,
+                    '-p', f'summary_file:={out / "plant_summary.json"}', *extra]
+        raise ValueError(f'node {name!r}: use recorder, planner or plant')
+
+    def environment(self, env: dict[str, str] | None = None) -> dict[str, str]:
+        """``env`` (default os.environ) with localhost discovery and the ROS log files under
+        ``out`` unless the caller chose otherwise."""
+        env = dict(os.environ if env is None else env)
+        env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        env.setdefault('ROS_LOG_DIR', str(self.out_dir / 'ros_log'))
+        return env
+
+    def check_output(self) -> None:
+        """Refuse an existing bag without ``overwrite`` (before anything starts)."""
+        if self.bag.exists() and not self.overwrite:
+            raise SystemExit(f'run_graph: {self.bag} exists already; choose another --out or '
+                             'pass --overwrite')
+
+
+def start_graph(spec: GraphSpec, env: dict[str, str] | None = None
+                ) -> dict[str, subprocess.Popen]:
+    """Start recorder, planner and plant of ``spec`` without waiting; the processes by name.
+
+    For tests and scripts that act on the nodes while the route runs: restart one with
+    :func:`start_node`, stop each with :func:`stop_process`.
+    """
+    spec.check_output()
+    spec.out_dir.mkdir(parents=True, exist_ok=True)
+    env = spec.environment(env)
+    procs: dict[str, subprocess.Popen] = {}
+    try:
+        for name in ('recorder', 'planner', 'plant'):
+            procs[name] = start_node(spec, name, env, append=False)
+    except BaseException:
+        for proc in procs.values():
+            _stop(proc)
+        raise
+    return procs
+
+
+def start_node(spec: GraphSpec, name: str, env: dict[str, str],
+               append: bool = True) -> subprocess.Popen:
+    """Start one node of ``spec`` (own session; output to ``out/<name>.log``, appended to
+    what an earlier start of the node wrote unless ``append`` is False)."""
+    handle = (spec.out_dir / f'{name}.log').open('a' if append else 'w')
+    try:
+        return subprocess.Popen(spec.command(name), stdout=handle, stderr=subprocess.STDOUT,
+                                env=env, start_new_session=True)
+    finally:
+        handle.close()
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> int | None:
+    """SIGINT, then SIGTERM, then SIGKILL (bounded waits); the exit code."""
+    return _stop(proc, timeout_s)
+
+
 def run_graph(route: str = 'nedc', case: int = 2, model: str = 'exact',
               pacing: str = 'lockstep', out: Path = Path('out/run'), namespace: str = '/hev',
               soc0: float = 0.6, storage: str = 'mcap', real_time_factor: float = 1.0,
               timeout_s: float = 1800.0, overwrite: bool = False,
               vehicle_file: str = '', env: dict[str, str] | None = None,
-              quiet: bool = False) -> GraphRun:
-    """Run recorder, planner and plant for one route; returns the run's summary."""
-    out = Path(out).resolve()
-    bag = out / 'bag'
-    if bag.exists() and not overwrite:
-        raise SystemExit(f'run_graph: {bag} exists already; choose another --out or pass '
-                         '--overwrite')
-    out.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ if env is None else env)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    common = ['-p', f'namespace:={namespace}']
-    vehicle = ['-p', f'vehicle_file:={Path(vehicle_file).resolve()}'] if vehicle_file else []
+              quiet: bool = False, namespaced_clock: bool = False,
+              node_args: dict[str, list[str]] | None = None) -> GraphRun:
+    """Run recorder, planner and plant for one route; returns the run's summary.
+
+    ``namespaced_clock`` remaps ``/clock`` to ``<namespace>/clock`` in every node;
+    ``node_args`` adds ``--ros-args`` arguments per node (``{'plant': ['-p', 'x:=1']}``).
+    """
+    spec = GraphSpec(route, case, model, pacing, Path(out), namespace, soc0, storage,
+                     real_time_factor, overwrite, vehicle_file, namespaced_clock,
+                     tuple((k, tuple(v)) for k, v in (node_args or {}).items()))
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
+    out, bag = spec.out_dir, spec.bag
     t0 = time.monotonic()
     procs: dict[str, subprocess.Popen] = {}
     try:
-        procs['recorder'] = _start(
-            [str(executable('hev_sim_node', 'recorder')), '--ros-args', *common,
-             '-p', f'output:={bag}', '-p', f'storage:={storage}',
-             '-p', f'overwrite:={str(overwrite).lower()}', '-p', 'use_sim_time:=true'],
-            out / 'recorder.log', env)
-        procs['planner'] = _start(
-            [str(executable('hev_dp_planner', 'planner')), '--ros-args', *common,
-             '-p', f'route:={route}', '-p', f'case:={case}', '-p', f'model:={model}',
-             '-p', f'soc0:={soc0}', *vehicle,
-             '-p', f'summary_file:={out / "plan_summary.json"}', '-p', 'use_sim_time:=true'],
-            out / 'planner.log', env)
-        procs['plant'] = _start(
-            [str(executable('hev_sim_node', 'plant')), '--ros-args', *common,
-             '-p', f'route:={route}', '-p', f'soc0:={soc0}', '-p', f'pacing:={pacing}',
-             '-p', f'real_time_factor:={real_time_factor}', '-p', 'min_subscribers:=2',
-             '-p', 'min_clock_subscribers:=2',
-             *vehicle,
-             '-p', f'summary_file:={out / "plant_summary.json"}'],
-            out / 'plant.log', env)
+        procs = start_graph(spec, env)
         say(f'run_graph: started recorder, planner, plant (route {route}, case {case}, model '
             f'{model}, {pacing}); logs in {out}')
         deadline = t0 + timeout_s
@@ -264,10 +357,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--out', type=Path, default=Path('out/run'))
     p.add_argument('--overwrite', action='store_true', help='replace an existing bag in --out')
     p.add_argument('--domain-id', type=int, default=None)
+    p.add_argument('--namespaced-clock', action='store_true',
+                   help='remap /clock to NAMESPACE/clock (several graphs on one domain)')
     p.add_argument('--timeout', type=float, default=1800.0, help='wall seconds, at most')
     args = p.parse_args(argv)
     if args.compare and args.model is not None:
         p.error('--compare runs both models; leave out --model')
+    try:
+        return _main(args)
+    except SystemExit as exc:
+        if isinstance(exc.code, str):      # a launcher error: one line, exit code 2
+            print(exc.code, file=sys.stderr)
+            return 2
+        raise
+
+
+def _main(args: argparse.Namespace) -> int:
     env = dict(os.environ)
     if args.domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(args.domain_id)
@@ -282,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if c.ok else 1
     r = run_graph(args.route, args.case, args.model or 'exact', args.pacing, args.out,
                   args.namespace, args.soc0, args.storage, args.real_time_factor, args.timeout,
-                  args.overwrite, args.vehicle, env)
+                  args.overwrite, args.vehicle, env, namespaced_clock=args.namespaced_clock)
     _print_run(r)
     return 0 if r.completed and 'counts' in r.summary.get('bag', {}) else 1
 

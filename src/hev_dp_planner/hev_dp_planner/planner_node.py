@@ -9,9 +9,17 @@ planned trajectory once on ``<ns>/plan`` (transient-local, so late subscribers g
 only then creates its command publisher. For every plant state at a step boundary it
 publishes the command of that step on ``<ns>/command`` (:class:`PlannerCore`: mode and engine
 operating point from the policy at the measured SoC, torques from the demand-torque
-inversion at the measured speeds). A state repeated at the same step gets the same command
-again; a state whose step is below the last one commanded (the plant restarted) makes the
-planner start over from that step.
+inversion at the measured speeds). It answers only step-boundary states and only with the
+command for that state's step, so it never commands a step the plant is not at:
+
+* a state identical to the one last answered (the plant asked again) gets the same command
+  again; any other state gets a fresh command computed from it;
+* a state whose time is below the latest state seen (the plant restarted: its state and
+  ``/clock`` went back) drops the cached command and is logged as a re-synchronisation; the
+  planner then answers the restarted plant's states from its step 0 (or wherever it is);
+* a planner started (or restarted) while the plant is mid-route answers the next boundary
+  state it receives: the policy at that step and the measured SoC (logged as "joining at
+  step k").
 
 Parameters: ``vehicle_file`` ('' = built-in), ``route`` ('nedc'), ``case`` (2), ``model``
 ('exact' | 'baseline'), ``soc0`` (0.6), ``namespace`` ('/hev'), ``summary_file`` ('': a JSON
@@ -37,10 +45,12 @@ from hev_msgs_py.qos import COMMAND_QOS, LATCHED_QOS, PLAN_QOS, STATE_QOS
 from hev_msgs_py.schemas import PlantState
 from hev_msgs_py.topics import Topics
 
+from hev_sim_node.components import load_components
 from hev_sim_node.cycles import get_cycle
 from hev_sim_node.errors import HevModelError
 from hev_sim_node.params import load_vehicle_params
 from hev_sim_node.ros_executor import make_executor
+from hev_sim_node.vehicle_check import check_components
 
 from .errors import DPError
 from .planner_core import PlannerCore, plan_message
@@ -70,6 +80,7 @@ class PlannerNode(Node):
         g = self.get_parameter
         self.topics = Topics(str(g('namespace').value))
         params = load_vehicle_params(str(g('vehicle_file').value) or None)
+        check_components(load_components(params))     # before the DP: a bad curve exits 2
         cycle = get_cycle(str(g('route').value), dt_s=1.0)
         case, model = int(g('case').value), str(g('model').value)
         log = self.get_logger()
@@ -100,8 +111,11 @@ class PlannerNode(Node):
         self.sub_done = self.create_subscription(Bool, self.topics.route_done, self._on_done,
                                                  LATCHED_QOS)
         self.last_command = None
+        self._last_answered: tuple[float, ...] | None = None
+        self._latest_time_s = -1.0
         self.commands_sent = 0
         self.bad_states = 0
+        self.resyncs = 0
         self.done = False
 
     def _on_state(self, msg: Float64MultiArray) -> None:
@@ -110,6 +124,9 @@ class PlannerNode(Node):
         data = msg.data
         if len(data) == _N_STATE_FIELDS:
             t, k = data[_I_TIME], data[_I_STEP]
+            if t < self._latest_time_s - 1e-9:
+                self._resync(t)
+            self._latest_time_s = t
             if abs(t - k * self.plan.problem.dt_s) > 1e-6:
                 return
         try:
@@ -124,23 +141,36 @@ class PlannerNode(Node):
             return                                   # a sub-step, not a step boundary
         k = state.step_index
         last = self.last_command
-        if last is not None and k == last.step_index:
+        answered = tuple(data)
+        if last is not None and k == last.step_index and answered == self._last_answered:
             self.pub_cmd.publish(to_msg(last))       # the plant asked again
             return
-        if last is not None and k < last.step_index:
-            self.get_logger().warning(f'plant went back from step {last.step_index} to {k} '
-                                      '(restarted?): re-synchronising')
         cmd = self.core.command(state)
         if cmd is None:
             return
+        if self.commands_sent == 0 or last is None:
+            self.get_logger().info(f'joining at step {k} (t = {state.time_s:g} s), measured SoC '
+                                   f'{state.soc:.6f}')
         self.last_command = cmd
+        self._last_answered = answered
         self.pub_cmd.publish(to_msg(cmd))
         self.commands_sent += 1
+
+    def _resync(self, time_s: float) -> None:
+        """The plant's time went back (it restarted): forget the cached command."""
+        self.resyncs += 1
+        was = self.last_command.step_index if self.last_command is not None else None
+        self.get_logger().warning(f'plant time went back from {self._latest_time_s:g} s to '
+                                  f'{time_s:g} s (plant restarted; last command was for step '
+                                  f'{was}): re-synchronising')
+        self.last_command = None
+        self._last_answered = None
 
     def _on_done(self, msg: Bool) -> None:
         if msg.data and not self.done:
             self.done = True
             self.get_logger().info(f'route done: {self.commands_sent} commands sent, '
+                                   f'{self.resyncs} re-synchronisations, '
                                    f'{self.core.sync_steps} engine-synchronisation steps, '
                                    f'{self.core.lookups_failed} policy look-ups outside the '
                                    'feasible set')

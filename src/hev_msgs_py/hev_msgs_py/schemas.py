@@ -726,7 +726,8 @@ class PlantState(Record):
         'rejected by the plant: torque or speed outside the component limits'
     )
     rejected_stale_step: int = count(
-        'rejected by the plant: step_index below the plant step_index (stale)'
+        'rejected by the plant: step_index below the plant step_index (stale) or '
+        'max_lookahead_steps or more ahead of it'
     )
 
 

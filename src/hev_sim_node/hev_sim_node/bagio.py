@@ -15,7 +15,9 @@ Reading (:func:`read_bag`) returns a :class:`BagRun`: per topic the time stamps,
 records (via :mod:`hev_msgs_py`) and the values as numpy arrays, the message counts and the
 time range. Every failure is a :class:`BagReadError` (a ``ValueError``) with a one-line
 message: path missing, not a bag, empty bag, truncated or corrupt storage, missing topic, a
-topic carrying another schema label. Bags from any machine work (``ros2 bag record`` on
+topic carrying another schema label (except ``command``: a controller's undecodable messages,
+which the plant rejected and counted, are left out and counted in
+:attr:`TopicRun.undecodable`). Bags from any machine work (``ros2 bag record`` on
 Jazzy, mcap or sqlite3 storage, chunk compression); :func:`iter_messages` and
 :func:`bag_info` give the raw messages and the summary (the replay node uses them).
 
@@ -101,6 +103,7 @@ __all__ = [
     'BagInfo',
     'TopicRun',
     'BagRun',
+    'LENIENT_TOPICS',
     'jazzy_typestore',
     'record_cdr',
     'value_cdr',
@@ -734,6 +737,10 @@ class TopicRun:
             length, else an object array of 1-D arrays; (n,) float64 for Float64; (n,) bool for
             Bool; (n,) int64 ns for Clock; ``None`` otherwise.
         columns: column names of ``values`` for flat schemas, ``()`` otherwise.
+        undecodable: messages left out because they do not decode to the topic's schema;
+            only on the command topic (:data:`LENIENT_TOPICS`), where a faulty controller's
+            messages are recorded as they were sent (the plant rejected and counted them).
+            On every other topic such a message is a :class:`BagReadError`.
     """
 
     name: str
@@ -744,6 +751,7 @@ class TopicRun:
     records: tuple[Any, ...]
     values: npt.NDArray[Any] | None
     columns: tuple[str, ...] = ()
+    undecodable: int = 0
 
     @property
     def count(self) -> int:
@@ -788,8 +796,9 @@ class BagRun:
 
     @property
     def counts(self) -> dict[str, int]:
-        """Messages read per topic."""
-        return {name: t.count for name, t in self.topics.items()}
+        """Messages recorded per topic read (undecodable commands included, see
+        :attr:`TopicRun.undecodable`)."""
+        return {name: t.count + t.undecodable for name, t in self.topics.items()}
 
     @property
     def start_ns(self) -> int | None:
@@ -823,6 +832,10 @@ class BagRun:
         )
 
     __getitem__ = topic
+
+
+LENIENT_TOPICS = frozenset({'command'})
+"""Topics (last name component) whose undecodable messages are left out, not an error."""
 
 
 def _schema_for(topic: str, first: Any) -> Schema[Any]:
@@ -874,19 +887,29 @@ def _decode_topic(
                 return TopicRun(t.name, t.msgtype, label, t.type_hash, stamps, (),
                                 np.zeros((0, width)), cols)
             schema = _schema_for(t.name, decoded[0])
+            lenient = t.name.rsplit('/', 1)[-1] in LENIENT_TOPICS
             records: list[Record] = []
+            kept: list[int] = []
             for i, msg in enumerate(decoded):
                 try:
                     records.append(from_multiarray(msg, schema))
+                    kept.append(i)
                 except SchemaError as exc:
+                    if lenient:
+                        continue
                     raise BagReadError(
                         f'bag {str(path)!r}: topic {t.name!r} message {i} '
                         f'(t = {msgs[i][0]} ns): {_one_line(exc)}'
                     ) from None
+            skipped = len(decoded) - len(kept)
+            if skipped:
+                stamps = stamps[np.asarray(kept, dtype=np.int64)]
             if schema.row_schema is None:
                 values = np.asarray([r.values() for r in records], dtype=np.float64)
+                if not records:
+                    values = np.zeros((0, len(schema.field_names)))
                 return TopicRun(t.name, t.msgtype, schema.label, t.type_hash, stamps,
-                                tuple(records), values, schema.field_names)
+                                tuple(records), values, schema.field_names, skipped)
             flats = [r.flat() for r in records if isinstance(r, PlannedTrajectory)]
             if len({f.shape for f in flats}) == 1:
                 values = np.stack(flats)

@@ -10,10 +10,18 @@ Command rules (documented in the README):
 - A command whose torque exceeds what the machine could give at any speed (engine above
   ``engine.max_torque_nm`` or below 0, MG1/MG2 beyond ``max_torque_nm``) is rejected and
   counted in ``rejected_torque_limit``.
-- A command for a step already run (``step_index`` below the plant's) is rejected as stale.
-- An accepted command is applied from its step on; at application its torques are clamped to
-  the speed-dependent limits at the current speeds (the inverters' and engine's own limits),
-  and the inverters keep the battery within its power limits.
+- A command for a step already run (``step_index`` below the plant's) is rejected as stale;
+  so is one for a step ``max_lookahead_steps`` or more ahead (both in
+  ``rejected_stale_step``). The plant keeps at most one command per step (the last one
+  received before the step starts wins), so at most ``max_lookahead_steps`` commands wait,
+  whatever a controller sends.
+- When its step starts, a command is checked against the speed-dependent limits at the
+  plant's current speeds (in the command's mode): a torque beyond the limit by more than
+  ``LIMIT_TOL_REL`` of it plus ``LIMIT_TOL_NM`` rejects it (``rejected_torque_limit``) and
+  the step runs as one without a command. (An engine below idle speed does not fire: its
+  torque is clamped to 0, not rejected.) Within that tolerance the torques are clamped to
+  the limits (``clamped_commands``), and the inverters keep the battery within its power
+  limits.
 - A step without a command for it holds the last accepted command and counts a miss. After
   ``hold_timeout_s`` of simulated time without any accepted command, the plant applies the
   safe command: EV, no machine torque, the friction brake decelerating the vehicle at
@@ -36,9 +44,16 @@ from .dynamics import Mode, clutches_of
 from .params import VehicleParams
 from .simulation import Command, PlantState, Powertrain
 
-__all__ = ['PlantCore', 'PlantCounters', 'SAFE_DECEL_M_S2']
+__all__ = ['PlantCore', 'PlantCounters', 'SAFE_DECEL_M_S2', 'MAX_LOOKAHEAD_STEPS',
+           'LIMIT_TOL_REL', 'LIMIT_TOL_NM']
 
 SAFE_DECEL_M_S2 = 2.0
+MAX_LOOKAHEAD_STEPS = 10
+"""Commands are kept for the plant's step and the next MAX_LOOKAHEAD_STEPS - 1 steps."""
+LIMIT_TOL_REL = 0.05
+LIMIT_TOL_NM = 1.0
+"""A torque beyond its limit at the current speed by more than LIMIT_TOL_REL * limit +
+LIMIT_TOL_NM is rejected; up to that it is clamped (the speeds move within a step)."""
 #: absolute tolerances: omega_e (rad/s), v (m/s), SoC, fuel (g), then the energy integrals (J)
 PLANT_ATOL = np.array([1e-4, 1e-6, 1e-9, 1e-7, 1e-2, 1e-2, 1e-2, 1e-2])
 _TORQUE_TOL = 1e-6
@@ -57,6 +72,8 @@ class PlantCounters:
     accepted_commands: int = 0
     clamped_commands: int = 0
     safe_steps: int = 0
+    pending_max: int = 0
+    """The most commands that ever waited at once (bounded by max_lookahead_steps)."""
 
     @property
     def rejected_commands(self) -> int:
@@ -76,6 +93,7 @@ class PlantCore:
         substeps: integration/publication sub-steps per control step (10 for 10 Hz).
         coefficients: model variant.
         hold_timeout_s: simulated time without an accepted command before the safe command.
+        max_lookahead_steps: commands for steps this far ahead or more are rejected.
     """
 
     params: VehicleParams
@@ -86,6 +104,7 @@ class PlantCore:
     coefficients: str = 'consistent'
     hold_timeout_s: float = 3.0
     safe_decel_m_s2: float = SAFE_DECEL_M_S2
+    max_lookahead_steps: int = MAX_LOOKAHEAD_STEPS
     rtol: float = 1e-6
     """Relative tolerance of the integration (absolute ones: :data:`PLANT_ATOL`)."""
     powertrain: Powertrain = field(init=False)
@@ -106,6 +125,12 @@ class PlantCore:
             raise ValueError(f'substeps = {self.substeps!r}: must be at least 1')
         if not (self.control_dt_s > 0 and math.isfinite(self.control_dt_s)):
             raise ValueError(f'control_dt_s = {self.control_dt_s!r}: must be a positive number')
+        if not (isinstance(self.max_lookahead_steps, int) and self.max_lookahead_steps >= 1):
+            raise ValueError(f'max_lookahead_steps = {self.max_lookahead_steps!r}: must be an '
+                             'integer >= 1')
+        if not (self.hold_timeout_s >= 0 and math.isfinite(self.hold_timeout_s)):
+            raise ValueError(f'hold_timeout_s = {self.hold_timeout_s!r}: must be a finite '
+                             'number >= 0')
         self.powertrain = Powertrain(self.params, coefficients=self.coefficients)  # type: ignore[arg-type]
         v0 = float(self.cycle.speed_m_s[0])
         self.state = self.powertrain.initial_state(self.soc0, v0)
@@ -125,7 +150,7 @@ class PlantCore:
 
     def offer(self, cmd: PowertrainCommand) -> str | None:
         """Validate a decoded command; returns None when accepted, else the reason counted."""
-        if cmd.step_index < self.step_index:
+        if not self.step_index <= cmd.step_index < self.step_index + self.max_lookahead_steps:
             self.counters.rejected_stale_step += 1
             return 'rejected_stale_step'
         p = self.params
@@ -136,24 +161,45 @@ class PlantCore:
             return 'rejected_torque_limit'
         self.pending[cmd.step_index] = cmd
         self.counters.accepted_commands += 1
+        if len(self.pending) > self.counters.pending_max:
+            self.counters.pending_max = len(self.pending)
         return None
 
     def has_command_for(self, k: int) -> bool:
         return k in self.pending
 
-    def _clamped(self, cmd: PowertrainCommand) -> Command:
-        """Torques within the speed-dependent limits at the current speeds."""
+    def _limits(self, mode: Mode) -> tuple[float, float, float]:
+        """Engine, MG1 and MG2 torque limits (Nm) at the current speeds in ``mode``."""
         p, s = self.params, self.state
-        mode = cmd.mode
         speeds = self.powertrain.model.speeds(mode, s.omega_e_rad_s, s.v_m_s)
         w_e, w_g, w_m = (float(speeds.omega_e_rad_s), float(speeds.omega_g_rad_s),
                          float(speeds.omega_m_rad_s))
-        eng = self.powertrain.components.engine
-        tau_e = 0.0 if mode == Mode.EV else float(np.clip(cmd.tau_e_nm, 0.0,
-                                                          float(eng.max_torque_nm(w_e))))
-        g_lim = float(p.generator.max_torque_at(w_g))
+        e_lim = 0.0 if mode == Mode.EV else \
+            float(self.powertrain.components.engine.max_torque_nm(w_e))
+        g_lim = float(p.generator.max_torque_at(w_g)) if mode == Mode.SPLIT else 0.0
+        return e_lim, g_lim, float(p.motor.max_torque_at(w_m))
+
+    def _beyond_limits(self, cmd: PowertrainCommand) -> bool:
+        """A torque that acts in the command's mode exceeds its limit at the current speed by
+        more than the tolerance (the engine in parallel and power-split while it fires, MG1 in
+        power-split, MG2 always). An engine below idle (or above its maximum speed) does not
+        fire: its torque request is clamped to 0, not rejected, so a controller may ask for
+        torque while MG1 is still spinning the engine up."""
+        mode = cmd.mode
+        e_lim, g_lim, m_lim = self._limits(mode)
+
+        def over(value: float, limit: float) -> bool:
+            return abs(value) > limit * (1.0 + LIMIT_TOL_REL) + LIMIT_TOL_NM
+        return ((mode != Mode.EV and e_lim > 0.0 and over(cmd.tau_e_nm, e_lim))
+                or (mode == Mode.SPLIT and over(cmd.tau_g_nm, g_lim))
+                or over(cmd.tau_m_nm, m_lim))
+
+    def _clamped(self, cmd: PowertrainCommand) -> Command:
+        """Torques within the speed-dependent limits at the current speeds."""
+        mode = cmd.mode
+        e_lim, g_lim, m_lim = self._limits(mode)
+        tau_e = 0.0 if mode == Mode.EV else float(np.clip(cmd.tau_e_nm, 0.0, e_lim))
         tau_g = float(np.clip(cmd.tau_g_nm, -g_lim, g_lim)) if mode == Mode.SPLIT else 0.0
-        m_lim = float(p.motor.max_torque_at(w_m))
         tau_m = float(np.clip(cmd.tau_m_nm, -m_lim, m_lim))
         out = Command(cmd.u_c1, cmd.u_c2, tau_e, tau_g, tau_m, float(cmd.tau_b_nm))
         if (tau_e, tau_g, tau_m) != (cmd.tau_e_nm if mode != Mode.EV else 0.0,
@@ -169,11 +215,16 @@ class PlantCore:
         tau_b = self.params.body.mass_kg * self.safe_decel_m_s2 * self.params.body.tire_radius_m
         return Command(0, 0, 0.0, 0.0, 0.0, tau_b)
 
-    def _take(self, cmd: PowertrainCommand) -> None:
-        """Make an accepted command the applied one (clamped at the current speeds)."""
+    def _take(self, cmd: PowertrainCommand) -> bool:
+        """Make a waiting command the applied one (clamped at the current speeds); False
+        (and counted in ``rejected_torque_limit``) when it is beyond the limits there."""
+        if self._beyond_limits(cmd):
+            self.counters.rejected_torque_limit += 1
+            return False
         self.last_command = cmd
         self.last_accept_time_s = self.state.time_s
         self.applied = self._clamped(cmd)
+        return True
 
     def _hold_expired(self) -> bool:
         """No command yet, or none accepted for ``hold_timeout_s``: time for the safe command."""
@@ -186,9 +237,7 @@ class PlantCore:
         cmd = self.pending.pop(k, None)
         for old in [i for i in self.pending if i < k]:
             del self.pending[old]
-        if cmd is not None:
-            self._take(cmd)
-        else:
+        if cmd is None or not self._take(cmd):
             self.counters.missed_commands += 1
             if self._hold_expired():
                 self.counters.safe_steps += 1
@@ -205,8 +254,9 @@ class PlantCore:
             cmd = self.pending.pop(max(ready))
             for old in ready:
                 self.pending.pop(old, None)
-            self._take(cmd)
-        elif self._hold_expired():
+            if self._take(cmd):
+                return
+        if self._hold_expired():
             self.applied = self.safe_command()
 
     # ------------------------------------------------------------------ stepping

@@ -17,6 +17,9 @@ Parameters (settable with ``--ros-args -p`` or a YAML params file):
   'realtime' (``real_time_factor`` x real time, the latest command held);
 * ``hold_timeout_s`` (3.0, simulated): without any accepted command for that long the plant
   applies the safe command (EV, no machine torque, braking to standstill);
+* ``max_lookahead_steps`` (10): commands are kept for the current step and the next ones up
+  to this many steps ahead (one per step, the last received wins); others are rejected as
+  stale, so a controller flooding the topic cannot grow the plant's memory;
 * ``min_subscribers`` (0), ``min_clock_subscribers`` (0): wait (at most ``start_timeout_s``
   of wall time) until the state topic and ``/clock`` have that many subscribers and a command
   publisher exists before starting (the launcher asks for the recorder and the planner);
@@ -24,7 +27,12 @@ Parameters (settable with ``--ros-args -p`` or a YAML params file):
 * ``summary_file`` (''): a JSON file for the run's totals (real-time factor, counts).
 
 The plant is the ``/clock`` source; it publishes, per sub-step, ``/clock``, the PlantState,
-and plain ``std_msgs/Float64`` SoC and vehicle speed.
+and plain ``std_msgs/Float64`` SoC and vehicle speed: exactly ``n_steps * substeps + 1``
+states per route (the initial one and one per sub-step), whatever the controllers do. It
+never publishes in answer to a command, and it never repeats a state: a controller that
+missed one (or joins late) answers the next step boundary while the plant holds the last
+command and then applies the safe command. Remapping ``/clock`` (``-r /clock:=/ns/clock``)
+gives a vehicle its own simulation time (several vehicles on one ROS domain).
 """
 
 from __future__ import annotations
@@ -46,14 +54,15 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray
 from hev_msgs_py.convert import bool_msg, from_msg, rows_to_msgs, to_msg
 from hev_msgs_py.errors import SchemaError
 from hev_msgs_py.qos import CLOCK_QOS, COMMAND_QOS, LATCHED_QOS, STATE_QOS
-from hev_msgs_py.schemas import PlantState, PowertrainCommand
+from hev_msgs_py.schemas import REJECTION_COUNTERS, PlantState, PowertrainCommand
 from hev_msgs_py.topics import Topics
 
 from .cycles import get_cycle
 from .errors import HevModelError
 from .params import load_vehicle_params
-from .plant_core import PlantCore
+from .plant_core import MAX_LOOKAHEAD_STEPS, PlantCore
 from .ros_executor import make_executor
+from .vehicle_check import check_components
 
 __all__ = ['PlantNode', 'main']
 
@@ -77,6 +86,8 @@ class PlantNode(Node):
         self.declare_parameter('real_time_factor', 1.0, desc(description='realtime pacing'))
         self.declare_parameter('lockstep_timeout_s', 2.0, desc(description='wall wait/step'))
         self.declare_parameter('hold_timeout_s', 3.0, desc(description='sim s before safe cmd'))
+        self.declare_parameter('max_lookahead_steps', MAX_LOOKAHEAD_STEPS,
+                               desc(description='commands kept at most this many steps ahead'))
         self.declare_parameter('min_subscribers', 0, desc(description='state subscribers'))
         self.declare_parameter('min_clock_subscribers', 0, desc(description='/clock subscribers'))
         self.declare_parameter('start_timeout_s', 120.0, desc(description='wall wait at start'))
@@ -98,9 +109,21 @@ class PlantNode(Node):
             raise HevModelError(f'real_time_factor = {self.rtf!r}: must be positive')
         params = load_vehicle_params(str(g('vehicle_file').value) or None)
         cycle = get_cycle(str(g('route').value), dt_s=dt)
-        self.core = PlantCore(params, cycle, float(g('soc0').value), dt, substeps,
-                              str(g('coefficients').value), float(g('hold_timeout_s').value))
+        lookahead = g('max_lookahead_steps').value
+        if isinstance(lookahead, bool) or not isinstance(lookahead, int) or lookahead < 1:
+            raise HevModelError(f'max_lookahead_steps = {lookahead!r}: must be an integer >= 1')
+        try:
+            self.core = PlantCore(params, cycle, float(g('soc0').value), dt, substeps,
+                                  str(g('coefficients').value), float(g('hold_timeout_s').value),
+                                  max_lookahead_steps=lookahead)
+        except ValueError as exc:
+            raise HevModelError(str(exc)) from None
+        check_components(self.core.powertrain.components)
         self.topics = Topics(str(g('namespace').value))
+        # the names after remapping (-r /clock:=/ns/clock), for counting the subscribers
+        self.clock_topic = self.resolve_topic_name(self.topics.clock)
+        self.state_topic = self.resolve_topic_name(self.topics.state)
+        self.command_topic = self.resolve_topic_name(self.topics.command)
         self.lockstep_timeout_s = float(g('lockstep_timeout_s').value)
         self.min_subscribers = int(g('min_subscribers').value)
         self.min_clock_subscribers = int(g('min_clock_subscribers').value)
@@ -122,7 +145,6 @@ class PlantNode(Node):
         self.finished = False
         self.t_start_wall = time.monotonic()
         self.t_wait = 0.0
-        self.t_republish = 0.0
         self.wall_run_s = 0.0
         self._t_run0 = 0.0
         # lockstep runs from main()'s loop; real-time pacing from a wall timer
@@ -130,7 +152,8 @@ class PlantNode(Node):
             self.create_timer(dt / substeps / self.rtf, self.tick)
         self.get_logger().info(
             f'plant: route {cycle.name} ({self.core.n_steps} steps of {dt:g} s), '
-            f'{self.pacing} pacing, {rate:g} Hz state, namespace {self.topics.namespace}')
+            f'{self.pacing} pacing, {rate:g} Hz state, namespace {self.topics.namespace}, '
+            f'clock {self.clock_topic}')
 
     # ------------------------------------------------------------------ callbacks
     def _on_command(self, msg: Float64MultiArray) -> None:
@@ -147,9 +170,9 @@ class PlantNode(Node):
                                       throttle_duration_sec=1.0)
 
     def _ready(self) -> bool:
-        subs = self.count_subscribers(self.topics.state)
-        clock_subs = self.count_subscribers(self.topics.clock)
-        pubs = self.count_publishers(self.topics.command)
+        subs = self.count_subscribers(self.state_topic)
+        clock_subs = self.count_subscribers(self.clock_topic)
+        pubs = self.count_publishers(self.command_topic)
         if subs >= self.min_subscribers and clock_subs >= self.min_clock_subscribers \
                 and pubs >= 1:
             # discovery reports a subscriber before it has matched this publisher: settle
@@ -173,7 +196,7 @@ class PlantNode(Node):
             self.started = True
             self._t_run0 = time.monotonic()
             self._publish(self.core.state_message())
-            self.t_wait = self.t_republish = time.monotonic()
+            self.t_wait = time.monotonic()
             return
         if self.core.done:
             self._finish()
@@ -186,16 +209,17 @@ class PlantNode(Node):
     def _tick_lockstep(self) -> None:
         core = self.core
         now = time.monotonic()
-        if not core.has_command_for(core.step_index):
-            if now - self.t_wait < self.lockstep_timeout_s:
-                if now - self.t_republish > 0.5:
-                    # the planner may have missed the state: offer it again
-                    self._publish(core.state_message(), clock=False)
-                    self.t_republish = now
-                return
+        if not core.has_command_for(core.step_index) \
+                and now - self.t_wait < self.lockstep_timeout_s:
+            return
+        missed, safe = core.counters.missed_commands, core.counters.safe_steps
         core.begin_step()
+        if core.counters.missed_commands != missed:
+            what = 'safe command' if core.counters.safe_steps != safe else 'holding the last one'
+            self.get_logger().warning(f'step {core.step_index}: no valid command for it; {what}',
+                                      throttle_duration_sec=1.0)
         self._run(core.advance_step)
-        self.t_wait = self.t_republish = time.monotonic()
+        self.t_wait = time.monotonic()
 
     def _tick_realtime(self) -> None:
         core = self.core
@@ -229,19 +253,16 @@ class PlantNode(Node):
             self._send(row[_TIME], row[_SOC], row[_V], msg)
         self.timing['publish_s'] += time.perf_counter() - t1
 
-    def _publish(self, state_msg, clock: bool = True) -> None:
-        """Publish one PlantState record (start, re-offers) with its clock, SoC and speed."""
-        self._send(state_msg.time_s, state_msg.soc, state_msg.v_m_s, to_msg(state_msg),
-                   clock=clock)
+    def _publish(self, state_msg) -> None:
+        """Publish one PlantState record (the initial state) with its clock, SoC and speed."""
+        self._send(state_msg.time_s, state_msg.soc, state_msg.v_m_s, to_msg(state_msg))
 
-    def _send(self, time_s: float, soc: float, v_m_s: float, msg: Float64MultiArray,
-              clock: bool = True) -> None:
-        if clock:
-            c = Clock()
-            ns = int(round(time_s * 1e9))
-            c.clock.sec, c.clock.nanosec = divmod(ns, 1_000_000_000)
-            self.pub_clock.publish(c)
-            self.published['clock'] += 1
+    def _send(self, time_s: float, soc: float, v_m_s: float, msg: Float64MultiArray) -> None:
+        c = Clock()
+        ns = int(round(time_s * 1e9))
+        c.clock.sec, c.clock.nanosec = divmod(ns, 1_000_000_000)
+        self.pub_clock.publish(c)
+        self.published['clock'] += 1
         self.pub_state.publish(msg)
         self.pub_soc.publish(Float64(data=soc))
         self.pub_speed.publish(Float64(data=v_m_s))
@@ -262,7 +283,11 @@ class PlantNode(Node):
                        'published': dict(self.published), 'fuel_g': s.fuel_g, 'soc': s.soc,
                        'clutch_loss_j': s.clutch_loss_j, 'missed_commands': c.missed_commands,
                        'rejected_commands': c.rejected_commands,
+                       'rejected': {name: getattr(c, name) for name in REJECTION_COUNTERS},
+                       'accepted_commands': c.accepted_commands,
                        'clamped_commands': c.clamped_commands, 'safe_steps': c.safe_steps,
+                       'pending_max': c.pending_max, 'n_steps': self.core.n_steps,
+                       'substeps': self.core.substeps,
                        'pacing': self.pacing,
                        'timing_s': {k: round(v, 3) for k, v in self.timing.items()}}
             path = Path(self.summary_file)

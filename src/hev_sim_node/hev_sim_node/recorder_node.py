@@ -14,10 +14,15 @@ Parameters (read-only once the node runs; validated at start):
 * ``flush_period_s`` (float, 1.0, wall time): how often the bag is made durable; a crash
   (SIGKILL, power loss) loses at most the messages of the last period, see
   :mod:`hev_sim_node.bagio` for what that means per storage and how to recover;
+* ``flush_sim_period_s`` (float, 0.5, simulated time; 0 = off): the bag is also made durable
+  whenever the recorded ``/clock`` has advanced this much since the last flush, so a run
+  faster than real time (lockstep) loses at most this much simulated time plus one state
+  period (0.6 s at 10 Hz) when the recorder is killed;
 * ``discovery_period_s`` (float, 1.0, wall time): how often new topics under the namespace
   are looked for (``get_topic_names_and_types``) and subscribed to.
 
-Subscriptions are ``raw=True`` (the CDR bytes go to the bag untouched), reliable, keep-last
+Topic names are resolved with the node's remapping rules (``-r /clock:=/v1/clock`` records
+the vehicle's own clock as ``/v1/clock``). Subscriptions are ``raw=True`` (the CDR bytes go to the bag untouched), reliable, keep-last
 1000, volatile for the per-step topics and ``/clock``, transient-local for the latched
 ``plan`` and ``route_done`` (matching :mod:`hev_msgs_py.qos`; a best-effort publisher would
 not be matched and is warned about). Discovered topics get reliable / transient-local only
@@ -35,6 +40,7 @@ from __future__ import annotations
 import importlib
 import json
 import signal
+import struct
 import sys
 import time
 from dataclasses import dataclass
@@ -76,6 +82,7 @@ __all__ = [
     'default_output',
     'bag_qos',
     'message_class',
+    'clock_cdr_ns',
     'main',
 ]
 
@@ -99,6 +106,7 @@ class RecorderConfig:
     storage: Storage = Storage.MCAP
     overwrite: bool = False
     flush_period_s: float = 1.0
+    flush_sim_period_s: float = 0.5
     discovery_period_s: float = 1.0
 
 
@@ -106,6 +114,15 @@ def default_output(now: datetime | None = None) -> Path:
     """``out/bags/run_<YYYYmmdd_HHMMSS>`` under the current directory."""
     stamp = (now or datetime.now()).strftime('%Y%m%d_%H%M%S')
     return Path.cwd() / 'out' / 'bags' / f'run_{stamp}'
+
+
+def clock_cdr_ns(data: bytes) -> int | None:
+    """The time (ns) of a raw CDR ``rosgraph_msgs/Clock``; None when it is too short."""
+    if len(data) < 12:
+        return None
+    order = '<' if data[1] & 1 else '>'     # encapsulation: 0x0001 CDR_LE, 0x0000 CDR_BE
+    sec, nanosec = struct.unpack_from(order + 'iI', data, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 def message_class(msgtype: str) -> Any:
@@ -172,13 +189,16 @@ class RecorderNode(Node):
                          'hev_recorder': 'hev_sim_node.recorder_node'},
         ).open()
         self._subs: dict[str, Any] = {}
+        self._clock_topic = self.resolve_topic_name(topics.clock)
+        self._flush_sim_ns = int(round(self.config.flush_sim_period_s * 1e9))
+        self._flushed_at_ns: int | None = None
         self._ignored: set[str] = set()
         self._checked_hash: set[str] = set()
         self._received = 0
         self._counts_file: Path | None = None
         try:
             for row in TABLE:
-                name = topics.full(row.key)
+                name = self.resolve_topic_name(topics.full(row.key))
                 profile = PROFILES[row.qos]
                 latched = profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
                 self._subscribe(name, row.msg_type, _sub_qos(True, latched), [bag_qos(profile)])
@@ -193,8 +213,10 @@ class RecorderNode(Node):
             self.session.close()
             raise
         self.get_logger().info(
-            f'recording {self.config.namespace}/* and /clock into {self.config.output} '
-            f'({self.config.storage.value}), flush every {self.config.flush_period_s} s'
+            f'recording {self.config.namespace}/* and {self._clock_topic} into '
+            f'{self.config.output} ({self.config.storage.value}), flush every '
+            f'{self.config.flush_period_s} s and every {self.config.flush_sim_period_s} s of '
+            'simulated time'
         )
 
     # parameters ------------------------------------------------------------------------
@@ -216,6 +238,11 @@ class RecorderNode(Node):
             desc('wall-time period (s) of making the bag durable; > 0', dynamic_typing=True),
         )
         self.declare_parameter(
+            'flush_sim_period_s', 0.5,
+            desc('simulated-time period (s) of making the bag durable; >= 0, 0 = off',
+                 dynamic_typing=True),
+        )
+        self.declare_parameter(
             'discovery_period_s', 1.0,
             desc('wall-time period (s) of looking for new topics; > 0', dynamic_typing=True),
         )
@@ -234,6 +261,10 @@ class RecorderNode(Node):
                     ok = isinstance(p.value, (int, float)) and not isinstance(p.value, bool)
                     if not (ok and 0.0 < float(p.value) < 3600.0):
                         raise ValueError(f'{p.name} = {p.value!r}: must be in (0, 3600) s')
+                elif p.name == 'flush_sim_period_s':
+                    ok = isinstance(p.value, (int, float)) and not isinstance(p.value, bool)
+                    if not (ok and 0.0 <= float(p.value) < 3600.0):
+                        raise ValueError(f'{p.name} = {p.value!r}: must be in [0, 3600) s')
             except (TopicNameError, BagWriteError, ValueError) as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
@@ -249,6 +280,7 @@ class RecorderNode(Node):
             storage=Storage.parse(get('storage')),
             overwrite=bool(get('overwrite')),
             flush_period_s=float(get('flush_period_s')),
+            flush_sim_period_s=float(get('flush_sim_period_s')),
             discovery_period_s=float(get('discovery_period_s')),
         )
 
@@ -281,6 +313,21 @@ class RecorderNode(Node):
     def _on_message(self, topic: str, data: bytes) -> None:
         self.session.write(topic, data, self.get_clock().now().nanoseconds)
         self._received += 1
+        if topic == self._clock_topic and self._flush_sim_ns > 0:
+            self._flush_on_sim_time(data)
+
+    def _flush_on_sim_time(self, data: bytes) -> None:
+        """Flush when the recorded /clock has advanced flush_sim_period_s since the last flush
+        (a clock that went back, a restarted plant, starts the count again)."""
+        now_ns = clock_cdr_ns(data)
+        if now_ns is None:
+            return
+        last = self._flushed_at_ns
+        if last is None or now_ns < last:
+            self._flushed_at_ns = now_ns
+        elif now_ns - last >= self._flush_sim_ns:
+            self.session.flush()
+            self._flushed_at_ns = now_ns
 
     @property
     def received(self) -> int:

@@ -398,6 +398,36 @@ def test_wrong_schema_label(tmp_path: Path, storage: str) -> None:
     assert read_bag(bag, topics=[]).counts == {}  # nothing selected, nothing decoded
 
 
+@pytest.mark.parametrize('storage', STORAGES)
+def test_undecodable_commands_are_left_out_and_counted(tmp_path: Path, storage: str) -> None:
+    """A faulty controller's messages on the command topic (rejected by the plant) do not
+    make the bag unreadable: they are left out and counted; the good ones are read."""
+    bag = tmp_path / 'faulty_controller'
+    ts = bagio.jazzy_typestore()
+    dim = ts.types['std_msgs/msg/MultiArrayDimension'](label='acme/Thing@1', size=8, stride=8)
+    foreign = ts.types[FLOAT64_MULTI_ARRAY](
+        layout=ts.types['std_msgs/msg/MultiArrayLayout'](dim=[dim], data_offset=0),
+        data=np.zeros(8),
+    )
+    nan_cmd = record_cdr(make_command(2))
+    with BagWriterSession(bag, storage=storage) as out:
+        out.add_topic(f'{NS}/state', FLOAT64_MULTI_ARRAY)
+        out.add_topic(f'{NS}/command', FLOAT64_MULTI_ARRAY)
+        out.write(f'{NS}/state', record_cdr(make_state(0)), 1)
+        out.write(f'{NS}/command', bytes(ts.serialize_cdr(foreign, FLOAT64_MULTI_ARRAY)), 2)
+        out.write(f'{NS}/command', record_cdr(make_command(0)), 3)
+        out.write(f'{NS}/command', record_cdr(make_state(1)), 4)      # another schema
+        out.write(f'{NS}/command', nan_cmd, 5)
+        out.write(f'{NS}/command', record_cdr(make_command(1)), 6)
+    run = read_bag(bag)
+    cmd = run['command']
+    assert cmd.undecodable == 2 and cmd.count == 3 == len(cmd.records)
+    np.testing.assert_array_equal(cmd.stamps_ns, [3, 5, 6])
+    np.testing.assert_array_equal(cmd.column('step_index'), [0, 2, 1])
+    assert run.counts[f'{NS}/command'] == 5                         # as recorded
+    assert run['state'].undecodable == 0
+
+
 def test_unknown_label_on_extra_topic(tmp_path: Path) -> None:
     bag = tmp_path / 'odd'
     ts = bagio.jazzy_typestore()

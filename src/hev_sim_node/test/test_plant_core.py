@@ -112,3 +112,66 @@ def test_state_rows_equal_the_state_records(core):
         for name in PlantStateMsg.SCHEMA.field_names:
             assert getattr(rec, name) == pytest.approx(getattr(ref, name), rel=1e-12, abs=1e-9), name
     assert recs[-1].mode == Mode.SPLIT and recs[-1].step_index == 2
+
+
+def test_a_flood_of_commands_is_bounded(core):
+    """Any number of commands: at most max_lookahead_steps wait, one per step, the last
+    received wins; the others are counted as stale (too far ahead or already run)."""
+    window = core.max_lookahead_steps
+    for k in range(1000):
+        core.offer(_cmd(k, tau_m_nm=10.0))
+    for _ in range(50):                                # a controller repeating itself
+        core.offer(_cmd(3, tau_m_nm=20.0))
+    assert len(core.pending) == window == core.counters.pending_max
+    assert core.counters.rejected_stale_step == 1000 - window
+    assert core.offer(_cmd(2**31, tau_m_nm=1.0)) == 'rejected_stale_step'
+    applied = []
+    for k in range(5):
+        applied.append(core.begin_step().tau_m_nm)
+        core.advance_step()
+    assert applied == [10.0, 10.0, 10.0, 20.0, 10.0]
+    assert sorted(core.pending) == list(range(5, window))
+    assert core.counters.missed_commands == 0
+    assert core.offer(_cmd(4, tau_m_nm=1.0)) == 'rejected_stale_step'   # already run
+    assert core.offer(_cmd(5 + window - 1, tau_m_nm=1.0)) is None        # window moved on
+
+
+def test_torque_beyond_the_limit_at_the_current_speed_is_rejected(core):
+    """207 Nm is within the motor's rating, but far beyond what it gives at 20 m/s: the
+    command is rejected when its step starts, the step holds the last command."""
+    core.offer(_cmd(0, tau_m_nm=30.0))
+    core.begin_step()
+    core.advance_step()
+    core.state = core.state.__class__(core.state.time_s, Mode.EV, 0.0, 20.0, 0.6, 0.0)
+    w_m = core.params.driveline.eps2 * core.powertrain.model.g_rf * 20.0
+    limit = float(core.params.motor.max_torque_at(w_m))
+    assert limit < 150.0
+    assert core.offer(_cmd(1, tau_m_nm=207.0)) is None       # within the rating: waits
+    u = core.begin_step()
+    assert core.counters.rejected_torque_limit == 1
+    assert core.counters.missed_commands == 1
+    assert u.tau_m_nm == pytest.approx(30.0)                 # the last command held
+    assert core.state_message().rejected_torque_limit == 1
+    # just within the tolerance: clamped to the limit, not rejected
+    core.advance_step()
+    core.state = core.state.__class__(core.state.time_s, Mode.EV, 0.0, 20.0, 0.6, 0.0)
+    core.offer(_cmd(2, tau_m_nm=limit * 1.03))
+    u = core.begin_step()
+    assert u.tau_m_nm == pytest.approx(limit) and core.counters.rejected_torque_limit == 1
+
+
+def test_engine_torque_below_idle_is_clamped_not_rejected(core):
+    """Power-split with engine torque while the engine still stands: MG1 spins it up, the
+    engine torque is 0 until it fires (a controller may ask for it early)."""
+    core.offer(_cmd(0, mode=Mode.SPLIT, tau_e_nm=40.0, tau_g_nm=10.0, tau_m_nm=30.0))
+    u = core.begin_step()
+    assert u.tau_e_nm == 0.0 and core.counters.rejected_torque_limit == 0
+    assert core.counters.clamped_commands == 1
+
+
+def test_bad_core_arguments_name_the_field():
+    params, cycle = load_vehicle_params(), get_cycle('japan_10_15')
+    with pytest.raises(ValueError, match='max_lookahead_steps = 0'):
+        PlantCore(params, cycle, max_lookahead_steps=0)
+    with pytest.raises(ValueError, match='hold_timeout_s = nan'):
+        PlantCore(params, cycle, hold_timeout_s=math.nan)

@@ -1,0 +1,310 @@
+"""Faults through the real node graph: processes over Fast DDS (localhost, domains 80-89).
+
+- the planner killed (SIGKILL) mid-route and started again;
+- the plant killed mid-route and started again;
+- a controller of its own that sends every kind of bad command (counted in the bag),
+  one that floods the command topic at 100 Hz, one that never sends anything;
+- the recorder killed (SIGKILL) with sqlite3 and with mcap storage, then recovered.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from faultkit import (
+    GraphSpec,
+    executable,
+    Watch,
+    controller_report,
+    env_for,
+    log_lines,
+    pause,
+    read_json,
+    resume,
+    start_controller,
+    start_graph,
+    start_node,
+    stop_all,
+    wait_for,
+    write_route,
+)
+
+from hev_sim_node.bagio import BagReadError, read_bag  # noqa: E402
+from hev_sim_node.params import load_vehicle_params  # noqa: E402
+
+SUBSTEPS = 10
+HOLD_TIMEOUT_S = 3.0
+P = load_vehicle_params()
+SAFE_BRAKE_NM = P.body.mass_kg * 2.0 * P.body.tire_radius_m
+
+
+def _spec(tmp_path, route, ns, storage='mcap', **node_args):
+    return GraphSpec(route=str(route), out=tmp_path / 'run', namespace=ns, storage=storage,
+                     node_args=tuple((k, tuple(v)) for k, v in node_args.items()))
+
+
+def _route_done(spec) -> bool:
+    return (spec.out_dir / 'plant_summary.json').is_file()
+
+
+# -------------------------------------------------------------------------------------------
+# planner killed and restarted
+
+
+def test_planner_killed_mid_route_and_restarted(tmp_path):
+    n = 240
+    env = env_for(80)
+    route = write_route(tmp_path / 'route.csv', n)
+    spec = _spec(tmp_path, route, '/f_planner',
+                 plant=['-p', 'lockstep_timeout_s:=0.25', '-p', 'min_subscribers:=3'])
+    with Watch(80, '/f_planner') as watch:
+        procs = start_graph(spec, env)
+        try:
+            wait_for(lambda: watch.step >= 60, 'step 60', 120, procs)
+            procs['planner'].kill()
+            assert procs['planner'].wait(timeout=10) == -9
+            killed_at = watch.step
+            time.sleep(1.0)
+            procs['planner'] = start_node(spec, 'planner', env)
+            assert procs['plant'].wait(timeout=240) == 0, (spec.out_dir / 'plant.log').read_text()
+        finally:
+            codes = stop_all(procs)
+    assert codes['recorder'] == 0
+    summary = read_json(spec.out_dir / 'plant_summary.json')
+    bag = read_bag(spec.bag)
+
+    # the plant neither stopped nor published more or less than its states
+    assert bag.counts['/f_planner/state'] == n * SUBSTEPS + 1 == summary['published']['state']
+    # the bag shows the gap: one command per step except a contiguous run of steps
+    steps = bag['command'].column('step_index').astype(int)
+    assert len(steps) == len(set(steps)), 'a step was commanded twice'
+    missing = sorted(set(range(n)) - set(steps.tolist()))
+    a, b = missing[0], missing[-1] + 1
+    assert missing == list(range(a, b)), missing
+    assert killed_at - 2 <= a <= killed_at + 5, (a, killed_at)
+    gap = b - a
+    assert gap >= 4, gap                            # 1 s dead + the DP solve, 0.25 s per step
+    # every step of the gap counted as missed; after hold_timeout_s the safe command
+    last = bag['state'].records[-1]
+    assert last.missed_commands == summary['missed_commands'] == gap
+    held = int(HOLD_TIMEOUT_S) - 1                 # steps a, a+1 hold the command of a-1
+    assert summary['safe_steps'] == gap - held
+    t = bag['state'].column('time_s')
+    safe = (t > a + held + 1e-9) & (t <= b + 1e-9)
+    for name in ('tau_e_nm', 'tau_g_nm', 'tau_m_nm', 'mode'):
+        assert np.all(bag['state'].column(name)[safe] == 0.0), name
+    brake = bag['state'].column('tau_b_nm')[safe]
+    assert np.all(np.isclose(brake, SAFE_BRAKE_NM) | (brake == 0.0)), brake
+    assert np.any(np.isclose(brake, SAFE_BRAKE_NM))
+    # the restarted planner re-planned and joined at the plant's step, from the measured SoC
+    assert bag.counts['/f_planner/plan'] == 2
+    joins = log_lines(spec.out_dir / 'planner.log',
+                      r'joining at step (\d+) \(t = [^)]*\), measured SoC ([0-9.]+)')
+    assert [int(m.group(1)) for m in joins] == [0, b]
+    at_b = bag['state'].records[int(np.flatnonzero(np.isclose(t, b))[0])]
+    assert float(joins[1].group(2)) == pytest.approx(at_b.soc, abs=1e-6)
+
+
+# -------------------------------------------------------------------------------------------
+# plant killed and restarted
+
+
+def test_plant_restarted_planner_resynchronises(tmp_path):
+    n = 120
+    env = env_for(81)
+    route = write_route(tmp_path / 'route.csv', n)
+    # recorder time stamps on the wall clock: the order of arrival across the restart
+    spec = _spec(tmp_path, route, '/f_plant', recorder=['-p', 'use_sim_time:=false'],
+                 plant=['-p', 'min_subscribers:=3'])
+    with Watch(81, '/f_plant') as watch:
+        procs = start_graph(spec, env)
+        try:
+            wait_for(lambda: watch.step >= 50, 'step 50', 120, procs)
+            procs['plant'].kill()
+            assert procs['plant'].wait(timeout=10) == -9
+            killed_at = watch.step
+            time.sleep(0.5)
+            procs['plant'] = start_node(spec, 'plant', env)
+            assert procs['plant'].wait(timeout=240) == 0, (spec.out_dir / 'plant.log').read_text()
+        finally:
+            codes = stop_all(procs)
+    assert codes['recorder'] == 0
+    summary = read_json(spec.out_dir / 'plant_summary.json')    # the second plant's
+    # no stale command reached the restarted plant, none was missing
+    assert summary['rejected_commands'] == 0 and summary['missed_commands'] == 0, summary
+    assert summary['published']['state'] == n * SUBSTEPS + 1
+
+    bag = read_bag(spec.bag)
+    state, cmd = bag['state'], bag['command']
+    t, stamps = state.column('time_s'), state.stamps_ns
+    back = np.flatnonzero(np.diff(t) < 0)
+    assert len(back) == 1, back                     # one restart, time went back once
+    i = int(back[0]) + 1
+    assert t[i] == 0.0 and t[i - 1] >= killed_at - 2
+    restart_ns = int(stamps[i])
+    new_t, new_k, new_stamps = t[i:], state.column('step_index')[i:], stamps[i:]
+    boundary = np.isclose(new_t, new_k)
+    boundary_stamp = dict(zip(new_k[boundary].astype(int).tolist(),
+                              new_stamps[boundary].tolist()))
+    assert sorted(boundary_stamp) == list(range(n + 1))
+    after = cmd.stamps_ns >= restart_ns
+    k_after = cmd.column('step_index')[after].astype(int)
+    # every command after the restart is for a step the new plant had just published ...
+    assert sorted(k_after.tolist()) == list(range(n))
+    assert set(k_after.tolist()) <= set(boundary_stamp)
+    # ... and the planner said it re-synchronised
+    text = (spec.out_dir / 'planner.log').read_text()
+    assert 'plant restarted' in text and 're-synchronising' in text
+    assert [int(m.group(1)) for m in log_lines(spec.out_dir / 'planner.log',
+                                               r'joining at step (\d+)')] == [0, 0]
+
+
+# -------------------------------------------------------------------------------------------
+# controllers of their own: bad commands, a flood, silence
+
+
+def _plant_with_controller(tmp_path, domain, ns, mode, route, limit_s, plant_args):
+    env = env_for(domain)
+    spec = _spec(tmp_path, route, ns, plant=['-p', 'min_subscribers:=2',
+                                             '-p', 'min_clock_subscribers:=1', *plant_args])
+    spec.out_dir.mkdir(parents=True)
+    procs = {'recorder': start_node(spec, 'recorder', env, append=False)}
+    t0 = time.monotonic()
+    try:
+        controller = start_controller(tmp_path, ns, mode, limit_s, env)
+        procs['controller'] = controller
+        procs['plant'] = start_node(spec, 'plant', env, append=False)
+        rc = procs['plant'].wait(timeout=limit_s + 60)
+        wall = time.monotonic() - t0
+        report = controller_report(controller, 30)
+    finally:
+        codes = stop_all(procs)
+    assert rc == 0, (spec.out_dir / 'plant.log').read_text()
+    assert codes['recorder'] == 0
+    return spec, report, wall
+
+
+def test_every_kind_of_bad_command_is_counted_in_state_and_bag(tmp_path):
+    n = 50
+    route = write_route(tmp_path / 'route.csv', n, cruise_kmh=60.0)
+    spec, sent, _ = _plant_with_controller(tmp_path, 82, '/f_bad', 'scripted', route, 120, [])
+    assert sent['torque_at_speed'] == 1, sent       # the vehicle got above 15 m/s
+    k_speed = sent['steps'][0]
+    bag = read_bag(spec.bag)
+    last = bag['state'].records[-1]
+    expected = {'rejected_bad_schema': 2, 'rejected_nonfinite': 2, 'rejected_bad_clutch': 1,
+                'rejected_torque_limit': 2, 'rejected_stale_step': 2}
+    assert {k: getattr(last, k) for k in expected} == expected
+    assert last.rejected_commands == sum(expected.values())
+    assert last.missed_commands == 1                # the step of the over-limit torque
+    summary = read_json(spec.out_dir / 'plant_summary.json')
+    assert summary['rejected'] == expected and summary['missed_commands'] == 1
+    assert bag.counts['/f_bad/state'] == n * SUBSTEPS + 1
+    assert bag.counts['/f_bad/command'] == sent['total']      # all of them recorded
+    # each counter moves at the step of its message: e.g. the clutch pair came at step 4
+    # each counter moves with the step of its message (sent before that step's command):
+    # the states up to that step's boundary show 0, the first state of the step shows 1
+    state = bag['state']
+    t = state.column('time_s')
+    for name, step in (('rejected_bad_clutch', 4), ('rejected_stale_step', 6)):
+        col = state.column(name)
+        assert col[t <= step + 1e-9].max() == 0, name
+        assert col[np.isclose(t, step + 0.1)][0] == 1, name
+    col = state.column('rejected_torque_limit')
+    assert col[np.isclose(t, k_speed)][0] == 1 and col[np.isclose(t, k_speed + 0.1)][0] == 2
+
+
+def test_controller_at_100_hz_neither_floods_nor_stalls_the_plant(tmp_path):
+    n = 60
+    route = write_route(tmp_path / 'route.csv', n)
+    spec, sent, wall = _plant_with_controller(tmp_path, 83, '/f_flood', 'flood', route, 120,
+                                              [])
+    summary = read_json(spec.out_dir / 'plant_summary.json')
+    # the plant published its states once, whatever came in
+    assert summary['published'] == {k: n * SUBSTEPS + 1 for k in
+                                    ('state', 'clock', 'soc', 'speed')}
+    assert summary['missed_commands'] == 0
+    assert summary['pending_max'] <= 10             # max_lookahead_steps: memory bounded
+    assert sent['too_far_ahead'] > 0 and summary['rejected']['rejected_stale_step'] > 0
+    assert summary['rejected']['rejected_bad_schema'] == 0
+    assert wall < 60.0, wall                         # 60 steps at 100 Hz: a few seconds
+    bag = read_bag(spec.bag)
+    assert bag.counts['/f_flood/state'] == n * SUBSTEPS + 1
+    assert bag.counts['/f_flood/command'] == sent['total']
+
+
+def test_silent_controller_plant_completes_with_the_safe_command(tmp_path):
+    n = 40
+    route = write_route(tmp_path / 'route.csv', n, start_kmh=36.0)
+    spec, sent, wall = _plant_with_controller(tmp_path, 84, '/f_silent', 'silent', route, 60,
+                                              ['-p', 'lockstep_timeout_s:=0.1'])
+    assert sent['total'] == 0
+    summary = read_json(spec.out_dir / 'plant_summary.json')
+    assert summary['missed_commands'] == n and summary['safe_steps'] == n
+    assert summary['published']['state'] == n * SUBSTEPS + 1
+    assert wall < 40.0, wall                          # 40 steps of at most 0.1 s of waiting
+    bag = read_bag(spec.bag)
+    state = bag['state']
+    v = state.column('v_m_s')
+    assert v[0] == pytest.approx(10.0)
+    assert np.all(np.diff(v) <= 1e-9)                 # braked, never driven
+    stop = int(np.argmax(v == 0.0))
+    assert v[stop] == 0.0 and state.column('time_s')[stop] == pytest.approx(5.0, abs=0.15)
+
+
+# -------------------------------------------------------------------------------------------
+# recorder killed
+
+
+@pytest.mark.parametrize(('storage', 'domain'), [('sqlite3', 85), ('mcap', 86)])
+def test_recorder_killed_bag_recovers_up_to_1_s_before(tmp_path, storage, domain):
+    """The wall-time flush is set to 60 s so that only the simulated-time flush (every 0.5 s
+    of /clock) can keep the data: the recovered bag reaches within 1 s of the kill."""
+    n = 240
+    env = env_for(domain)
+    route = write_route(tmp_path / 'route.csv', n)
+    spec = _spec(tmp_path, route, '/f_rec', storage=storage,
+                 recorder=['-p', 'flush_period_s:=60.0'],
+                 plant=['-p', 'min_subscribers:=3', '-p', 'lockstep_timeout_s:=30.0'])
+    with Watch(domain, '/f_rec') as watch:
+        procs = start_graph(spec, env)
+        try:
+            wait_for(lambda: watch.step >= 100, 'step 100', 120, procs)
+            # hold the graph still (the plant waits for its next command), let everything in
+            # flight arrive, then kill the recorder: the plant's time at the kill is known
+            pause(procs['planner'])
+            time.sleep(0.7)
+            t_kill = watch.time_s
+            procs['recorder'].kill()
+            assert procs['recorder'].wait(timeout=10) == -9
+            resume(procs['planner'])
+            assert procs['plant'].wait(timeout=120) == 0
+        finally:
+            if procs['planner'].poll() is None:
+                resume(procs['planner'])
+            codes = stop_all({k: v for k, v in procs.items() if k != 'recorder'})
+    assert codes['planner'] == 0
+    assert t_kill >= 100.0
+    assert not (spec.bag / 'metadata.yaml').exists()
+    with pytest.raises(BagReadError, match='no metadata.yaml'):
+        read_bag(spec.bag)
+    # what a user does: the recover command, then any reader (here hev-compare)
+    fixed = tmp_path / 'recovered'
+    rec = subprocess.run([sys.executable, '-m', 'hev_sim_node.bagio', 'recover', str(spec.bag),
+                          str(fixed)], env=env, capture_output=True, text=True, timeout=120)
+    assert rec.returncode == 0, rec.stderr
+    bag = read_bag(fixed)
+    t = bag['state'].column('time_s')
+    assert t_kill - 1.0 <= t[-1] <= t_kill, (t[-1], t_kill)
+    assert np.allclose(np.diff(t), 1.0 / SUBSTEPS)    # nothing missing before that
+    assert abs(bag['/clock'].count - bag['state'].count) <= 1   # /clock goes first
+    report = subprocess.run([str(executable('hev_sim_node', 'hev-compare')), str(fixed),
+                             '--out', str(tmp_path / 'report')], env=env, capture_output=True,
+                            text=True, timeout=300)
+    assert report.returncode == 0, report.stderr
+    assert (tmp_path / 'report' / 'report.md').is_file()
