@@ -51,6 +51,9 @@ class PlannerCore:
     plan: PlanResult
     sync_tolerance_rad_s: float = 10.0
     """Engine speed error below which the planner lets a clutch engage or power-split end."""
+    engine_lookahead: bool = True
+    """When the policy wants EV now and power-split at the next step, spin the engine up
+    (or keep it turning) at the next step's speed without torque instead of stopping it."""
 
     def __post_init__(self) -> None:
         self.problem = self.plan.problem
@@ -60,10 +63,22 @@ class PlannerCore:
         self.components = self.problem.components
         self.lookups_failed = 0
         self.sync_steps = 0
+        self.lookahead_steps = 0
 
     @property
     def n_steps(self) -> int:
         return self.plan.n_steps
+
+    def _clip_soc(self, soc: float) -> float:
+        return min(max(float(soc), self.plan.grid.soc_min), self.plan.grid.soc_max)
+
+    def _ev_dsoc(self, k: int, soc: float) -> float:
+        """SoC change of step k in EV (control 0 of the stage table) as the DP predicts it."""
+        dx = self.plan._stages.stage(k).dx
+        if dx.ndim == 1:
+            return float(dx[0])
+        i = int(np.argmin(np.abs(self.problem.soc_grid - soc)))
+        return float(dx[i, 0])
 
     def command(self, state: PlantState) -> PowertrainCommand | None:
         """The command for step ``state.step_index``; None once the route is done."""
@@ -83,6 +98,17 @@ class PlannerCore:
             mode, tau_e_plan, w_e_plan = pc.mode, pc.tau_e_nm, pc.omega_e_rad_s
         v = max(float(state.v_m_s), 0.0)
         w_e_meas = float(state.omega_e_rad_s) if int(state.mode) == Mode.SPLIT else 0.0
+        idle = p.engine.idle_speed_rpm * RPM_TO_RAD_S
+        if self.engine_lookahead and mode == Mode.EV and k + 1 < self.n_steps:
+            # the DP starts and stops the engine in no time; the plant needs about a step
+            # for MG1 to spin it up (no engine torque below idle) and returns its kinetic
+            # energy only partly. If the policy wants power-split again at the next step,
+            # bring the engine to (or keep it at) that step's speed now, without torque: it
+            # then delivers on time, and an EV gap of one step costs no stop and restart
+            nxt = self.plan.lookup(k + 1, self._clip_soc(state.soc + self._ev_dsoc(k, state.soc)))
+            if nxt is not None and nxt.mode == Mode.SPLIT and nxt.omega_e_rad_s >= idle:
+                self.lookahead_steps += 1
+                mode, tau_e_plan, w_e_plan = Mode.SPLIT, 0.0, nxt.omega_e_rad_s
         if int(state.mode) == Mode.SPLIT and mode != Mode.SPLIT:
             # leaving power-split: first bring the engine to the speed the next mode imposes
             # (0 in EV, k G_rf v in parallel) with MG1, so the clutch does not dissipate the
@@ -95,7 +121,6 @@ class PlannerCore:
         a = (v_next - v) / dt
         moving = v > 0.0 or v_next > 0.0
         eng = self.components.engine
-        idle = p.engine.idle_speed_rpm * RPM_TO_RAD_S
         dwe = 0.0
         if mode == Mode.EV:
             tau_e, w_e = 0.0, 0.0
