@@ -1,0 +1,64 @@
+"""The planner's closed-loop logic without ROS: policy look-ups, engine look-ahead, sync."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hev_msgs_py.schemas import PlantState as PlantStateMsg
+from hev_msgs_py.schemas import records_from_rows
+from hev_sim_node.cycles import get_cycle
+from hev_sim_node.dynamics import Mode
+from hev_sim_node.params import load_vehicle_params
+from hev_sim_node.plant_core import PlantCore
+
+from hev_dp_planner.planner_core import PlannerCore
+from hev_dp_planner.planning import plan_route
+
+
+@pytest.fixture(scope='module')
+def plan():
+    return plan_route(load_vehicle_params(), get_cycle('japan_10_15'), 2)
+
+
+def _closed_loop(plan, **planner_options):
+    """The plant and the planner in lockstep, in this process; the final state and log."""
+    planner = PlannerCore(plan, **planner_options)
+    core = PlantCore(plan.problem.params, plan.problem.cycle, 0.6, 1.0, 5)
+    state = core.state_message()
+    commands = []
+    while not core.done:
+        cmd = planner.command(state)
+        commands.append(cmd)
+        core.offer(cmd)
+        core.begin_step()
+        states = core.advance_step()
+        state = records_from_rows(PlantStateMsg, core.state_rows(states, core.substep_flows))[-1]
+    return planner, state, commands
+
+
+def test_lookahead_starts_the_engine_one_step_early_without_torque(plan):
+    planner, _, commands = _closed_loop(plan)
+    assert planner.lookahead_steps > 0
+    # the first command that leaves EV is power-split with no engine torque, aimed at the
+    # engine speed the policy wants at the next step; the next command then has torque
+    first = next(i for i, c in enumerate(commands) if c.mode != Mode.EV)
+    c0, c1 = commands[first], commands[first + 1]
+    assert c0.mode == Mode.SPLIT and c0.tau_e_nm == 0.0 and c0.omega_e_ref_rad_s > 0.0
+    assert c1.mode == Mode.SPLIT and c1.tau_e_nm > 0.0
+    assert c1.omega_e_ref_rad_s == pytest.approx(c0.omega_e_ref_rad_s, rel=0.5)
+
+
+def test_lookahead_saves_fuel_and_keeps_soc_closer_to_the_plan(plan):
+    with_la = _closed_loop(plan)
+    without = _closed_loop(plan, engine_lookahead=False)
+    assert without[0].lookahead_steps == 0
+    fuel_with, fuel_without = with_la[1].fuel_g, without[1].fuel_g
+    soc_plan = float(plan.soc[-1])
+    # measured on Japan 10-15, case 2: 130.4 g with the look-ahead, 132.9 g without (-1.9 %),
+    # final SoC 0.5900 and 0.5893 (plan 0.5950)
+    assert fuel_with <= fuel_without * 0.995
+    assert abs(with_la[1].soc - soc_plan) <= abs(without[1].soc - soc_plan) + 0.002
+    # every command is for the step it was asked for
+    assert [c.step_index for c in with_la[2]] == list(range(plan.n_steps))
+    assert np.all(np.isfinite([c.tau_m_nm for c in with_la[2]]))
