@@ -35,6 +35,7 @@ from pathlib import Path
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64MultiArray
@@ -189,8 +190,9 @@ def main(args: list[str] | None = None) -> int:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (HevModelError, DPError) as exc:
-        print(f'planner: error: {exc}', file=sys.stderr)
+    except (HevModelError, DPError, ParameterException) as exc:
+        # a bad value or a wrongly typed parameter: one line naming it, exit code 2
+        print(f'planner: error: {" ".join(str(exc).split())}', file=sys.stderr)
         code = 2
     finally:
         if executor is not None:

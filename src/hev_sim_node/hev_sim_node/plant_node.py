@@ -46,6 +46,7 @@ from pathlib import Path
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -328,8 +329,9 @@ def main(args: list[str] | None = None) -> int:
                 executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except HevModelError as exc:
-        print(f'plant: error: {exc}', file=sys.stderr)
+    except (HevModelError, ParameterException) as exc:
+        # a bad value or a wrongly typed parameter: one line naming it, exit code 2
+        print(f'plant: error: {" ".join(str(exc).split())}', file=sys.stderr)
         code = 2
     finally:
         if executor is not None:
