@@ -49,7 +49,15 @@ def test_route_completes_and_every_message_is_recorded(graph_run):
     assert counts['/e2e/soc'] == published['soc']
     assert counts['/e2e/speed'] == published['speed']
     assert counts['/clock'] == published['clock']
-    assert counts['/e2e/command'] == 660          # one command per step
+    # one command per step; the planner sends the same command again only when the plant
+    # re-offers a state it got no answer to within 0.5 s (possible on a loaded machine)
+    cmds = read_bag(r.bag, topics=['command'])['command']
+    steps = [c.step_index for c in cmds.records]
+    assert sorted(set(steps)) == list(range(660))
+    first = {}
+    for c in cmds.records:
+        assert first.setdefault(c.step_index, c) == c, c     # a re-send is the same command
+    assert counts['/e2e/command'] == len(steps) >= 660
     assert counts['/e2e/plan'] == 1 and counts['/e2e/route_done'] == 1
     assert r.summary['plant']['missed_commands'] == 0
     assert r.summary['plant']['rejected_commands'] == 0
