@@ -5,7 +5,8 @@
 #   plus _ROS_WHEELS_BOOTSTRAP_COMPLETE=1, so that a Python of the venv starts without the
 #   wheels' bootstrapper re-executing it;
 # - RMW_IMPLEMENTATION=rmw_fastrtps_cpp;
-# - ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the caller set it (see README, "Network");
+# - ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the caller set it (see README, "Network"),
+#   and then FASTRTPS_DEFAULT_PROFILES_FILE=config/fastdds_localhost.xml (sockets on 127.0.0.1);
 # - the venv on PATH and the colcon install overlay (install/setup.bash) when it exists.
 _hev_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export HEV_ROOT="$_hev_root"
@@ -22,6 +23,19 @@ esac
 export _ROS_WHEELS_BOOTSTRAP_COMPLETE=1
 export RMW_IMPLEMENTATION=rmw_fastrtps_cpp
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+# The LOCALHOST range stops Fast DDS looking for peers elsewhere, but it still binds its
+# receive sockets to 0.0.0.0; config/fastdds_localhost.xml binds them to 127.0.0.1. Set only
+# for LOCALHOST and only when the caller has no Fast DDS profile of their own (see README,
+# "Network"); dropped again when the range is widened.
+_hev_profile="$_hev_root/config/fastdds_localhost.xml"
+if [ "$ROS_AUTOMATIC_DISCOVERY_RANGE" = LOCALHOST ]; then
+  if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ]; then
+    export FASTRTPS_DEFAULT_PROFILES_FILE="$_hev_profile"
+  fi
+elif [ "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" = "$_hev_profile" ]; then
+  unset FASTRTPS_DEFAULT_PROFILES_FILE
+fi
+unset _hev_profile
 export VIRTUAL_ENV="$HEV_VENV"
 case ":$PATH:" in
   *":$HEV_VENV/bin:"*) ;;

@@ -1,0 +1,100 @@
+"""By default a node receives only on localhost: every UDP socket it reads is bound to
+127.0.0.1, none to 0.0.0.0 or a network interface, and it has no TCP socket (domain 89).
+
+A socket "reads" when a datagram sent to it is taken off its queue; Fast DDS also keeps
+send-only UDP sockets on ephemeral ports (bound to 0.0.0.0 and the interfaces), whose queue
+keeps what is sent to them: they receive nothing. Linux only (/proc).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT, sourced_env
+from faultkit import executable
+
+PROFILE = ROOT / 'config' / 'fastdds_localhost.xml'
+
+
+def _sockets(pid: int) -> dict[str, list[tuple[str, int, int, str]]]:
+    """(ip, port, rx_queue bytes, inode) of the process's sockets, by protocol."""
+    inodes = set()
+    for fd in os.listdir(f'/proc/{pid}/fd'):
+        try:
+            link = os.readlink(f'/proc/{pid}/fd/{fd}')
+        except OSError:
+            continue
+        if link.startswith('socket:['):
+            inodes.add(link[8:-1])
+    out: dict[str, list[tuple[str, int, int, str]]] = {}
+    for proto in ('udp', 'tcp', 'udp6', 'tcp6'):
+        rows = []
+        for line in Path(f'/proc/net/{proto}').read_text().splitlines()[1:]:
+            f = line.split()
+            if f[9] not in inodes:
+                continue
+            addr, port = f[1].split(':')
+            raw = bytes.fromhex(addr)
+            ip = ('.'.join(map(str, raw[::-1])) if len(raw) == 4
+                  else socket.inet_ntop(socket.AF_INET6, b''.join(
+                      raw[i:i + 4][::-1] for i in range(0, 16, 4))))
+            rows.append((ip, int(port, 16), int(f[4].split(':')[1], 16), f[9]))
+        out[proto] = rows
+    return out
+
+
+def test_env_script_selects_the_localhost_profile(tmp_path):
+    env = sourced_env()
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(PROFILE) and PROFILE.is_file()
+    widened = subprocess.run(
+        ['bash', '-c', f'export ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET; . "{ROOT}/scripts/env.sh"'
+         ' && echo "profile=${FASTRTPS_DEFAULT_PROFILES_FILE:-none}"'],
+        env={**env}, capture_output=True, text=True, timeout=60, check=True)
+    assert 'profile=none' in widened.stdout             # widened: the profile is dropped
+
+
+@pytest.mark.skipif(not Path('/proc/net/udp').exists(), reason='needs Linux /proc')
+def test_node_receives_only_on_localhost(tmp_path):
+    env = {**sourced_env(), 'ROS_DOMAIN_ID': '89', 'ROS_LOG_DIR': str(tmp_path / 'log')}
+    # the plant waits for subscribers before it starts: a participant that stays up
+    plant = subprocess.Popen([str(executable('hev_sim_node', 'plant')), '--ros-args',
+                              '-p', 'route:=japan_10_15', '-p', 'namespace:=/net',
+                              '-p', 'min_subscribers:=1', '-p', 'start_timeout_s:=60.0'],
+                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                             start_new_session=True)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and len(_sockets(plant.pid).get('udp', [])) < 3:
+            time.sleep(0.2)
+        time.sleep(1.0)
+        socks = _sockets(plant.pid)
+        assert plant.poll() is None
+        assert socks['tcp'] == [] and socks['tcp6'] == []
+        udp = socks['udp'] + socks['udp6']
+        assert udp, socks
+        sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for ip, port, _, _ in socks['udp']:
+            sender.sendto(b'not rtps', ('127.0.0.1' if ip in ('0.0.0.0', '127.0.0.1') else ip,
+                                        port))
+        sender.close()
+        time.sleep(1.0)
+        after = {inode: (ip, port, q) for ip, port, q, inode in _sockets(plant.pid)['udp']}
+        reading = [(ip, port) for ip, port, q in after.values() if q == 0]
+        assert reading, after                            # discovery and data sockets
+        assert all(ip == '127.0.0.1' for ip, _ in reading), after
+        assert all(ip == '::1' for ip, _, _, _ in socks['udp6']), socks['udp6']
+    finally:
+        plant.send_signal(signal.SIGINT)
+        try:
+            plant.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            plant.kill()
+            plant.wait(timeout=5)
