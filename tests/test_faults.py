@@ -60,8 +60,10 @@ def test_planner_killed_mid_route_and_restarted(tmp_path):
     n = 240
     env = env_for(80)
     route = write_route(tmp_path / 'route.csv', n)
+    # each step waits 1 s for its command (longer than the planner's re-send of a joining
+    # command lost to discovery, JOIN_RESEND_S), so the gap is the planner's absence only
     spec = _spec(tmp_path, route, '/f_planner',
-                 plant=['-p', 'lockstep_timeout_s:=0.25', '-p', 'min_subscribers:=3'])
+                 plant=['-p', 'lockstep_timeout_s:=1.0', '-p', 'min_subscribers:=3'])
     with Watch(80, '/f_planner') as watch:
         procs = start_graph(spec, env)
         try:
@@ -69,7 +71,7 @@ def test_planner_killed_mid_route_and_restarted(tmp_path):
             procs['planner'].kill()
             assert procs['planner'].wait(timeout=10) == -9
             killed_at = watch.step
-            time.sleep(1.0)
+            time.sleep(3.0)
             procs['planner'] = start_node(spec, 'planner', env)
             assert procs['plant'].wait(timeout=240) == 0, (spec.out_dir / 'plant.log').read_text()
         finally:
@@ -84,16 +86,20 @@ def test_planner_killed_mid_route_and_restarted(tmp_path):
     steps = bag['command'].column('step_index').astype(int)
     assert len(steps) == len(set(steps)), 'a step was commanded twice'
     missing = sorted(set(range(n)) - set(steps.tolist()))
+    joins = log_lines(spec.out_dir / 'planner.log',
+                      r'joining at step (\d+) \(t = [^)]*\), measured SoC ([0-9.]+)')
+    context = (f'missing {missing}, killed at {killed_at}, joins '
+               f'{[m.group(0) for m in joins]}, summary {summary}')
     a, b = missing[0], missing[-1] + 1
-    assert missing == list(range(a, b)), missing
-    assert killed_at - 2 <= a <= killed_at + 5, (a, killed_at)
+    assert missing == list(range(a, b)), context
+    assert killed_at - 2 <= a <= killed_at + 5, context
     gap = b - a
-    assert gap >= 4, gap                            # 1 s dead + the DP solve, 0.25 s per step
+    assert gap >= 4, context                        # 3 s dead + the restart, 1 s per step
     # every step of the gap counted as missed; after hold_timeout_s the safe command
     last = bag['state'].records[-1]
-    assert last.missed_commands == summary['missed_commands'] == gap
+    assert last.missed_commands == summary['missed_commands'] == gap, context
     held = int(HOLD_TIMEOUT_S) - 1                 # steps a, a+1 hold the command of a-1
-    assert summary['safe_steps'] == gap - held
+    assert summary['safe_steps'] == gap - held, context
     t = bag['state'].column('time_s')
     safe = (t > a + held + 1e-9) & (t <= b + 1e-9)
     for name in ('tau_e_nm', 'tau_g_nm', 'tau_m_nm', 'mode'):
@@ -103,9 +109,7 @@ def test_planner_killed_mid_route_and_restarted(tmp_path):
     assert np.any(np.isclose(brake, SAFE_BRAKE_NM))
     # the restarted planner re-planned and joined at the plant's step, from the measured SoC
     assert bag.counts['/f_planner/plan'] == 2
-    joins = log_lines(spec.out_dir / 'planner.log',
-                      r'joining at step (\d+) \(t = [^)]*\), measured SoC ([0-9.]+)')
-    assert [int(m.group(1)) for m in joins] == [0, b]
+    assert [int(m.group(1)) for m in joins] == [0, b], context
     at_b = bag['state'].records[int(np.flatnonzero(np.isclose(t, b))[0])]
     assert float(joins[1].group(2)) == pytest.approx(at_b.soc, abs=1e-6)
 

@@ -19,7 +19,13 @@ command for that state's step, so it never commands a step the plant is not at:
   planner then answers the restarted plant's states from its step 0 (or wherever it is);
 * a planner started (or restarted) while the plant is mid-route answers the next boundary
   state it receives: the policy at that step and the measured SoC (logged as "joining at
-  step k").
+  step k"). A command published before a subscriber has matched the planner's new
+  publisher is lost to that subscriber (the topic is volatile; discovery runs both ways
+  independently), so the planner commands only once every subscription to the command topic
+  it knows of (the plant's, the recorder's) has matched its publisher for ``SETTLE_S``
+  (at most ``SETTLE_MAX_S`` with at least one); boundary states that arrive before are
+  held, the latest one is answered then. If no later state follows the joining command
+  within ``JOIN_RESEND_S``, it is sent once more.
 
 Parameters: ``vehicle_file`` ('' = built-in), ``route`` ('nedc'), ``case`` (2), ``model``
 ('exact' | 'baseline'), ``soc0`` (0.6), ``namespace`` ('/hev'), ``summary_file`` ('': a JSON
@@ -37,13 +43,14 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64MultiArray
 
 from hev_msgs_py.convert import from_msg, to_msg
 from hev_msgs_py.errors import SchemaError
 from hev_msgs_py.qos import COMMAND_QOS, LATCHED_QOS, PLAN_QOS, STATE_QOS
-from hev_msgs_py.schemas import PlantState
+from hev_msgs_py.schemas import PlantState, PowertrainCommand
 from hev_msgs_py.topics import Topics
 
 from hev_sim_node.components import load_components
@@ -59,6 +66,12 @@ from .planning import plan_route
 
 __all__ = ['PlannerNode', 'main']
 
+JOIN_RESEND_S = 0.3
+"""Wall time after the joining command without a later state before it is sent again."""
+SETTLE_S = 0.5
+"""Wall time every known command subscription must have been matched before commanding."""
+SETTLE_MAX_S = 2.0
+"""... or this long with at least one matched (a subscription that never matches)."""
 _N_STATE_FIELDS = PlantState.SCHEMA.n_fields
 _I_TIME = PlantState.SCHEMA.index('time_s')
 _I_STEP = PlantState.SCHEMA.index('step_index')
@@ -117,6 +130,15 @@ class PlannerNode(Node):
         self.commands_sent = 0
         self.bad_states = 0
         self.resyncs = 0
+        self.resent = 0
+        self._join: tuple[PowertrainCommand, float] | None = None
+        self._command_topic = self.resolve_topic_name(self.topics.command)
+        self._all_matched_since: float | None = None
+        self._one_matched_since: float | None = None
+        self._deferred: Float64MultiArray | None = None
+        # a wall-clock timer: with use_sim_time a ROS timer would stop with the plant
+        self._timer = self.create_timer(
+            0.05, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.done = False
 
     def _on_state(self, msg: Float64MultiArray) -> None:
@@ -128,6 +150,9 @@ class PlannerNode(Node):
             if t < self._latest_time_s - 1e-9:
                 self._resync(t)
             self._latest_time_s = t
+            if self._join is not None and t > self._join[0].step_index * \
+                    self.plan.problem.dt_s + 1e-9:
+                self._join = None                    # the plant ran the joining step
             if abs(t - k * self.plan.problem.dt_s) > 1e-6:
                 return
         try:
@@ -140,6 +165,14 @@ class PlannerNode(Node):
         dt = self.plan.problem.dt_s
         if abs(state.time_s - state.step_index * dt) > 1e-6:
             return                                   # a sub-step, not a step boundary
+        if not self._ready():
+            self._deferred = msg                     # answered once the publisher matched
+            return
+        self._answer(msg, state)
+
+    def _answer(self, msg: Float64MultiArray, state: PlantState) -> None:
+        """Publish the command for the boundary state ``state`` (decoded from ``msg``)."""
+        data = msg.data
         k = state.step_index
         last = self.last_command
         answered = tuple(data)
@@ -152,10 +185,48 @@ class PlannerNode(Node):
         if self.commands_sent == 0 or last is None:
             self.get_logger().info(f'joining at step {k} (t = {state.time_s:g} s), measured SoC '
                                    f'{state.soc:.6f}')
+            self._join = (cmd, time.monotonic())
         self.last_command = cmd
         self._last_answered = answered
         self.pub_cmd.publish(to_msg(cmd))
         self.commands_sent += 1
+
+    def _ready(self) -> bool:
+        """Every known command subscription matched for SETTLE_S (or one for SETTLE_MAX_S)."""
+        now = time.monotonic()
+        return ((self._all_matched_since is not None
+                 and now - self._all_matched_since >= SETTLE_S)
+                or (self._one_matched_since is not None
+                    and now - self._one_matched_since >= SETTLE_MAX_S))
+
+    def _on_timer(self) -> None:
+        now = time.monotonic()
+        matched = self.pub_cmd.get_subscription_count()
+        known = self.count_subscribers(self._command_topic)
+        if matched >= 1 and matched >= known:
+            self._all_matched_since = self._all_matched_since or now
+        else:
+            self._all_matched_since = None
+        if matched >= 1:
+            self._one_matched_since = self._one_matched_since or now
+        else:
+            self._one_matched_since = None
+        if self._deferred is not None and self._ready():
+            msg, self._deferred = self._deferred, None
+            self._answer(msg, from_msg(msg, PlantState))
+        self._check_join()
+
+    def _check_join(self) -> None:
+        """Send the joining command once more when no later state followed it."""
+        if self._join is None:
+            return
+        cmd, sent = self._join
+        if time.monotonic() - sent >= JOIN_RESEND_S:
+            self._join = None
+            self.resent += 1
+            self.pub_cmd.publish(to_msg(cmd))
+            self.get_logger().info(f'no state after the joining command for step '
+                                   f'{cmd.step_index}: sent it again')
 
     def _resync(self, time_s: float) -> None:
         """The plant's time went back (it restarted): forget the cached command."""
@@ -166,6 +237,8 @@ class PlannerNode(Node):
                                   f'{was}): re-synchronising')
         self.last_command = None
         self._last_answered = None
+        self._join = None
+        self._deferred = None
 
     def _on_done(self, msg: Bool) -> None:
         if msg.data and not self.done:
