@@ -106,7 +106,7 @@ def _save(out: Path, name: str, data: dict) -> Path:
 
 
 def cmd_multi(args: argparse.Namespace) -> int:
-    out = args.out / 'multi'
+    out = args.out / ('multi_shared_clock' if args.shared_clock else 'multi')
     env = _env(args.domain_id)
     cycle = get_cycle(args.route)
     names = [f'/veh{i + 1}' for i in range(args.vehicles)]

@@ -267,7 +267,7 @@ def test_silent_controller_plant_completes_with_the_safe_command(tmp_path):
 
 @pytest.mark.parametrize(('storage', 'domain'), [('sqlite3', 85), ('mcap', 86)])
 def test_recorder_killed_bag_recovers_up_to_1_s_before(tmp_path, storage, domain):
-    """The wall-time flush is set to 60 s so that only the simulated-time flush (every 0.5 s
+    """The wall-time flush is set to 60 s so that only the simulated-time flush (every 0.8 s
     of /clock) can keep the data: the recovered bag reaches within 1 s of the kill."""
     n = 240
     env = env_for(domain)

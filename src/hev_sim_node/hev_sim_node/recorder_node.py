@@ -14,10 +14,12 @@ Parameters (read-only once the node runs; validated at start):
 * ``flush_period_s`` (float, 1.0, wall time): how often the bag is made durable; a crash
   (SIGKILL, power loss) loses at most the messages of the last period, see
   :mod:`hev_sim_node.bagio` for what that means per storage and how to recover;
-* ``flush_sim_period_s`` (float, 0.5, simulated time; 0 = off): the bag is also made durable
-  whenever the recorded ``/clock`` has advanced this much since the last flush, so a run
-  faster than real time (lockstep) loses at most this much simulated time plus one state
-  period (0.6 s at 10 Hz) when the recorder is killed;
+* ``flush_sim_period_s`` (float, 0.8, simulated time; 0 = off): the bag is also made durable
+  whenever the recorded ``/clock`` has advanced this much since the last flush (at most once
+  per ``SIM_FLUSH_MIN_WALL_S`` of wall time), so a run faster than real time (lockstep, up
+  to about 160x) loses at most this much simulated time plus one state period (0.9 s at
+  10 Hz) when the recorder is killed. A ``/clock`` with more than one publisher (several
+  plants on one domain without remapping) is warned about: its times mix;
 * ``discovery_period_s`` (float, 1.0, wall time): how often new topics under the namespace
   are looked for (``get_topic_names_and_types``) and subscribed to.
 
@@ -92,6 +94,9 @@ RECORD_DEPTH = 1000
 COUNTS_FILE = 'recorder_counts.json'
 """Written inside the bag folder at close: ``{topic: count}``."""
 
+SIM_FLUSH_MIN_WALL_S = 0.005
+"""Simulated-time flushes are at least this far apart in wall time (bounds their cost)."""
+
 _DRAIN_IDLE_S = 0.3
 _DRAIN_MAX_S = 3.0
 _INFINITE = QosTime(2147483647, 4294967295)  # how rosbag2 (Jazzy) writes an infinite duration
@@ -106,7 +111,7 @@ class RecorderConfig:
     storage: Storage = Storage.MCAP
     overwrite: bool = False
     flush_period_s: float = 1.0
-    flush_sim_period_s: float = 0.5
+    flush_sim_period_s: float = 0.8
     discovery_period_s: float = 1.0
 
 
@@ -192,6 +197,8 @@ class RecorderNode(Node):
         self._clock_topic = self.resolve_topic_name(topics.clock)
         self._flush_sim_ns = int(round(self.config.flush_sim_period_s * 1e9))
         self._flushed_at_ns: int | None = None
+        self._flushed_wall = 0.0
+        self._clock_warned = False
         self._ignored: set[str] = set()
         self._checked_hash: set[str] = set()
         self._received = 0
@@ -238,7 +245,7 @@ class RecorderNode(Node):
             desc('wall-time period (s) of making the bag durable; > 0', dynamic_typing=True),
         )
         self.declare_parameter(
-            'flush_sim_period_s', 0.5,
+            'flush_sim_period_s', 0.8,
             desc('simulated-time period (s) of making the bag durable; >= 0, 0 = off',
                  dynamic_typing=True),
         )
@@ -326,8 +333,11 @@ class RecorderNode(Node):
         if last is None or now_ns < last:
             self._flushed_at_ns = now_ns
         elif now_ns - last >= self._flush_sim_ns:
-            self.session.flush()
-            self._flushed_at_ns = now_ns
+            wall = time.monotonic()
+            if wall - self._flushed_wall >= SIM_FLUSH_MIN_WALL_S:
+                self.session.flush()
+                self._flushed_at_ns = now_ns
+                self._flushed_wall = wall
 
     @property
     def received(self) -> int:
@@ -346,6 +356,7 @@ class RecorderNode(Node):
     def discover(self) -> None:
         """Subscribe to new topics under the namespace; check type hashes (timer callback)."""
         store = jazzy_typestore()
+        self._check_clock_publishers()
         for name, types in self.get_topic_names_and_types():
             if name in self._subs:
                 self._check_hash(name, store)
@@ -366,6 +377,20 @@ class RecorderNode(Node):
                                [bag_qos(p.qos_profile) for p in pubs]):
                 self.get_logger().info(f'discovered {name} ({types[0]}), recording it')
                 self._check_hash(name, store)
+
+    def _check_clock_publishers(self) -> None:
+        """Warn (once) when several nodes publish the recorded clock: their times mix."""
+        if self._clock_warned:
+            return
+        pubs = self.get_publishers_info_by_topic(self._clock_topic)
+        if len(pubs) > 1:
+            self._clock_warned = True
+            names = ', '.join(sorted(f'{p.node_namespace.rstrip("/")}/{p.node_name}'
+                                     for p in pubs))
+            self.get_logger().warning(
+                f'{self._clock_topic} has {len(pubs)} publishers ({names}): their simulation '
+                'times mix in this bag; give each vehicle its own clock (-r /clock:=<ns>/clock, '
+                'run_graph --namespaced-clock) or its own ROS_DOMAIN_ID')
 
     def _check_hash(self, topic: str, store: Any) -> None:
         if topic in self._checked_hash:
