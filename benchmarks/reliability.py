@@ -17,7 +17,8 @@ repeat  N lockstep runs in a row of the first ``--route-s`` s of NEDC. Checks pe
         command step and /clock value once), zero missed and rejected commands.
 long    ``--nedcs`` NEDCs back to back as one route CSV (written under --out); VmRSS and
         VmHWM of every node from /proc/<pid>/status, sampled every 0.25 s, reported at the
-        start of the route (the planner's first command), at 25/50/75 % and at the end.
+        start of the route (the planner's first command), at 25/50/75 % and at the end (98 %
+        of the run), with the peak (VmHWM) at the start and at the end.
 
 Prints a table of figures and writes ``<out>/<command>.json``. Every run is bounded by
 --timeout; the script stops only the processes it started, by PID. Run it after
@@ -333,9 +334,12 @@ def cmd_long(args: argparse.Namespace) -> int:
         marks = {'start': sampler.at(name, t_start)}
         for frac in (0.25, 0.5, 0.75):
             marks[f'{int(frac * 100)}%'] = sampler.at(name, t_start + frac * span)
-        marks['end'] = sampler.last_before(name, t_end)
+        # the end: the last sample before the last 2 % of the run (the plant exits at the
+        # route's end, and a process tearing down reports less)
+        marks['end'] = sampler.last_before(name, t_start + 0.98 * span)
         mb = {k: (round(v[0] / 1024, 1) if v else None) for k, v in marks.items()}
-        peak = round(marks['end'][1] / 1024, 1) if marks['end'] else None
+        hwm = [h for ts, _, h in sampler.samples[name] if ts <= t_end]
+        peak = round(max(hwm) / 1024, 1) if hwm else None
         growth = (mb['end'] - mb['start']) if mb['start'] and mb['end'] else None
         rss[name] = {'rss_mb': mb, 'peak_hwm_mb_end': peak,
                      'peak_hwm_mb_start': round(marks['start'][1] / 1024, 1)

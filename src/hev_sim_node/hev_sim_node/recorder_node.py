@@ -85,6 +85,7 @@ __all__ = [
     'bag_qos',
     'message_class',
     'clock_cdr_ns',
+    'SimTimeFlush',
     'main',
 ]
 
@@ -96,6 +97,8 @@ COUNTS_FILE = 'recorder_counts.json'
 
 SIM_FLUSH_MIN_WALL_S = 0.005
 """Simulated-time flushes are at least this far apart in wall time (bounds their cost)."""
+CLOCK_BACK_MESSAGES = 20
+"""/clock messages in a row behind the latest one that mean the clock went back."""
 
 _DRAIN_IDLE_S = 0.3
 _DRAIN_MAX_S = 3.0
@@ -128,6 +131,45 @@ def clock_cdr_ns(data: bytes) -> int | None:
     order = '<' if data[1] & 1 else '>'     # encapsulation: 0x0001 CDR_LE, 0x0000 CDR_BE
     sec, nanosec = struct.unpack_from(order + 'iI', data, 4)
     return sec * 1_000_000_000 + nanosec
+
+
+class SimTimeFlush:
+    """When to flush by recorded simulation time (ROS-free; the recorder feeds it /clock).
+
+    :meth:`due` is True when the latest clock has advanced ``period_ns`` since the last
+    flush and the last flush is at least ``min_wall_s`` of wall time ago. A clock that stays
+    behind the latest for ``back_messages`` messages in a row went back (a restarted plant):
+    the count starts again from it. Two clocks mixed on one topic never stay behind that
+    long, so they cannot make it flush at every message.
+    """
+
+    def __init__(self, period_ns: int, min_wall_s: float = SIM_FLUSH_MIN_WALL_S,
+                 back_messages: int = CLOCK_BACK_MESSAGES) -> None:
+        self.period_ns = int(period_ns)
+        self.min_wall_s = min_wall_s
+        self.back_messages = back_messages
+        self.latest_ns: int | None = None
+        self.flushed_at_ns = 0
+        self.flushed_wall = -float('inf')
+        self.behind = 0
+
+    def due(self, clock_ns: int, wall_s: float) -> bool:
+        """Observe one clock message; True when the bag should be flushed now."""
+        if self.latest_ns is None:
+            self.latest_ns = self.flushed_at_ns = clock_ns
+            return False
+        if clock_ns < self.latest_ns:
+            self.behind += 1
+            if self.behind >= self.back_messages:
+                self.latest_ns = self.flushed_at_ns = clock_ns
+                self.behind = 0
+            return False
+        self.latest_ns, self.behind = clock_ns, 0
+        if self.period_ns <= 0 or clock_ns - self.flushed_at_ns < self.period_ns \
+                or wall_s - self.flushed_wall < self.min_wall_s:
+            return False
+        self.flushed_at_ns, self.flushed_wall = clock_ns, wall_s
+        return True
 
 
 def message_class(msgtype: str) -> Any:
@@ -196,8 +238,7 @@ class RecorderNode(Node):
         self._subs: dict[str, Any] = {}
         self._clock_topic = self.resolve_topic_name(topics.clock)
         self._flush_sim_ns = int(round(self.config.flush_sim_period_s * 1e9))
-        self._flushed_at_ns: int | None = None
-        self._flushed_wall = 0.0
+        self._sim_flush = SimTimeFlush(self._flush_sim_ns)
         self._clock_warned = False
         self._ignored: set[str] = set()
         self._checked_hash: set[str] = set()
@@ -324,20 +365,9 @@ class RecorderNode(Node):
             self._flush_on_sim_time(data)
 
     def _flush_on_sim_time(self, data: bytes) -> None:
-        """Flush when the recorded /clock has advanced flush_sim_period_s since the last flush
-        (a clock that went back, a restarted plant, starts the count again)."""
         now_ns = clock_cdr_ns(data)
-        if now_ns is None:
-            return
-        last = self._flushed_at_ns
-        if last is None or now_ns < last:
-            self._flushed_at_ns = now_ns
-        elif now_ns - last >= self._flush_sim_ns:
-            wall = time.monotonic()
-            if wall - self._flushed_wall >= SIM_FLUSH_MIN_WALL_S:
-                self.session.flush()
-                self._flushed_at_ns = now_ns
-                self._flushed_wall = wall
+        if now_ns is not None and self._sim_flush.due(now_ns, time.monotonic()):
+            self.session.flush()
 
     @property
     def received(self) -> int:
