@@ -15,10 +15,9 @@ Parameters (read-only once the node runs; validated at start):
   (SIGKILL, power loss) loses at most the messages of the last period, see
   :mod:`hev_sim_node.bagio` for what that means per storage and how to recover;
 * ``flush_sim_period_s`` (float, 0.8, simulated time; 0 = off): the bag is also made durable
-  whenever the recorded ``/clock`` has advanced this much since the last flush (at most once
-  per ``SIM_FLUSH_MIN_WALL_S`` of wall time), so a run faster than real time (lockstep, up
-  to about 160x) loses at most this much simulated time plus one state period (0.9 s at
-  10 Hz) when the recorder is killed. A ``/clock`` with more than one publisher (several
+  whenever the recorded ``/clock`` has advanced this much since the last flush
+  (:class:`SimTimeFlush`), so a run faster than real time (lockstep) loses at most this much
+  simulated time plus one state period (0.9 s at 10 Hz) when the recorder is killed. A ``/clock`` with more than one publisher (several
   plants on one domain without remapping) is warned about: its times mix;
 * ``discovery_period_s`` (float, 1.0, wall time): how often new topics under the namespace
   are looked for (``get_topic_names_and_types``) and subscribed to.
@@ -95,8 +94,6 @@ RECORD_DEPTH = 1000
 COUNTS_FILE = 'recorder_counts.json'
 """Written inside the bag folder at close: ``{topic: count}``."""
 
-SIM_FLUSH_MIN_WALL_S = 0.005
-"""Simulated-time flushes are at least this far apart in wall time (bounds their cost)."""
 CLOCK_BACK_MESSAGES = 20
 """/clock messages in a row behind the latest one that mean the clock went back."""
 
@@ -137,23 +134,20 @@ class SimTimeFlush:
     """When to flush by recorded simulation time (ROS-free; the recorder feeds it /clock).
 
     :meth:`due` is True when the latest clock has advanced ``period_ns`` since the last
-    flush and the last flush is at least ``min_wall_s`` of wall time ago. A clock that stays
+    flush. A clock that stays
     behind the latest for ``back_messages`` messages in a row went back (a restarted plant):
     the count starts again from it. Two clocks mixed on one topic never stay behind that
     long, so they cannot make it flush at every message.
     """
 
-    def __init__(self, period_ns: int, min_wall_s: float = SIM_FLUSH_MIN_WALL_S,
-                 back_messages: int = CLOCK_BACK_MESSAGES) -> None:
+    def __init__(self, period_ns: int, back_messages: int = CLOCK_BACK_MESSAGES) -> None:
         self.period_ns = int(period_ns)
-        self.min_wall_s = min_wall_s
         self.back_messages = back_messages
         self.latest_ns: int | None = None
         self.flushed_at_ns = 0
-        self.flushed_wall = -float('inf')
         self.behind = 0
 
-    def due(self, clock_ns: int, wall_s: float) -> bool:
+    def due(self, clock_ns: int) -> bool:
         """Observe one clock message; True when the bag should be flushed now."""
         if self.latest_ns is None:
             self.latest_ns = self.flushed_at_ns = clock_ns
@@ -165,10 +159,9 @@ class SimTimeFlush:
                 self.behind = 0
             return False
         self.latest_ns, self.behind = clock_ns, 0
-        if self.period_ns <= 0 or clock_ns - self.flushed_at_ns < self.period_ns \
-                or wall_s - self.flushed_wall < self.min_wall_s:
+        if self.period_ns <= 0 or clock_ns - self.flushed_at_ns < self.period_ns:
             return False
-        self.flushed_at_ns, self.flushed_wall = clock_ns, wall_s
+        self.flushed_at_ns = clock_ns
         return True
 
 
@@ -366,7 +359,7 @@ class RecorderNode(Node):
 
     def _flush_on_sim_time(self, data: bytes) -> None:
         now_ns = clock_cdr_ns(data)
-        if now_ns is not None and self._sim_flush.due(now_ns, time.monotonic()):
+        if now_ns is not None and self._sim_flush.due(now_ns):
             self.session.flush()
 
     @property

@@ -466,24 +466,20 @@ def test_bad_configuration_exits_2(tmp_path: Path) -> None:
 
 def test_sim_time_flush_rule() -> None:
     """Every 0.8 s of clock; a clock that went back restarts the count after 20 messages;
-    two mixed clocks do not make it flush at every message; the wall-time floor holds."""
+    two mixed clocks do not make it flush at every message."""
     from hev_sim_node.recorder_node import SimTimeFlush, clock_cdr_ns
 
     ms = 1_000_000
-    rule = SimTimeFlush(800 * ms, min_wall_s=0.005, back_messages=20)
-    wall = iter(0.01 * i for i in range(10**6))
-    flushed = [t for t in range(0, 10_000, 100) if rule.due(t * ms, next(wall))]
+    rule = SimTimeFlush(800 * ms, back_messages=20)
+    flushed = [t for t in range(0, 10_000, 100) if rule.due(t * ms)]
     assert flushed == list(range(800, 10_000, 800))
     # a restarted plant: back to 0; the first 20 messages are behind, then the count restarts
-    again = [t for t in range(0, 5_000, 100) if rule.due(t * ms, next(wall))]
+    again = [t for t in range(0, 5_000, 100) if rule.due(t * ms)]
     assert again == [2_700, 3_500, 4_300]          # 1900 (the 20th) restarts, +800 each
     # two clocks interleaved, 100 s apart: flushes follow the latest one only
     mixed = SimTimeFlush(800 * ms)
-    n = sum(mixed.due(c * ms, next(wall)) for t in range(0, 10_000, 100)
-            for c in (t, t + 100_000))
+    n = sum(mixed.due(c * ms) for t in range(0, 10_000, 100) for c in (t, t + 100_000))
     assert n == 12 + 1                              # the jump to 100 s, then every 0.8 s
-    # the wall-time floor: at most one flush per 5 ms, however fast the clock runs
-    fast = SimTimeFlush(800 * ms, min_wall_s=0.005)
-    assert sum(fast.due(t * 1000 * ms, 1e-4 * t) for t in range(1000)) <= 21
+    assert not any(SimTimeFlush(0).due(t * ms) for t in range(0, 10_000, 100))   # off
     assert clock_cdr_ns(bagio.value_cdr(bagio.CLOCK, 12 * 10**9 + 5)) == 12 * 10**9 + 5
     assert clock_cdr_ns(b'\x00\x01') is None
