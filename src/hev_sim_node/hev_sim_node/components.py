@@ -744,11 +744,18 @@ def load_components(params: VehicleParams, fits_path: str | Path | None = None) 
         fits_path: the fits file; ``None`` for ``params.resolve(params.fits_file)``.
 
     Raises:
-        FitDataError: the fits file is missing or invalid.
+        FitDataError: the fits file is missing or invalid, or its engine torque curve goes
+            below zero between idle and maximum speed of this vehicle
+            (:func:`hev_sim_node.vehicle_check.check_components`).
     """
+    from .vehicle_check import check_components   # imports this module
+
     path = Path(fits_path) if fits_path is not None else params.resolve(params.fits_file)
     fits = load_component_fits(path)
-    return Components(engine=Engine(params.engine, fits.engine),
-                      generator=ElectricMachine(params.generator, fits.generator, 'generator'),
-                      motor=ElectricMachine(params.motor, fits.motor, 'motor'),
-                      fits=fits)
+    components = Components(engine=Engine(params.engine, fits.engine),
+                            generator=ElectricMachine(params.generator, fits.generator,
+                                                      'generator'),
+                            motor=ElectricMachine(params.motor, fits.motor, 'motor'),
+                            fits=fits)
+    check_components(components)
+    return components

@@ -43,9 +43,9 @@ def _dip(fits):
 
 def test_negative_torque_curve_is_named(tmp_path):
     path = _vehicle_with_fits(tmp_path, _dip)
-    comps = load_components(load_vehicle_params(path))      # the keys are all valid ...
-    with pytest.raises(FitDataError) as info:               # ... the curve is not
-        check_components(comps)
+    params = load_vehicle_params(path)                      # the keys are all valid ...
+    with pytest.raises(FitDataError) as info:               # ... the curve is not: the
+        load_components(params)                             # loader checks it (every user)
     msg = str(info.value)
     assert '\n' not in msg
     assert 'my_fits.json' in msg and 'engine.max_torque' in msg and 'below zero' in msg
@@ -58,6 +58,6 @@ def test_nan_curve_is_named(tmp_path):
     def nan_scale(fits):
         fits['engine']['max_torque']['coefficients'][0] = 1e308
         fits['engine']['max_torque']['coefficients'][1] = 1e308
-    comps = load_components(load_vehicle_params(_vehicle_with_fits(tmp_path, nan_scale)))
+    params = load_vehicle_params(_vehicle_with_fits(tmp_path, nan_scale))
     with pytest.raises(FitDataError, match='engine.max_torque'):
-        check_components(comps)
+        load_components(params)
