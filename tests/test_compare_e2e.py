@@ -20,6 +20,7 @@ from conftest import ROOT
 
 sys.path.insert(0, str(ROOT / 'launch_scripts'))
 from run_graph import executable, run_comparison  # noqa: E402
+from faultkit import env_for  # noqa: E402
 
 from hev_sim_node.bagio import read_bag  # noqa: E402
 from hev_sim_node.cycles import get_cycle  # noqa: E402
@@ -33,10 +34,7 @@ ROUTE_POINTS_KMH = [(0, 0), (5, 0), (20, 50), (40, 50), (50, 70), (80, 70), (100
 
 
 def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(DOMAIN)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    return env
+    return env_for(DOMAIN)
 
 
 @pytest.fixture(scope='module')

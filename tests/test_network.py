@@ -9,7 +9,6 @@ keeps what is sent to them: they receive nothing. Linux only (/proc).
 from __future__ import annotations
 
 import os
-import signal
 import socket
 import subprocess
 import time
@@ -18,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from conftest import ROOT, sourced_env
-from faultkit import executable
+from faultkit import executable, stop_process
 
 PROFILE = ROOT / 'config' / 'fastdds_localhost.xml'
 
@@ -92,9 +91,4 @@ def test_node_receives_only_on_localhost(tmp_path):
         assert all(ip == '127.0.0.1' for ip, _ in reading), after
         assert all(ip == '::1' for ip, _, _, _ in socks['udp6']), socks['udp6']
     finally:
-        plant.send_signal(signal.SIGINT)
-        try:
-            plant.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            plant.kill()
-            plant.wait(timeout=5)
+        stop_process(plant)

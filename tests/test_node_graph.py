@@ -17,17 +17,11 @@ import pytest
 from conftest import ROOT
 
 sys.path.insert(0, str(ROOT / 'launch_scripts'))
-from run_graph import executable, run_graph  # noqa: E402
+from run_graph import executable, run_graph, stop_process  # noqa: E402
+from faultkit import env_for  # noqa: E402
 
 from hev_sim_node.bagio import read_bag  # noqa: E402
 from hev_sim_node.cycles import get_cycle  # noqa: E402
-
-
-def _env(domain: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(domain)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    return env
 
 
 @pytest.fixture(scope='module')
@@ -35,7 +29,7 @@ def graph_run(tmp_path_factory):
     """Japan 10-15 mode (660 s) in lockstep through the whole graph, recorded."""
     out = tmp_path_factory.mktemp('graph') / 'run'
     run = run_graph(route='japan_10_15', case=2, model='exact', pacing='lockstep', out=out,
-                    namespace='/e2e', timeout_s=600.0, env=_env(31), quiet=True)
+                    namespace='/e2e', timeout_s=600.0, env=env_for(31), quiet=True)
     return run
 
 
@@ -133,7 +127,7 @@ rclpy.try_shutdown()
 
 
 def test_third_party_controller_drives_plant_through_mode_switches(tmp_path):
-    env = _env(32)
+    env = env_for(32)
     script = tmp_path / 'controller.py'
     script.write_text(THIRD_PARTY_CONTROLLER)
     plant = subprocess.Popen(
@@ -145,12 +139,7 @@ def test_third_party_controller_drives_plant_through_mode_switches(tmp_path):
         ctl = subprocess.run([sys.executable, str(script), '/tp', '24'], env=env,
                              capture_output=True, text=True, timeout=90)
     finally:
-        plant.send_signal(signal.SIGINT)
-        try:
-            plant.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            plant.kill()
-            plant.wait(timeout=5)
+        stop_process(plant)
     assert ctl.returncode == 0, ctl.stderr
     line = [x for x in ctl.stdout.splitlines() if x.startswith('modes')][-1]
     modes = eval(line.split('modes', 1)[1].split('vmax')[0])
@@ -167,7 +156,7 @@ def test_bad_commands_do_not_stop_the_plant(tmp_path):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-    env = _env(33)
+    env = env_for(33)
     os.environ['ROS_DOMAIN_ID'] = '33'
     plant = subprocess.Popen(
         [str(executable('hev_sim_node', 'plant')), '--ros-args', '-p', 'namespace:=/bad',
