@@ -42,7 +42,7 @@ from pathlib import Path
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64MultiArray
@@ -57,7 +57,7 @@ from hev_sim_node.components import load_components
 from hev_sim_node.cycles import get_cycle
 from hev_sim_node.errors import HevModelError
 from hev_sim_node.params import load_vehicle_params
-from hev_sim_node.ros_executor import make_executor
+from hev_sim_node.ros_executor import run_node
 from hev_sim_node.vehicle_check import check_components
 
 from .errors import DPError
@@ -250,30 +250,14 @@ class PlannerNode(Node):
                                    'feasible set')
 
 
+def _spin(node: PlannerNode, executor: Executor) -> None:
+    while rclpy.ok() and not (node.done and node.exit_when_done):
+        executor.spin_once(timeout_sec=0.1)
+
+
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node: PlannerNode | None = None
-    executor = None
-    code = 0
-    try:
-        node = PlannerNode()
-        executor = make_executor()
-        executor.add_node(node)
-        while rclpy.ok() and not (node.done and node.exit_when_done):
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (HevModelError, DPError, ParameterException) as exc:
-        # a bad value or a wrongly typed parameter: one line naming it, exit code 2
-        print(f'planner: error: {" ".join(str(exc).split())}', file=sys.stderr)
-        code = 2
-    finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node('planner', PlannerNode, _spin, (HevModelError, DPError, ParameterException),
+                    args)
 
 
 if __name__ == '__main__':  # pragma: no cover

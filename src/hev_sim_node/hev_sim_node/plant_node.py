@@ -47,7 +47,7 @@ from pathlib import Path
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool, Float64, Float64MultiArray
@@ -62,7 +62,7 @@ from .cycles import get_cycle
 from .errors import HevModelError
 from .params import load_vehicle_params
 from .plant_core import MAX_LOOKAHEAD_STEPS, PlantCore
-from .ros_executor import make_executor
+from .ros_executor import run_node
 from .vehicle_check import check_components
 
 __all__ = ['PlantNode', 'main']
@@ -304,42 +304,25 @@ class PlantNode(Node):
 PUBLICATION_MODE_ENV = 'RMW_FASTRTPS_PUBLICATION_MODE'
 
 
+def _spin(node: PlantNode, executor: Executor) -> None:
+    lockstep = node.pacing == 'lockstep'
+    while rclpy.ok() and not (node.finished and node.exit_when_done):
+        executor.spin_once(timeout_sec=0.0005 if lockstep else 0.1)
+        if lockstep:
+            node.tick()
+    if node.finished:
+        # let the last messages and route_done reach the subscribers
+        deadline = time.monotonic() + 1.0
+        while rclpy.ok() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+
+
 def main(args: list[str] | None = None) -> int:
     # Fast DDS sends the plant's 40 messages per control step from its own thread, so the
     # integration is not held up by delivery to every subscriber (reliable QoS and the
     # history depth are unchanged); set the variable to SYNCHRONOUS to send in the caller
     os.environ.setdefault(PUBLICATION_MODE_ENV, 'ASYNCHRONOUS')
-    rclpy.init(args=args)
-    node: PlantNode | None = None
-    executor = None
-    code = 0
-    try:
-        node = PlantNode()
-        executor = make_executor()
-        executor.add_node(node)
-        lockstep = node.pacing == 'lockstep'
-        while rclpy.ok() and not (node.finished and node.exit_when_done):
-            executor.spin_once(timeout_sec=0.0005 if lockstep else 0.1)
-            if lockstep:
-                node.tick()
-        if node.finished:
-            # let the last messages and route_done reach the subscribers
-            deadline = time.monotonic() + 1.0
-            while rclpy.ok() and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.05)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (HevModelError, ParameterException) as exc:
-        # a bad value or a wrongly typed parameter: one line naming it, exit code 2
-        print(f'plant: error: {" ".join(str(exc).split())}', file=sys.stderr)
-        code = 2
-    finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node('plant', PlantNode, _spin, (HevModelError, ParameterException), args)
 
 
 if __name__ == '__main__':  # pragma: no cover

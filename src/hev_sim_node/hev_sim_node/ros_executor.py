@@ -11,11 +11,16 @@ classic executor, e.g. to rule the events executor out when debugging.
 from __future__ import annotations
 
 import os
-from typing import Any
+import sys
+from typing import Any, Callable, Sequence, TypeVar
 
-from rclpy.executors import Executor, SingleThreadedExecutor
+import rclpy
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
 
-__all__ = ['EXECUTOR_ENV', 'EXECUTOR_KINDS', 'make_executor']
+__all__ = ['EXECUTOR_ENV', 'EXECUTOR_KINDS', 'make_executor', 'run_node']
+
+N = TypeVar('N', bound=Node)
 
 EXECUTOR_ENV = 'HEV_ROS_EXECUTOR'
 EXECUTOR_KINDS = ('events', 'single')
@@ -41,3 +46,35 @@ def make_executor(context: Any = None, kind: str | None = None) -> Executor:
         else:
             return EventsExecutor(context=context)
     return SingleThreadedExecutor(context=context)
+
+
+def run_node(prog: str, make_node: Callable[[], N], spin: Callable[[N, Executor], None],
+             errors: tuple[type[BaseException], ...],
+             args: Sequence[str] | None = None) -> int:
+    """The ``main`` of a node executable: init rclpy, build the node, ``spin(node, executor)``
+    on :func:`make_executor`, and always shut down.
+
+    Returns 0, or 2 after one line ``<prog>: error: ...`` on stderr for an exception of
+    ``errors`` (a bad value, a wrongly typed parameter). Ctrl-C ends it quietly.
+    """
+    rclpy.init(args=args)
+    node: N | None = None
+    executor: Executor | None = None
+    code = 0
+    try:
+        node = make_node()
+        executor = make_executor()
+        executor.add_node(node)
+        spin(node, executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except errors as exc:
+        print(f'{prog}: error: {" ".join(str(exc).split())}', file=sys.stderr)
+        code = 2
+    finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
