@@ -244,6 +244,19 @@ Stages = Union[Sequence[StageTable], StageProvider]
 """A sequence of :class:`StageTable` or a :class:`StageProvider`."""
 
 
+def _finite_fields(obj: object, names: tuple[str, ...]) -> None:
+    """Coerce the fields ``names`` of a frozen dataclass to finite floats, else GridError."""
+    for name in names:
+        raw = getattr(obj, name)
+        try:
+            value = float(raw)
+        except (TypeError, ValueError):
+            raise GridError(name, raw, 'must be a real number') from None
+        if not math.isfinite(value):
+            raise GridError(name, raw, 'must be finite')
+        object.__setattr__(obj, name, value)
+
+
 @dataclass(frozen=True)
 class DPGrid:
     """Uniform state grid ``x_min + i * dx`` for every ``i`` with the point ``<= x_max + 1e-12``.
@@ -273,15 +286,7 @@ class DPGrid:
     n: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        for name in ('x_min', 'x_max', 'dx'):
-            raw = getattr(self, name)
-            try:
-                value = float(raw)
-            except (TypeError, ValueError):
-                raise GridError(name, raw, 'must be a real number') from None
-            if not math.isfinite(value):
-                raise GridError(name, raw, 'must be finite')
-            object.__setattr__(self, name, value)
+        _finite_fields(self, ('x_min', 'x_max', 'dx'))
         if self.dx <= 0.0:
             raise GridError('dx', self.dx, 'the grid spacing must be > 0')
         span = self.x_max - self.x_min
@@ -337,15 +342,7 @@ class TerminalWindow:
     hi: float
 
     def __post_init__(self) -> None:
-        for name in ('lo', 'hi'):
-            raw = getattr(self, name)
-            try:
-                value = float(raw)
-            except (TypeError, ValueError):
-                raise GridError(name, raw, 'must be a real number') from None
-            if not math.isfinite(value):
-                raise GridError(name, raw, 'must be finite')
-            object.__setattr__(self, name, value)
+        _finite_fields(self, ('lo', 'hi'))
         if self.lo > self.hi:
             raise GridError('hi', self.hi, f'must be >= lo = {self.lo!r}')
 
