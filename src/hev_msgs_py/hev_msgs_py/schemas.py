@@ -562,19 +562,15 @@ def _init_fields(rec: Record) -> None:
         object.__setattr__(rec, f.name, value)
 
 
-_CONVERTERS: dict[int, tuple[Any, ...]] = {}
-
-
 def _converters(schema: Schema[Any]) -> tuple[tuple[str, Any], ...]:
-    """(field name, converter) per field: ``float``, ``int`` or the field's IntEnum."""
-    key = id(schema)
-    cached = _CONVERTERS.get(key)
-    if cached is None or cached[0] is not schema:
+    """(field name, converter) per field: ``float``, ``int`` or the field's IntEnum (cached
+    on the schema, like :attr:`Schema.field_names`)."""
+    conv = schema.__dict__.get('_converters')
+    if conv is None:
         conv = tuple((f.name, f.enum if f.enum is not None else int if f.integer else float)
                      for f in schema.fields)
-        cached = (schema, conv)
-        _CONVERTERS[key] = cached
-    return cast(tuple[tuple[str, Any], ...], cached[1])
+        object.__setattr__(schema, '_converters', conv)
+    return cast(tuple[tuple[str, Any], ...], conv)
 
 
 def _trusted_record(schema: Schema[R], values: Sequence[float]) -> R:
