@@ -72,13 +72,6 @@ class PlannerCore:
     def _clip_soc(self, soc: float) -> float:
         return min(max(float(soc), self.plan.grid.soc_min), self.plan.grid.soc_max)
 
-    def _ev_dsoc(self, k: int, soc: float) -> float:
-        """SoC change of step k in EV (control 0 of the stage table) as the DP predicts it."""
-        dx = self.plan._stages.stage(k).dx
-        if dx.ndim == 1:
-            return float(dx[0])
-        i = int(np.argmin(np.abs(self.problem.soc_grid - soc)))
-        return float(dx[i, 0])
 
     def command(self, state: PlantState) -> PowertrainCommand | None:
         """The command for step ``state.step_index``; None once the route is done."""
@@ -87,8 +80,7 @@ class PlannerCore:
             return None
         p = self.params
         dt = self.problem.dt_s
-        pc = self.plan.lookup(k, min(max(state.soc, self.plan.grid.soc_min),
-                                     self.plan.grid.soc_max))
+        pc = self.plan.lookup(k, self._clip_soc(state.soc))
         if pc is None:
             # no control keeps the window reachable from here: follow the planned trajectory
             self.lookups_failed += 1
@@ -105,7 +97,9 @@ class PlannerCore:
             # energy only partly. If the policy wants power-split again at the next step,
             # bring the engine to (or keep it at) that step's speed now, without torque: it
             # then delivers on time, and an EV gap of one step costs no stop and restart
-            nxt = self.plan.lookup(k + 1, self._clip_soc(state.soc + self._ev_dsoc(k, state.soc)))
+            # EV is control 0 of every stage table
+            nxt = self.plan.lookup(k + 1, self._clip_soc(
+                state.soc + self.plan.soc_change(k, 0, state.soc)))
             if nxt is not None and nxt.mode == Mode.SPLIT and nxt.omega_e_rad_s >= idle:
                 self.lookahead_steps += 1
                 mode, tau_e_plan, w_e_plan = Mode.SPLIT, 0.0, nxt.omega_e_rad_s

@@ -170,6 +170,15 @@ class PlanResult:
         mode, tau_e, omega_e = self.problem.operating_point(k, j)
         return PlannedControl(k, mode, tau_e, omega_e, float(expected))
 
+    def soc_change(self, k: int, j: int, soc: float) -> float:
+        """SoC change over step k under control j as the DP's table has it (for a
+        state-dependent table, at the grid state nearest ``soc``)."""
+        dx = self._stages.stage(k).dx
+        if dx.ndim == 1:
+            return float(dx[j])
+        i = int(np.argmin(np.abs(self.problem.soc_grid - soc)))
+        return float(dx[i, j])
+
 
 def _decode(c: ControlSet, steps: list[int], control: np.ndarray, mode: np.ndarray,
             out: dict[str, np.ndarray], dt_s: float) -> None:
