@@ -139,6 +139,7 @@ class GraphSpec:
                     '-p', f'route:={self.route}', '-p', f'case:={self.case}',
                     '-p', f'model:={self.model}', '-p', f'soc0:={self.soc0}', *vehicle,
                     '-p', f'summary_file:={out / "plan_summary.json"}',
+                    '-p', 'min_subscribers:=2',             # the plant and the recorder
                     '-p', 'use_sim_time:=true', *extra]
         if name == 'plant':
             return [str(executable('hev_sim_node', 'plant')), '--ros-args', *common,

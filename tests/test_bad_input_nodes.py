@@ -71,6 +71,8 @@ PLANT_ONLY = {
 PLANNER_ONLY = {
     'soc0-outside': (lambda t: ['-p', 'soc0:=1.5'], ['soc0 = 1.5', 'outside the SoC bounds']),
     'case-unknown': (lambda t: ['-p', 'case:=9'], ['case = 9', 'cases 1-4']),
+    'min-subscribers-zero': (lambda t: ['-p', 'min_subscribers:=0'],
+                             ['min_subscribers = 0', 'at least 1']),
 }
 
 

@@ -21,15 +21,21 @@ command for that state's step, so it never commands a step the plant is not at:
   state it receives: the policy at that step and the measured SoC (logged as "joining at
   step k"). A command published before a subscriber has matched the planner's new
   publisher is lost to that subscriber (the topic is volatile; discovery runs both ways
-  independently), so the planner commands only once every subscription to the command topic
-  it knows of (the plant's, the recorder's) has matched its publisher for ``SETTLE_S``
-  (at most ``SETTLE_MAX_S`` with at least one); boundary states that arrive before are
-  held, the latest one is answered then. If no later state follows the joining command
-  within ``JOIN_RESEND_S``, it is sent once more.
+  independently), so the planner commands only once at least ``min_subscribers`` (and every
+  subscription to the command topic it knows of: the plant's, the recorder's) have matched
+  its publisher for ``SETTLE_S`` (``SETTLE_MAX_S`` when a known one never matches). Discovery
+  of the graph is itself gradual, so "every one it knows of" can be the plant alone while the
+  recorder is not discovered yet: the launcher therefore asks for the two it starts. After
+  ``match_timeout_s`` of wall time without them the planner commands with whoever matched
+  and says so. The floor holds until it is first met: a subscriber that leaves later (a
+  recorder stopped) does not stop the commands. Boundary states that arrive before are held, the latest one is answered then.
+  If no later state follows the joining command within ``JOIN_RESEND_S``, it is sent once
+  more.
 
 Parameters: ``vehicle_file`` ('' = built-in), ``route`` ('nedc'), ``case`` (2), ``model``
 ('exact' | 'baseline'), ``soc0`` (0.6), ``namespace`` ('/hev'), ``summary_file`` ('': a JSON
-file for the plan's totals), ``exit_when_done`` (False).
+file for the plan's totals), ``exit_when_done`` (False), ``min_subscribers`` (1: matched
+command subscriptions to wait for), ``match_timeout_s`` (10.0).
 """
 
 from __future__ import annotations
@@ -91,8 +97,20 @@ class PlannerNode(Node):
         self.declare_parameter('namespace', '/hev', desc(description='topic namespace'))
         self.declare_parameter('summary_file', '', desc(description='plan totals JSON'))
         self.declare_parameter('exit_when_done', False, desc(description='exit after route'))
+        self.declare_parameter('min_subscribers', 1,
+                               desc(description='command subscriptions to wait for'))
+        self.declare_parameter('match_timeout_s', 10.0,
+                               desc(description='wall time to wait for min_subscribers'))
         g = self.get_parameter
         self.topics = Topics(str(g('namespace').value))
+        self.min_subscribers = int(g('min_subscribers').value)
+        self.match_timeout_s = float(g('match_timeout_s').value)
+        if self.min_subscribers < 1:
+            raise ParameterException(f'min_subscribers = {self.min_subscribers}: needs at '
+                                     'least 1 (the plant)', ['min_subscribers'])
+        if not self.match_timeout_s > 0.0:
+            raise ParameterException(f'match_timeout_s = {self.match_timeout_s}: must be a '
+                                     'positive number of seconds', ['match_timeout_s'])
         params = load_vehicle_params(str(g('vehicle_file').value) or None)
         check_components(load_components(params))     # before the DP: a bad curve exits 2
         cycle = get_cycle(str(g('route').value), dt_s=1.0)
@@ -135,6 +153,8 @@ class PlannerNode(Node):
         self._command_topic = self.resolve_topic_name(self.topics.command)
         self._all_matched_since: float | None = None
         self._one_matched_since: float | None = None
+        self._waiting_since = time.monotonic()
+        self._floor = self.min_subscribers           # 1 once min_subscribers matched
         self._deferred: Float64MultiArray | None = None
         # a wall-clock timer: with use_sim_time a ROS timer would stop with the plant
         self._timer = self.create_timer(
@@ -192,7 +212,7 @@ class PlannerNode(Node):
         self.commands_sent += 1
 
     def _ready(self) -> bool:
-        """Every known command subscription matched for SETTLE_S (or one for SETTLE_MAX_S)."""
+        """min_subscribers and every known subscription matched for SETTLE_S (SETTLE_MAX_S)."""
         now = time.monotonic()
         return ((self._all_matched_since is not None
                  and now - self._all_matched_since >= SETTLE_S)
@@ -203,11 +223,20 @@ class PlannerNode(Node):
         now = time.monotonic()
         matched = self.pub_cmd.get_subscription_count()
         known = self.count_subscribers(self._command_topic)
-        if matched >= 1 and matched >= known:
+        needed = self._floor
+        if needed > 1 and (matched >= needed or
+                           now - self._waiting_since > self.match_timeout_s):
+            if matched < needed:
+                self.get_logger().warning(f'{matched} of {needed} command subscriptions '
+                                          f'matched after {self.match_timeout_s:g} s: '
+                                          'commanding anyway')
+            # the floor is for joining; later a subscriber may leave (a recorder stopped)
+            self._floor = 1
+        if matched >= needed and matched >= known:
             self._all_matched_since = self._all_matched_since or now
         else:
             self._all_matched_since = None
-        if matched >= 1:
+        if matched >= needed:
             self._one_matched_since = self._one_matched_since or now
         else:
             self._one_matched_since = None
