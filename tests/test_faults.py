@@ -48,6 +48,17 @@ def _spec(tmp_path, route, ns, storage='mcap', **node_args):
                      node_args=tuple((k, tuple(v)) for k, v in node_args.items()))
 
 
+def _distinct_commands(commands, select=slice(None)) -> np.ndarray:
+    """The step indices of the recorded commands, a command recorded twice counted once;
+    two different commands for one step fail."""
+    rows = commands.values[select]
+    steps = rows[:, commands.columns.index('step_index')].astype(int)
+    first: dict[int, tuple[float, ...]] = {}
+    for k, row in zip(steps.tolist(), map(tuple, rows.tolist())):
+        assert first.setdefault(k, row) == row, f'two different commands for step {k}'
+    return np.array(sorted(first), dtype=int)
+
+
 def _route_done(spec) -> bool:
     return (spec.out_dir / 'plant_summary.json').is_file()
 
@@ -82,9 +93,9 @@ def test_planner_killed_mid_route_and_restarted(tmp_path):
 
     # the plant neither stopped nor published more or less than its states
     assert bag.counts['/f_planner/state'] == n * SUBSTEPS + 1 == summary['published']['state']
-    # the bag shows the gap: one command per step except a contiguous run of steps
-    steps = bag['command'].column('step_index').astype(int)
-    assert len(steps) == len(set(steps)), 'a step was commanded twice'
+    # the bag shows the gap: one command per step except a contiguous run of steps (the
+    # joining command may be there twice, re-sent when no state followed it at once)
+    steps = _distinct_commands(bag['command'])
     missing = sorted(set(range(n)) - set(steps.tolist()))
     joins = log_lines(spec.out_dir / 'planner.log',
                       r'joining at step (\d+) \(t = [^)]*\), measured SoC ([0-9.]+)')
@@ -95,11 +106,15 @@ def test_planner_killed_mid_route_and_restarted(tmp_path):
     assert killed_at - 2 <= a <= killed_at + 5, context
     gap = b - a
     assert gap >= 4, context                        # 3 s dead + the restart, 1 s per step
-    # every step of the gap counted as missed; after hold_timeout_s the safe command
+    # every step of the gap counted as missed (and a step whose command arrived only after
+    # the plant had left it, late by discovery: it is rejected as stale and missed too);
+    # after hold_timeout_s the safe command
     last = bag['state'].records[-1]
-    assert last.missed_commands == summary['missed_commands'] == gap, context
+    late = summary['rejected']['rejected_stale_step']
+    assert summary['rejected_commands'] == late <= 2, context
+    assert last.missed_commands == summary['missed_commands'] == gap + late, context
     held = int(HOLD_TIMEOUT_S) - 1                 # steps a, a+1 hold the command of a-1
-    assert summary['safe_steps'] == gap - held, context
+    assert summary['safe_steps'] == gap + late - held, context
     t = bag['state'].column('time_s')
     safe = (t > a + held + 1e-9) & (t <= b + 1e-9)
     for name in ('tau_e_nm', 'tau_g_nm', 'tau_m_nm', 'mode'):
@@ -157,7 +172,7 @@ def test_plant_restarted_planner_resynchronises(tmp_path):
                               new_stamps[boundary].tolist()))
     assert sorted(boundary_stamp) == list(range(n + 1))
     after = cmd.stamps_ns >= restart_ns
-    k_after = cmd.column('step_index')[after].astype(int)
+    k_after = _distinct_commands(cmd, after)
     # every command after the restart is for a step the new plant had just published ...
     assert sorted(k_after.tolist()) == list(range(n))
     assert set(k_after.tolist()) <= set(boundary_stamp)
