@@ -203,3 +203,29 @@ def test_bad_commands_do_not_stop_the_plant(tmp_path):
         except subprocess.TimeoutExpired:
             plant.kill()
             plant.wait(timeout=5)
+
+
+def test_realtime_pacing_keeps_the_factor_and_records_everything(tmp_path):
+    """Real-time pacing at 10x on a 40 s route: the plant keeps the schedule (a late tick is
+    made up by the next ones, so the factor is not eroded by timer jitter), is never faster
+    than asked, and holds the latest command, which the planner sends once per step."""
+    from faultkit import write_route
+    route = write_route(tmp_path / 'route.csv', 40)
+    run = run_graph(route=str(route), case=2, pacing='realtime', real_time_factor=10.0,
+                    out=tmp_path / 'run', namespace='/rt', timeout_s=120.0, env=env_for(36),
+                    quiet=True)
+    assert run.completed, (run.out / 'plant.log').read_text()[-2000:]
+    plant, counts = run.summary['plant'], run.summary['bag']['counts']
+    # 4 s of wall time; the ticks keep the schedule to a tick or two (the last one ends the
+    # run); far below 9x would mean late ticks are lost again
+    assert 9.0 <= plant['real_time_factor'] <= 10.05, plant
+    assert plant['realtime_given_up_s'] == 0.0, plant
+    assert counts['/rt/state'] == plant['published']['state'] == 401
+    assert counts['/clock'] == plant['published']['clock'] == 401
+    cmds = read_bag(run.bag, topics=['command'])['command']
+    assert sorted({c.step_index for c in cmds.records}) == list(range(40))
+    # 100 ms of wall time per step for the planner's answer: at most a miss on a busy machine
+    # (a command that came after its step is rejected as stale and the step counts a miss)
+    assert plant['missed_commands'] <= 1, plant
+    assert plant['rejected_commands'] == plant['rejected']['rejected_stale_step'] \
+        <= plant['missed_commands'], plant

@@ -119,6 +119,10 @@ class PlantCore:
     last_flows: object = field(default=None, init=False)
     substep_flows: list = field(default_factory=list, init=False)
     """Power flows at the states the last advance returned (one per state)."""
+    _ahead: list = field(default_factory=list, init=False, repr=False)
+    """advance_substep: (state, flows) of the rest of the step, integrated with ..."""
+    _ahead_command: Command | None = field(default=None, init=False, repr=False)
+    """... this command."""
 
     def __post_init__(self) -> None:
         if self.substeps < 1:
@@ -261,12 +265,22 @@ class PlantCore:
 
     # ------------------------------------------------------------------ stepping
     def advance_substep(self) -> PlantState:
-        """Integrate one sub-step with the applied command; returns the new state."""
-        dt = self.control_dt_s / self.substeps
-        res = self.powertrain.step(self.state, self.applied, dt, rtol=self.rtol, atol=PLANT_ATOL)
-        self.state = res.state
-        self.last_flows = res.flows_end
-        self.substep_flows = [res.flows_end]
+        """Integrate one sub-step with the applied command; returns the new state.
+
+        The rest of the control step is integrated in one solve (as :meth:`advance_step`
+        does) and handed out a sub-step at a time; when the applied command changes mid-step
+        the rest is dropped and integrated again from the current state, so a command takes
+        effect at the next sub-step. Two solves per step instead of ``substeps``."""
+        if not self._ahead or self._ahead_command != self.applied:
+            remaining = self.substeps - self.substep_index
+            dt = self.control_dt_s * remaining / self.substeps
+            res = self.powertrain.step(self.state, self.applied, dt, rtol=self.rtol,
+                                       atol=PLANT_ATOL, n_out=remaining)
+            self._ahead = list(zip(res.states, res.flows))
+            self._ahead_command = self.applied
+        self.state, flows = self._ahead.pop(0)
+        self.last_flows = flows
+        self.substep_flows = [flows]
         self.substep_index += 1
         if self.substep_index >= self.substeps:
             self.substep_index = 0
@@ -275,6 +289,14 @@ class PlantCore:
             self.state = replace(self.state, time_s=self.step_index * self.control_dt_s)
         return self.state
 
+    def checkpoint(self) -> tuple:
+        """What :meth:`rollback` needs to undo an advance (a step that failed validation)."""
+        return self.state, self.step_index, self.substep_index, self.last_flows
+
+    def rollback(self, checkpoint: tuple) -> None:
+        self.state, self.step_index, self.substep_index, self.last_flows = checkpoint
+        self._ahead = []
+
     def advance_step(self) -> list[PlantState]:
         """Integrate the rest of the control step with the applied command in one solve;
         returns the states at every remaining sub-step (for publication)."""
@@ -282,6 +304,7 @@ class PlantCore:
         dt = self.control_dt_s * remaining / self.substeps
         res = self.powertrain.step(self.state, self.applied, dt, rtol=self.rtol, atol=PLANT_ATOL,
                                    n_out=remaining)
+        self._ahead = []
         self.step_index += 1
         self.substep_index = 0
         out = list(res.states)

@@ -21,8 +21,9 @@ Parameters (settable with ``--ros-args -p`` or a YAML params file):
   to this many steps ahead (one per step, the last received wins); others are rejected as
   stale, so a controller flooding the topic cannot grow the plant's memory;
 * ``min_subscribers`` (0), ``min_clock_subscribers`` (0): wait (at most ``start_timeout_s``
-  of wall time) until the state topic and ``/clock`` have that many subscribers and a command
-  publisher exists before starting (the launcher asks for the recorder and the planner);
+  of wall time) until the state and ``/clock`` publishers have matched that many
+  subscriptions and the command subscription has matched a publisher before starting (the
+  launcher asks for the recorder and the planner);
 * ``exit_when_done`` (True): leave after the route, once ``route_done`` is published;
 * ``summary_file`` (''): a JSON file for the run's totals (real-time factor, counts).
 
@@ -66,6 +67,11 @@ from .ros_executor import run_node
 from .vehicle_check import check_components
 
 __all__ = ['PlantNode', 'main']
+
+MAX_CATCH_UP = 10
+"""Real-time pacing: most sub-steps one timer tick runs to catch up with the schedule."""
+MAX_LAG_S = 0.5
+"""Real-time pacing: wall-time lag behind the schedule beyond which the plant gives up."""
 
 _TIME, _V, _SOC = (PlantState.SCHEMA.index(n) for n in ('time_s', 'v_m_s', 'soc'))
 
@@ -121,10 +127,8 @@ class PlantNode(Node):
             raise HevModelError(str(exc)) from None
         check_components(self.core.powertrain.components)
         self.topics = Topics(str(g('namespace').value))
-        # the names after remapping (-r /clock:=/ns/clock), for counting the subscribers
+        # the name after remapping (-r /clock:=/ns/clock), for the log
         self.clock_topic = self.resolve_topic_name(self.topics.clock)
-        self.state_topic = self.resolve_topic_name(self.topics.state)
-        self.command_topic = self.resolve_topic_name(self.topics.command)
         self.lockstep_timeout_s = float(g('lockstep_timeout_s').value)
         self.min_subscribers = int(g('min_subscribers').value)
         self.min_clock_subscribers = int(g('min_clock_subscribers').value)
@@ -147,6 +151,7 @@ class PlantNode(Node):
         self.t_start_wall = time.monotonic()
         self.t_wait = 0.0
         self.wall_run_s = 0.0
+        self.behind_s = 0.0                          # real-time pacing: wall time given up
         self._t_run0 = 0.0
         # lockstep runs from main()'s loop; real-time pacing from a wall timer
         self.timer = None if self.pacing == 'lockstep' else \
@@ -171,12 +176,15 @@ class PlantNode(Node):
                                       throttle_duration_sec=1.0)
 
     def _ready(self) -> bool:
-        subs = self.count_subscribers(self.state_topic)
-        clock_subs = self.count_subscribers(self.clock_topic)
-        pubs = self.count_publishers(self.command_topic)
+        # matched endpoints, not the graph's view: the graph (ros_discovery_info) can list a
+        # publisher whose writer this subscription has not matched yet, and what it sends
+        # until then arrives only seconds later, by the writer's repair
+        subs = self.pub_state.get_subscription_count()
+        clock_subs = self.pub_clock.get_subscription_count()
+        pubs = self.sub_cmd.get_publisher_count()
         if subs >= self.min_subscribers and clock_subs >= self.min_clock_subscribers \
                 and pubs >= 1:
-            # discovery reports a subscriber before it has matched this publisher: settle
+            # the other side of each match may lag this one: settle
             if self._ready_since is None:
                 self._ready_since = time.monotonic()
             return time.monotonic() - self._ready_since >= 0.5
@@ -223,17 +231,37 @@ class PlantNode(Node):
         self.t_wait = time.monotonic()
 
     def _tick_realtime(self) -> None:
+        """Run the sub-steps whose wall time has come. The schedule is kept from the start: a
+        late tick is made up by the next ones (at most MAX_CATCH_UP sub-steps per tick); a
+        lag beyond MAX_LAG_S of wall time is given up, logged and reported."""
         core = self.core
-        if core.at_step_boundary:
-            if core.last_command is None or core.last_command.step_index < core.step_index - 1:
-                if core.step_index > 0:
-                    core.counters.missed_commands += 1
-        core.apply_latest()
-        self._run(lambda: [core.advance_substep()])
+        sub_wall_s = core.control_dt_s / core.substeps / self.rtf
+        done = core.step_index * core.substeps + core.substep_index
+        lag_s = time.monotonic() - self._t_run0 - done * sub_wall_s
+        if lag_s > MAX_LAG_S:
+            self.behind_s += lag_s - MAX_LAG_S
+            self._t_run0 += lag_s - MAX_LAG_S
+            self.get_logger().warning(f'real-time pacing: {lag_s:.2f} s of wall time behind at '
+                                      f't = {core.state.time_s:g} s (the machine is too slow '
+                                      f'for real_time_factor {self.rtf:g}); the lag beyond '
+                                      f'{MAX_LAG_S:g} s is not made up',
+                                      throttle_duration_sec=5.0)
+            lag_s = MAX_LAG_S
+        due = done + min(MAX_CATCH_UP, int(lag_s / sub_wall_s + 1e-9))
+        for _ in range(due - done):
+            if core.done:
+                return
+            if core.at_step_boundary:
+                if core.last_command is None or \
+                        core.last_command.step_index < core.step_index - 1:
+                    if core.step_index > 0:
+                        core.counters.missed_commands += 1
+            core.apply_latest()
+            self._run(lambda: [core.advance_substep()])
 
     def _run(self, advance) -> None:
         core = self.core
-        before = (core.state, core.step_index, core.substep_index, core.last_flows)
+        before = core.checkpoint()
         t0 = time.perf_counter()
         try:
             states = advance()
@@ -244,7 +272,7 @@ class PlantNode(Node):
             msgs = rows_to_msgs(PlantState, rows)
         except (HevModelError, ValueError, RuntimeError) as exc:
             # never stop on a bad step: keep the state, apply the safe command next
-            core.state, core.step_index, core.substep_index, core.last_flows = before
+            core.rollback(before)
             core.applied = core.safe_command()
             self.get_logger().error(f'step {core.step_index} failed ({exc}); '
                                     'safe command applied')
@@ -289,7 +317,7 @@ class PlantNode(Node):
                        'clamped_commands': c.clamped_commands, 'safe_steps': c.safe_steps,
                        'pending_max': c.pending_max, 'n_steps': self.core.n_steps,
                        'substeps': self.core.substeps,
-                       'pacing': self.pacing,
+                       'pacing': self.pacing, 'realtime_given_up_s': round(self.behind_s, 3),
                        'timing_s': {k: round(v, 3) for k, v in self.timing.items()}}
             path = Path(self.summary_file)
             path.parent.mkdir(parents=True, exist_ok=True)

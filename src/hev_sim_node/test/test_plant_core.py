@@ -12,7 +12,8 @@ from hev_msgs_py.schemas import PowertrainCommand, decode
 from hev_sim_node.cycles import get_cycle
 from hev_sim_node.dynamics import Mode
 from hev_sim_node.params import load_vehicle_params
-from hev_sim_node.plant_core import PlantCore
+from hev_sim_node.plant_core import PLANT_ATOL, PlantCore
+from hev_sim_node.simulation import Powertrain
 
 
 @pytest.fixture()
@@ -175,3 +176,60 @@ def test_bad_core_arguments_name_the_field():
         PlantCore(params, cycle, max_lookahead_steps=0)
     with pytest.raises(ValueError, match='hold_timeout_s = nan'):
         PlantCore(params, cycle, hold_timeout_s=math.nan)
+
+
+def _substep_core():
+    return PlantCore(load_vehicle_params(), get_cycle('japan_10_15'), soc0=0.6, substeps=10,
+                     hold_timeout_s=5.0)
+
+
+def test_substeps_with_one_command_equal_the_whole_step():
+    whole, parts = _substep_core(), _substep_core()
+    for c in (whole, parts):
+        c.offer(_cmd(0, tau_m_nm=80.0))
+        c.begin_step()
+    states = whole.advance_step()
+    for i in range(10):
+        s = parts.advance_substep()
+        assert s == states[i], i                    # the same solve, handed out piecewise
+    assert parts.step_index == 1 and parts.substep_index == 0 and s.time_s == 1.0
+
+
+def test_a_command_changed_mid_step_acts_from_the_next_substep():
+    """Real-time pacing: a command taking effect after 3 of 10 sub-steps. The cached rest of
+    the step is dropped; the result equals integrating sub-step by sub-step (to the
+    integration tolerance), and differs from keeping the first command."""
+    p = load_vehicle_params()
+    fast, kept = _substep_core(), _substep_core()
+    for c in (fast, kept):
+        c.offer(_cmd(0, tau_m_nm=20.0))
+        c.begin_step()
+    reference = fast.powertrain.initial_state(0.6, 0.0)
+    ref_pt = Powertrain(p, coefficients=fast.coefficients)
+    first, second = fast.applied, None
+    for i in range(10):
+        if i == 3:
+            assert fast.offer(_cmd(0, tau_m_nm=120.0)) is None
+            fast.apply_latest()                     # real-time pacing takes it now
+            second = fast.applied
+            assert second != first
+        u = first if i < 3 else second
+        reference = ref_pt.step(reference, u, 0.1, rtol=fast.rtol, atol=PLANT_ATOL).state
+        s = fast.advance_substep()
+        kept.advance_substep()
+        assert s.v_m_s == pytest.approx(reference.v_m_s, rel=1e-5, abs=1e-7), i
+        assert s.soc == pytest.approx(reference.soc, rel=1e-7), i
+    assert fast.state.v_m_s > kept.state.v_m_s + 0.1
+
+
+def test_rollback_undoes_an_advance_and_drops_the_rest_of_the_step():
+    c = _substep_core()
+    c.offer(_cmd(0, tau_m_nm=80.0))
+    c.begin_step()
+    c.advance_substep()
+    mark = c.checkpoint()
+    bad = c.advance_substep()
+    c.rollback(mark)
+    assert (c.state, c.step_index, c.substep_index) == mark[:3] and c.state != bad
+    again = c.advance_substep()                     # integrated afresh from the checkpoint
+    assert again.time_s == pytest.approx(bad.time_s)
