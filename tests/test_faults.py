@@ -154,8 +154,12 @@ def test_plant_restarted_planner_resynchronises(tmp_path):
             codes = stop_all(procs)
     assert codes['recorder'] == 0
     summary = read_json(spec.out_dir / 'plant_summary.json')    # the second plant's
-    # no stale command reached the restarted plant, none was missing
-    assert summary['rejected_commands'] == 0 and summary['missed_commands'] == 0, summary
+    # none was missing; the only rejection allowed is a copy of the joining command that
+    # arrived after its step (re-sent, the first copy delivered late by discovery)
+    assert summary['missed_commands'] == 0, summary
+    late = summary['rejected']['rejected_stale_step']
+    resent = log_lines(spec.out_dir / 'planner.log', r'no state after the joining command')
+    assert summary['rejected_commands'] == late <= len(resent), (summary, len(resent))
     assert summary['published']['state'] == n * SUBSTEPS + 1
 
     bag = read_bag(spec.bag)

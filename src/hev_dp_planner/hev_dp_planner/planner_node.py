@@ -16,7 +16,8 @@ command for that state's step, so it never commands a step the plant is not at:
   again; any other state gets a fresh command computed from it;
 * a state whose time is below the latest state seen (the plant restarted: its state and
   ``/clock`` went back) drops the cached command and is logged as a re-synchronisation; the
-  planner then answers the restarted plant's states from its step 0 (or wherever it is);
+  planner then joins the restarted plant (below) at its step 0 (or wherever it is), after
+  settling its command publisher afresh;
 * a planner started (or restarted) while the plant is mid-route answers the next boundary
   state it receives: the policy at that step and the measured SoC (logged as "joining at
   step k"). A command published before a subscriber has matched the planner's new
@@ -268,6 +269,9 @@ class PlannerNode(Node):
         self._last_answered = None
         self._join = None
         self._deferred = None
+        # the new plant's command subscription may not be matched (nor even listed) yet
+        # while its first state is here: settle afresh before joining it
+        self._all_matched_since = self._one_matched_since = None
 
     def _on_done(self, msg: Bool) -> None:
         if msg.data and not self.done:
