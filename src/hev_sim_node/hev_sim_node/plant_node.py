@@ -72,6 +72,9 @@ MAX_CATCH_UP = 10
 """Real-time pacing: most sub-steps one timer tick runs to catch up with the schedule."""
 MAX_LAG_S = 0.5
 """Real-time pacing: wall-time lag behind the schedule beyond which the plant gives up."""
+MAX_TICK_S = 0.02
+"""Real-time pacing: longest timer period (the schedule, not the timer, sets the pace)."""
+"""Real-time pacing: wall-time lag behind the schedule beyond which the plant gives up."""
 
 _TIME, _V, _SOC = (PlantState.SCHEMA.index(n) for n in ('time_s', 'v_m_s', 'soc'))
 
@@ -154,8 +157,9 @@ class PlantNode(Node):
         self.behind_s = 0.0                          # real-time pacing: wall time given up
         self._t_run0 = 0.0
         # lockstep runs from main()'s loop; real-time pacing from a wall timer
+        # (ticks at least every 20 ms, so a sub-step starts at most that late even at 1x)
         self.timer = None if self.pacing == 'lockstep' else \
-            self.create_timer(dt / substeps / self.rtf, self.tick)
+            self.create_timer(min(dt / substeps / self.rtf, MAX_TICK_S), self.tick)
         self.get_logger().info(
             f'plant: route {cycle.name} ({self.core.n_steps} steps of {dt:g} s), '
             f'{self.pacing} pacing, {rate:g} Hz state, namespace {self.topics.namespace}, '
@@ -214,6 +218,8 @@ class PlantNode(Node):
             self._tick_lockstep()
         else:
             self._tick_realtime()
+            if self.core.done:
+                self._finish()                       # now, not a tick later
 
     def _tick_lockstep(self) -> None:
         core = self.core
