@@ -105,6 +105,7 @@ class PlanResult:
     fuel_g: np.ndarray          # per step
     cost_g: np.ndarray          # per step
     soc: np.ndarray             # N + 1 values
+    control: np.ndarray         # per step: the chosen index into problem.controls(k)
     solve_seconds: float
     forward_seconds: float
     _stages: _CachedStages = field(repr=False)
@@ -180,11 +181,10 @@ class PlanResult:
         return float(dx[i, j])
 
 
-def _decode(c: ControlSet, steps: list[int], control: np.ndarray, mode: np.ndarray,
+def _decode(c: ControlSet, steps: list[int], j: np.ndarray, mode: np.ndarray,
             out: dict[str, np.ndarray], dt_s: float) -> None:
-    """Write what the chosen controls of ``steps`` (which share one control set) mean."""
+    """Write what the controls ``c[j]`` chosen at ``steps`` mean."""
     k = np.asarray(steps)
-    j = np.asarray(control)[k].astype(int)
     mode[k] = c.mode[j]
     out['tau_e_nm'][k] = c.tau_e_nm[j]
     out['omega_e_rad_s'][k] = c.omega_e_rad_s[j]
@@ -255,12 +255,13 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
     for k in range(n):
         by_key.setdefault(problem._key(k), []).append(k)
     for steps in by_key.values():
-        c: ControlSet = problem.controls(steps[0])
-        _decode(c, steps, traj.control, mode, out, problem.dt_s)
+        # steps with one key share their candidates: evaluate only those they chose
+        c, j = problem.chosen_controls(steps[0], np.asarray(traj.control)[steps])
+        _decode(c, steps, j, mode, out, problem.dt_s)
     forward_s = time.perf_counter() - t1
     return PlanResult(case, cycle.name, model, spec, problem, solution,
                       cycle.time_s[:-1].copy(), cycle.speed_m_s.copy(), mode,
                       out['tau_e_nm'], out['omega_e_rad_s'], out['tau_m_nm'], out['tau_g_nm'],
                       out['tau_b_nm'], out['p_batt_w'], out['fuel_g'],
                       np.asarray(traj.stage_cost, dtype=float), np.asarray(traj.x, dtype=float),
-                      solve_s, forward_s, stages)
+                      np.asarray(traj.control, dtype=np.int64), solve_s, forward_s, stages)

@@ -87,6 +87,27 @@ class ControlSet:
         return int(self.mode.size)
 
 
+@dataclass(frozen=True)
+class _Candidates:
+    """Which candidates :meth:`HevDpProblem._build_controls` evaluates: EV, the parallel
+    engine torques ``tau_par``, and power-split on the grid ``tau_1d`` x ``w_1d`` (tau-major),
+    with the step-independent columns of that list. The full set is every grid point; a
+    subset (the controls a trajectory chose) costs a fraction of it."""
+
+    tau_par: np.ndarray
+    tau_1d: np.ndarray
+    w_1d: np.ndarray
+    split_engine_ok: np.ndarray       # (len(tau_1d), len(w_1d)) bool
+    split_fuel: np.ndarray            # (len(tau_1d) * len(w_1d),) g/s
+    mode: np.ndarray                  # int8, EV, parallel..., split...
+    tau_e_nm: np.ndarray
+    omega_e_rad_s: np.ndarray         # parallel entries 0 (filled in per step)
+
+    @property
+    def size(self) -> int:
+        return int(self.mode.size)
+
+
 class HevDpProblem:
     """Stage tables of problem (38) for one route, grid and model.
 
@@ -139,16 +160,8 @@ class HevDpProblem:
         firing = self._split_omega >= idle
         self._split_engine_ok = (off & (self._split_tau == 0.0)) | (
             firing & (self._split_tau <= eng.max_torque_nm(self._split_omega) + 1e-9))
-        # the mode and engine-point columns of the candidate list, the same for every step
-        # (the parallel engine speed is filled in per step)
-        n_par = self.tau_e_grid_nm.size
-        self._mode_all = np.concatenate([[Mode.EV], np.full(n_par, Mode.PARALLEL),
-                                         np.full(self._split_tau.size, Mode.SPLIT)]
-                                        ).astype(np.int8)
-        self._tau_e_all = np.concatenate([[0.0], self.tau_e_grid_nm, self._split_tau])
-        self._omega_e_all = np.concatenate([[0.0], np.zeros(n_par), self._split_omega])
-        for arr in (self._mode_all, self._tau_e_all):
-            arr.setflags(write=False)
+        n_tau, n_w = self.tau_e_grid_nm.size, self.omega_e_grid_rad_s.size
+        self._all = self._candidates(np.arange(n_tau), np.arange(n_tau), np.arange(n_w))
         self.soc_grid = np.arange(grid.soc_min, grid.soc_max + 1e-12, grid.dx_soc)
         self._tables: dict[tuple[float, float], StageTable] = {}
         self._controls: dict[tuple[float, float], ControlSet] = {}
@@ -158,7 +171,26 @@ class HevDpProblem:
         return 1 + self.tau_e_grid_nm.size + self._split_tau.size
 
     # ------------------------------------------------------------------ controls
-    def _build_controls(self, k: int) -> ControlSet:
+    def _candidates(self, i_par: np.ndarray, i_tau: np.ndarray, i_w: np.ndarray) -> _Candidates:
+        """The candidate list of parallel torques ``tau_e_grid[i_par]`` and power-split points
+        ``tau_e_grid[i_tau]`` x ``omega_e_grid[i_w]``, with its step-independent columns."""
+        n_w_all = self.omega_e_grid_rad_s.size
+        flat = (i_tau[:, None] * n_w_all + i_w[None, :]).ravel()    # into the full split grid
+        tau_par = self.tau_e_grid_nm[i_par]
+        n_par, n_split = tau_par.size, flat.size
+        mode = np.concatenate([[Mode.EV], np.full(n_par, Mode.PARALLEL),
+                               np.full(n_split, Mode.SPLIT)]).astype(np.int8)
+        tau_e = np.concatenate([[0.0], tau_par, self._split_tau[flat]])
+        omega_e = np.concatenate([[0.0], np.zeros(n_par), self._split_omega[flat]])
+        for arr in (mode, tau_e, omega_e):
+            arr.setflags(write=False)
+        return _Candidates(tau_par, self.tau_e_grid_nm[i_tau], self.omega_e_grid_rad_s[i_w],
+                           self._split_engine_ok[flat].reshape(i_tau.size, i_w.size),
+                           self._split_fuel[flat], mode, tau_e, omega_e)
+
+    def _build_controls(self, k: int, cand: _Candidates | None = None) -> ControlSet:
+        """What every candidate of step k does (all of them, or those of ``cand``)."""
+        cand = self._all if cand is None else cand
         p = self.params
         v = float(self.v_mid_m_s[k])
         a = float(self.a_m_s2[k])
@@ -173,7 +205,7 @@ class HevDpProblem:
         ev = self.model.demand_torques(Mode.EV, v, a, moving=moving, charge_limit_w=charge)
         # parallel: engine speed fixed by the vehicle speed, eq. (24)
         w_par = self.exact.k * self.exact.g_rf * v
-        tau_par = self.tau_e_grid_nm
+        tau_par = cand.tau_par
         par = self.model.demand_torques(Mode.PARALLEL, v, a, tau_e_nm=tau_par, moving=moving,
                                         charge_limit_w=charge)
         idle = p.engine.idle_speed_rpm * RPM_TO_RAD_S
@@ -185,7 +217,7 @@ class HevDpProblem:
         # power-split, d omega_e/dt = 0 (paper section 4.2), on the grid tau_e x omega_e:
         # tau_g depends on tau_e only and omega_g on omega_e only (eq. 16), so both stay 1-D
         # and only what needs both is evaluated on the whole grid
-        tau_1d, w_e_1d = self.tau_e_grid_nm, self.omega_e_grid_rad_s
+        tau_1d, w_e_1d = cand.tau_1d, cand.w_1d
         n_tau, n_w = tau_1d.size, w_e_1d.size
         spl = self.model.demand_torques(Mode.SPLIT, v, a, tau_e_nm=tau_1d[:, None],
                                         omega_e_rad_s=w_e_1d[None, :], domega_ed_rad_s2=0.0,
@@ -195,7 +227,7 @@ class HevDpProblem:
         gen_ok_1d = ((np.abs(w_g_1d) <= p.generator.max_speed_rad_s)
                      & (w_e_1d <= p.engine.max_speed_rpm * RPM_TO_RAD_S + 1e-9))
         spl_ok = (np.broadcast_to(spl.feasible, (n_tau, n_w))
-                  & self._split_engine_ok.reshape(n_tau, n_w)
+                  & cand.split_engine_ok
                   & (np.abs(tau_g_1d)[:, None] <= gen.max_torque_nm(w_g_1d)[None, :] + 1e-9)
                   & gen_ok_1d[None, :])
         tau_m_spl = np.broadcast_to(spl.tau_m_nm, (n_tau, n_w))
@@ -214,7 +246,7 @@ class HevDpProblem:
         tau_m_front = np.concatenate([np.atleast_1d(ev.tau_m_nm),
                                       np.broadcast_to(par.tau_m_nm, n_par)])
         p_b_front = tau_m_front * w_m + mot.loss_at_speed_w(tau_m_front, w_m)
-        omega_e = self._omega_e_all.copy()
+        omega_e = cand.omega_e_rad_s.copy()
         omega_e[1:1 + n_par] = w_par
         ok = np.concatenate([
             np.atleast_1d(ev.feasible),
@@ -224,20 +256,14 @@ class HevDpProblem:
         if not motor_speed_ok:
             ok[:] = False
         return ControlSet(
-            self._mode_all, self._tau_e_all, omega_e,
+            cand.mode, cand.tau_e_nm, omega_e,
             np.concatenate([tau_m_front, tau_m_spl.ravel()]),
-            self._tau_g_zero_front_with(tau_g_1d, n_w),
+            np.concatenate([np.zeros(1 + n_par), np.repeat(tau_g_1d, n_w)]),
             np.concatenate([np.atleast_1d(ev.tau_b_nm), np.broadcast_to(par.tau_b_nm, n_par),
                             np.broadcast_to(spl.tau_b_nm, (n_tau, n_w)).ravel()]),
             np.concatenate([p_b_front, p_b_spl.ravel()]),
-            np.concatenate([[0.0], par_fuel, self._split_fuel]),
+            np.concatenate([[0.0], par_fuel, cand.split_fuel]),
             ok)
-
-    def _tau_g_zero_front_with(self, tau_g_1d: np.ndarray, n_w: int) -> np.ndarray:
-        """tau_g of every candidate: 0 for EV and parallel, tau_g(tau_e) in power-split."""
-        out = np.zeros(self._mode_all.size)
-        out[1 + self.tau_e_grid_nm.size:] = np.repeat(tau_g_1d, n_w)
-        return out
 
     # ------------------------------------------------------------------ tables
     def _soc_rate(self, p_b: np.ndarray, soc) -> np.ndarray:
@@ -280,6 +306,28 @@ class HevDpProblem:
             if len(self._controls) < 64:
                 self._controls[key] = c
         return c
+
+    def chosen_controls(self, k: int, j: np.ndarray) -> tuple[ControlSet, np.ndarray]:
+        """Only the candidates ``j`` of step k (indices into the list of :meth:`controls`),
+        evaluated as :meth:`controls` evaluates them, and where each ``j`` is in the result.
+        Decoding a trajectory this way builds a few candidates per step, not all of them."""
+        j = np.asarray(j, dtype=np.int64)
+        n_par, n_w = self.tau_e_grid_nm.size, self.omega_e_grid_rad_s.size
+        if j.size and (j.min() < 0 or j.max() >= self.n_controls_max):
+            raise GridError('j', int(j.min() if j.min() < 0 else j.max()),
+                            f'is not a control index of this grid (0..{self.n_controls_max - 1})')
+        is_par, is_split = (j >= 1) & (j <= n_par), j > n_par
+        split = j[is_split] - 1 - n_par
+
+        def chosen(idx: np.ndarray) -> np.ndarray:
+            # at least one point of each grid keeps every array of the build non-empty
+            return np.unique(idx) if idx.size else np.zeros(1, dtype=np.int64)
+        i_par, i_tau, i_w = chosen(j[is_par] - 1), chosen(split // n_w), chosen(split % n_w)
+        where = np.zeros(j.size, dtype=np.int64)
+        where[is_par] = 1 + np.searchsorted(i_par, j[is_par] - 1)
+        where[is_split] = (1 + i_par.size + np.searchsorted(i_tau, split // n_w) * i_w.size
+                           + np.searchsorted(i_w, split % n_w))
+        return self._build_controls(k, self._candidates(i_par, i_tau, i_w)), where
 
     def _stage(self, k: int) -> StageTable:
         c = self._build_controls(k)

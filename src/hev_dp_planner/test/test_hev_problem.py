@@ -382,3 +382,38 @@ def test_cli_plots(tmp_path, route_csv, capsys):
     assert len(pngs) == 4, pngs
     for png in pngs:
         assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_chosen_controls_equal_the_same_candidates_of_the_full_set(params, nedc):
+    """The decoding of a trajectory evaluates only the chosen candidates: the same values
+    as the full candidate list (case 1's grid, every kind of step of NEDC's first hills)."""
+    p = HevDpProblem(params, nedc, CASES[1], 'exact')
+    rng = np.random.default_rng(3)
+    fields = ('mode', 'tau_e_nm', 'omega_e_rad_s', 'tau_m_nm', 'tau_g_nm', 'tau_b_nm',
+              'p_batt_w', 'fuel_rate_g_s', 'feasible')
+    for k in (0, 12, 20, 30, 60, 110, 180):            # idle, accelerating, cruising, braking
+        full = p.controls(k)
+        picks = [np.array([0]), np.array([1, 5, 5]), rng.integers(0, full.size, 40),
+                 np.flatnonzero(full.feasible)[::97]]
+        for j in picks:
+            sub, where = p.chosen_controls(k, j)
+            assert sub.size < full.size
+            for name in fields:
+                np.testing.assert_allclose(getattr(sub, name)[where], getattr(full, name)[j],
+                                           rtol=1e-12, atol=1e-12, err_msg=f'{name}, step {k}')
+    with pytest.raises(GridError, match=r'j = 16913: is not a control index'):
+        p.chosen_controls(0, np.array([p.n_controls_max]))
+
+
+def test_plan_decoded_from_the_chosen_controls_equals_the_full_decoding(params, nedc):
+    """plan_route decodes with chosen_controls; the full control sets give the same plan."""
+    cycle = DriveCycle('nedc-slice', nedc.time_s[:91] - nedc.time_s[0], nedc.speed_m_s[:91])
+    r = plan_route(params, cycle, COARSE, 'exact', SOC0, workers=0)
+    for k in range(r.n_steps):
+        c, j = r.problem.controls(k), int(r.control[k])
+        assert (c.mode[j], c.tau_e_nm[j]) == (r.mode[k], r.tau_e_nm[k]), k
+        assert c.omega_e_rad_s[j] == r.omega_e_rad_s[k], k
+        assert c.tau_m_nm[j] == pytest.approx(r.tau_m_nm[k], rel=1e-12, abs=1e-12), k
+        assert c.tau_g_nm[j] == pytest.approx(r.tau_g_nm[k], rel=1e-12, abs=1e-12), k
+        assert c.p_batt_w[j] == pytest.approx(r.p_batt_w[k], rel=1e-12, abs=1e-9), k
+        assert c.fuel_rate_g_s[j] * r.problem.dt_s == pytest.approx(r.fuel_g[k], rel=1e-12), k
