@@ -11,9 +11,12 @@ Use :func:`qos_for` (a fresh copy per call) or the module constants (do not muta
   100 control steps, about one second of wall time, of a recorder held up by the scheduler
   (a depth of 50 did lose messages on a loaded 2-core machine). Volatile: a late joiner
   gets no old states.
-* ``COMMAND_QOS``: reliable, keep-last 50, volatile. One message per control step, and the
-  plant waits for it in lockstep: it never runs far ahead. Volatile: a late joiner must not
-  act on old commands.
+* ``COMMAND_QOS``: reliable, keep-last 1000, volatile. One message per control step, but in
+  lockstep NEDC runs at over 100 steps per second of wall time, and a reader that has not
+  matched the writer yet (a recorder discovered late) gets what it missed only by the
+  writer's repair, up to Fast DDS's 3 s heartbeat later: 50 would cover half a second of
+  it, 1000 covers the whole. The plant keeps at most ``max_lookahead_steps`` of them, so the
+  depth does not grow its memory. Volatile: a late joiner must not act on old commands.
 * ``PLAN_QOS`` / ``LATCHED_QOS``: reliable, keep-last 1, transient-local ("latched"): the plan
   and the end-of-route flag are published once, a late subscriber (the recorder, a tool)
   still gets the last one. A subscriber must also ask for transient-local to get it.
@@ -50,7 +53,7 @@ __all__ = [
 STATE_DEPTH = 1000
 """Keep-last depth of the per-sub-step topics (state, soc, speed, /clock), in messages."""
 
-COMMAND_DEPTH = 50
+COMMAND_DEPTH = 1000
 """Keep-last depth of the command topic (one message per control step), in messages."""
 
 
@@ -69,7 +72,7 @@ STATE_QOS = _profile(STATE_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPolicy.V
 """PlantState, soc, speed: reliable, keep-last 1000, volatile."""
 
 COMMAND_QOS = _profile(COMMAND_DEPTH, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
-"""PowertrainCommand: reliable, keep-last 50, volatile."""
+"""PowertrainCommand: reliable, keep-last 1000, volatile."""
 
 PLAN_QOS = _profile(1, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
 """PlannedTrajectory: reliable, keep-last 1, transient-local (published once)."""
@@ -103,7 +106,7 @@ def qos_for(key: str) -> QoSProfile:
 
 
 def describe(profile: QoSProfile) -> str:
-    """``'reliable, keep-last 50, volatile'``: the profile in the words of the topic table."""
+    """``'reliable, keep-last 1000, volatile'``: the profile in the words of the topic table."""
     reliability = {
         ReliabilityPolicy.RELIABLE: 'reliable',
         ReliabilityPolicy.BEST_EFFORT: 'best-effort',

@@ -52,7 +52,7 @@ class TopicRow:
         msg_type: ROS 2 type (``'std_msgs/msg/Float64MultiArray'``).
         schema: schema label on a Float64MultiArray, ``''`` for plain messages.
         qos: name of the profile in :mod:`hev_msgs_py.qos` (``'STATE_QOS'``).
-        qos_summary: the profile in words (``'reliable, keep-last 50, volatile'``).
+        qos_summary: the profile in words (``'reliable, keep-last 1000, volatile'``).
         publisher: the node (package) that publishes it.
         subscribers: who reads it.
         rate: how often it is published.
@@ -72,7 +72,6 @@ class TopicRow:
 
 
 _RELIABLE_1000 = 'reliable, keep-last 1000, volatile'
-_RELIABLE_50 = 'reliable, keep-last 50, volatile'
 _LATCHED_1 = 'reliable, keep-last 1, transient-local'
 
 TABLE: tuple[TopicRow, ...] = (
@@ -84,7 +83,7 @@ TABLE: tuple[TopicRow, ...] = (
     ),
     TopicRow(
         'command', 'command', FLOAT64_MULTI_ARRAY, POWERTRAIN_COMMAND.label, 'COMMAND_QOS',
-        _RELIABLE_50, _PLANNER, f'{_PLANT}, {_RECORDER}', 'once per control step (1 Hz)',
+        _RELIABLE_1000, _PLANNER, f'{_PLANT}, {_RECORDER}', 'once per control step (1 Hz)',
         'clutch pair and torque/speed requests for plant step step_index',
     ),
     TopicRow(

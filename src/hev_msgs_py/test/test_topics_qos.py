@@ -99,7 +99,7 @@ def test_profiles() -> None:
         assert p.reliability == ReliabilityPolicy.RELIABLE
         assert p.durability == DurabilityPolicy.VOLATILE
     assert qos.STATE_QOS.depth == qos.CLOCK_QOS.depth == qos.STATE_DEPTH == 1000
-    assert qos.COMMAND_QOS.depth == qos.COMMAND_DEPTH == 50
+    assert qos.COMMAND_QOS.depth == qos.COMMAND_DEPTH == 1000
     assert qos.PLAN_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert qos.PLAN_QOS.reliability == ReliabilityPolicy.RELIABLE and qos.PLAN_QOS.depth == 1
     assert qos.LATCHED_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL

@@ -234,7 +234,7 @@ def record_run(
                 if k % 10 == 0:
                     pubs[extra].publish(float64_msg(float(k)))
                     published[extra] += 1
-                time.sleep(PACE_S)  # a plant step takes time; keep-last 50 is never outrun
+                time.sleep(PACE_S)  # a plant step takes time; keep-last 1000 is never outrun
             pubs[topics.route_done].publish(bool_msg(True))
             published[topics.route_done] += 1
             for p in pubs.values():  # acknowledged = in the recorder's reader history
