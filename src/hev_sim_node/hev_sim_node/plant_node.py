@@ -74,7 +74,6 @@ MAX_LAG_S = 0.5
 """Real-time pacing: wall-time lag behind the schedule beyond which the plant gives up."""
 MAX_TICK_S = 0.02
 """Real-time pacing: longest timer period (the schedule, not the timer, sets the pace)."""
-"""Real-time pacing: wall-time lag behind the schedule beyond which the plant gives up."""
 
 _TIME, _V, _SOC = (PlantState.SCHEMA.index(n) for n in ('time_s', 'v_m_s', 'soc'))
 
