@@ -103,10 +103,6 @@ class _Candidates:
     tau_e_nm: np.ndarray
     omega_e_rad_s: np.ndarray         # parallel entries 0 (filled in per step)
 
-    @property
-    def size(self) -> int:
-        return int(self.mode.size)
-
 
 class HevDpProblem:
     """Stage tables of problem (38) for one route, grid and model.
