@@ -73,7 +73,7 @@ from hev_msgs_py.topics import DEFAULT_NAMESPACE, TABLE, Topics, validate_namesp
 
 from .bagio import NAMESPACE_KEY, BagWriteError, BagWriterSession, Storage, jazzy_typestore
 from .node_signals import StopRequest
-from .ros_executor import make_executor
+from .ros_executor import make_executor, shut_down
 
 __all__ = [
     'RECORD_DEPTH',
@@ -500,11 +500,7 @@ def main(args: list[str] | None = None) -> int:
             if node is not None:
                 node.close()
         finally:
-            if executor is not None:
-                executor.shutdown(timeout_sec=1.0)
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
+            shut_down(node, executor)
             for s, handler in previous.items():
                 signal.signal(s, handler)
 

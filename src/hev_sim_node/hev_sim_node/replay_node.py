@@ -58,6 +58,7 @@ from hev_msgs_py.topics import CLOCK_TOPIC, TABLE, validate_namespace
 from .bagio import CLOCK, BagInfo, BagReadError, bag_info, iter_messages, value_cdr
 from .node_signals import StopRequest
 from .recorder_node import message_class
+from .ros_executor import shut_down
 
 __all__ = ['ReplayTopic', 'remap', 'plan_topics', 'ReplayNode', 'main']
 
@@ -292,9 +293,7 @@ def main(args: list[str] | None = None) -> int:
             pass
         return 0
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        shut_down(node)
         for s, handler in previous.items():
             signal.signal(s, handler)
 

@@ -18,7 +18,7 @@ import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
-__all__ = ['EXECUTOR_ENV', 'EXECUTOR_KINDS', 'make_executor', 'run_node']
+__all__ = ['EXECUTOR_ENV', 'EXECUTOR_KINDS', 'make_executor', 'run_node', 'shut_down']
 
 N = TypeVar('N', bound=Node)
 
@@ -72,9 +72,14 @@ def run_node(prog: str, make_node: Callable[[], N], spin: Callable[[N, Executor]
         print(f'{prog}: error: {" ".join(str(exc).split())}', file=sys.stderr)
         code = 2
     finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        shut_down(node, executor)
     return code
+
+
+def shut_down(node: Node | None, executor: Executor | None = None) -> None:
+    """The end of every executable: the executor (if any), then the node, then rclpy."""
+    if executor is not None:
+        executor.shutdown(timeout_sec=1.0)
+    if node is not None:
+        node.destroy_node()
+    rclpy.try_shutdown()
