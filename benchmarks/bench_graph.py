@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'launch_scripts'))
-from run_graph import run_graph  # noqa: E402
+from run_graph import run_graph, write_route  # noqa: E402
 
 
 def in_process_reference(route: str, case: int) -> dict[str, float]:
@@ -56,21 +56,11 @@ def in_process_reference(route: str, case: int) -> dict[str, float]:
             'real_time_factor': core.n_steps * core.control_dt_s / wall}
 
 
-def write_trapezoid_route(path: Path, duration_s: int, cruise_kmh: float = 50.0) -> Path:
-    """0 -> cruise_kmh in 15 s, cruise, back to standstill over the last 15 s (1 s samples)."""
-    rows = ['# bench_graph real-time pacing route', 'time_s,speed_kmh']
-    for t in range(duration_s + 1):
-        v = cruise_kmh * min(1.0, t / 15.0, max(duration_s - t, 0) / 15.0)
-        rows.append(f'{t},{v:.4f}')
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text('\n'.join(rows) + '\n')
-    return path
-
-
 def realtime_pacing(factors: list[float], route_s: int, case: int, out: Path,
                     env: dict[str, str]) -> list[dict[str, float]]:
     """Run the graph with real-time pacing at each factor; print and return the figures."""
-    route = write_trapezoid_route(out / 'realtime_route.csv', route_s)
+    out.mkdir(parents=True, exist_ok=True)
+    route = write_route(out / 'realtime_route.csv', route_s)
     rows = []
     print(f'  real-time pacing      {route_s} s route; asked -> achieved factor, misses, lag '
           'given up, integration per sub-step', flush=True)

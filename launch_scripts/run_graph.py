@@ -43,7 +43,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 __all__ = ['GraphRun', 'GraphSpec', 'Comparison', 'main', 'run_graph', 'run_comparison',
-           'executable', 'start_graph', 'start_node', 'stop_process']
+           'write_route', 'executable', 'start_graph', 'start_node', 'stop_process']
 
 #: the planner's two models, in the order --compare runs them (A, then B of the report)
 COMPARE_MODELS = ('exact', 'baseline')
@@ -201,6 +201,24 @@ def start_node(spec: GraphSpec, name: str, env: dict[str, str],
 def stop_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> int | None:
     """SIGINT, then SIGTERM, then SIGKILL (bounded waits); the exit code."""
     return _stop(proc, timeout_s)
+
+
+def write_route(path: Path, duration_s: int, cruise_kmh: float = 50.0,
+                start_kmh: float = 0.0) -> Path:
+    """A trapezoid route CSV (for tests, benchmarks and a first try of a route file of your
+    own): from ``start_kmh`` up to ``cruise_kmh`` in 15 s, cruise, down to standstill over
+    the last 15 s (1 s samples)."""
+    lines = ['# trapezoid route', 'time_s,speed_kmh']
+    for t in range(duration_s + 1):
+        if t <= 15:
+            v = start_kmh + (cruise_kmh - start_kmh) * t / 15.0
+        elif t >= duration_s - 15:
+            v = cruise_kmh * max(duration_s - t, 0) / 15.0
+        else:
+            v = cruise_kmh
+        lines.append(f'{t},{v:.4f}')
+    path.write_text('\n'.join(lines) + '\n')
+    return path
 
 
 def run_graph(route: str = 'nedc', case: int = 2, model: str = 'exact',

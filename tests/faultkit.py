@@ -21,7 +21,7 @@ from conftest import ROOT
 
 sys.path.insert(0, str(ROOT / 'launch_scripts'))
 from run_graph import (  # noqa: E402,F401
-    GraphSpec, executable, start_graph, start_node, stop_process)
+    GraphSpec, executable, start_graph, start_node, stop_process, write_route)
 
 __all__ = ['GraphSpec', 'executable', 'start_graph', 'start_node', 'stop_process', 'env_for',
            'write_route', 'wait_for', 'log_lines', 'stop_all', 'read_json', 'Watch', 'pause',
@@ -42,23 +42,6 @@ def env_for(domain: int, **extra: str) -> dict[str, str]:
     env['PYTHONUNBUFFERED'] = '1'
     env.update(extra)
     return env
-
-
-def write_route(path: Path, duration_s: int, cruise_kmh: float = 50.0,
-                start_kmh: float = 0.0) -> Path:
-    """A trapezoid route CSV: from ``start_kmh`` up to ``cruise_kmh`` in 15 s, cruise, down to
-    standstill over the last 15 s (1 s samples)."""
-    lines = ['# test route', 'time_s,speed_kmh']
-    for t in range(duration_s + 1):
-        if t <= 15:
-            v = start_kmh + (cruise_kmh - start_kmh) * t / 15.0
-        elif t >= duration_s - 15:
-            v = cruise_kmh * max(duration_s - t, 0) / 15.0
-        else:
-            v = cruise_kmh
-        lines.append(f'{t},{v:.4f}')
-    path.write_text('\n'.join(lines) + '\n')
-    return path
 
 
 def wait_for(cond: Callable[[], bool], what: str, timeout_s: float,
