@@ -31,6 +31,7 @@ from hev_msgs_py.schemas import (
     PowertrainCommand,
     clutches_of,
 )
+from hev_msgs_py.topics import Topics
 from hev_sim_node import bagio
 from hev_sim_node.bagio import (
     BOOL,
@@ -96,16 +97,23 @@ def make_plan(n: int = 6) -> PlannedTrajectory:
     )
 
 
+def foreign_label_cdr(n: int) -> bytes:
+    """A Float64MultiArray of n zeros labelled with a schema nobody here knows."""
+    ts = bagio.jazzy_typestore()
+    dim = ts.types['std_msgs/msg/MultiArrayDimension'](label='acme/Thing@1', size=n, stride=n)
+    msg = ts.types[FLOAT64_MULTI_ARRAY](
+        layout=ts.types['std_msgs/msg/MultiArrayLayout'](dim=[dim], data_offset=0),
+        data=np.zeros(n),
+    )
+    return bytes(ts.serialize_cdr(msg, FLOAT64_MULTI_ARRAY))
+
+
 def write_run(path: Path, storage: str, n: int = N, **session_kw: Any) -> dict[str, int]:
     """A run of n steps on every topic of the table; returns the counts written."""
     with BagWriterSession(path, storage=storage,
                           custom_data={bagio.NAMESPACE_KEY: NS}, **session_kw) as bag:
-        for topic, msgtype in [(f'{NS}/state', FLOAT64_MULTI_ARRAY),
-                               (f'{NS}/command', FLOAT64_MULTI_ARRAY),
-                               (f'{NS}/plan', FLOAT64_MULTI_ARRAY), (f'{NS}/soc', FLOAT64),
-                               (f'{NS}/speed', FLOAT64), (f'{NS}/route_done', BOOL),
-                               ('/clock', CLOCK)]:
-            bag.add_topic(topic, msgtype)
+        for row in Topics(NS).table():
+            bag.add_topic(row.topic, row.msg_type)
         bag.write(f'{NS}/plan', record_cdr(make_plan()), T0_NS)
         for k in range(n):
             t = T0_NS + k * DT_NS
@@ -403,18 +411,12 @@ def test_undecodable_commands_are_left_out_and_counted(tmp_path: Path, storage: 
     """A faulty controller's messages on the command topic (rejected by the plant) do not
     make the bag unreadable: they are left out and counted; the good ones are read."""
     bag = tmp_path / 'faulty_controller'
-    ts = bagio.jazzy_typestore()
-    dim = ts.types['std_msgs/msg/MultiArrayDimension'](label='acme/Thing@1', size=8, stride=8)
-    foreign = ts.types[FLOAT64_MULTI_ARRAY](
-        layout=ts.types['std_msgs/msg/MultiArrayLayout'](dim=[dim], data_offset=0),
-        data=np.zeros(8),
-    )
     nan_cmd = record_cdr(make_command(2))
     with BagWriterSession(bag, storage=storage) as out:
         out.add_topic(f'{NS}/state', FLOAT64_MULTI_ARRAY)
         out.add_topic(f'{NS}/command', FLOAT64_MULTI_ARRAY)
         out.write(f'{NS}/state', record_cdr(make_state(0)), 1)
-        out.write(f'{NS}/command', bytes(ts.serialize_cdr(foreign, FLOAT64_MULTI_ARRAY)), 2)
+        out.write(f'{NS}/command', foreign_label_cdr(8), 2)
         out.write(f'{NS}/command', record_cdr(make_command(0)), 3)
         out.write(f'{NS}/command', record_cdr(make_state(1)), 4)      # another schema
         out.write(f'{NS}/command', nan_cmd, 5)
@@ -430,15 +432,9 @@ def test_undecodable_commands_are_left_out_and_counted(tmp_path: Path, storage: 
 
 def test_unknown_label_on_extra_topic(tmp_path: Path) -> None:
     bag = tmp_path / 'odd'
-    ts = bagio.jazzy_typestore()
-    dim = ts.types['std_msgs/msg/MultiArrayDimension'](label='acme/Thing@1', size=1, stride=1)
-    msg = ts.types[FLOAT64_MULTI_ARRAY](
-        layout=ts.types['std_msgs/msg/MultiArrayLayout'](dim=[dim], data_offset=0),
-        data=np.zeros(1),
-    )
     with BagWriterSession(bag) as out:
         out.add_topic(f'{NS}/thing', FLOAT64_MULTI_ARRAY)
-        out.write(f'{NS}/thing', bytes(ts.serialize_cdr(msg, FLOAT64_MULTI_ARRAY)), 1)
+        out.write(f'{NS}/thing', foreign_label_cdr(1), 1)
     with pytest.raises(BagReadError, match="topic '/hev/thing'.*acme/Thing@1"):
         read_bag(bag)
 

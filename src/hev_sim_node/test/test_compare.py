@@ -19,6 +19,7 @@ import pytest
 
 from hev_msgs_py.schemas import PLAN_COLUMNS, Mode, PlannedTrajectory, PlantState, clutches_of
 from hev_msgs_py.schemas import PowertrainCommand
+from hev_msgs_py.topics import Topics
 from hev_sim_node import bagio, compare
 from hev_sim_node.bagio import (
     BOOL,
@@ -44,12 +45,8 @@ SPEED_MAX_BOUND_M_S = 1.0
 
 
 def _topics(bag: BagWriterSession, ns: str = NS) -> None:
-    for topic, msgtype in [(f'{ns}/state', FLOAT64_MULTI_ARRAY),
-                           (f'{ns}/command', FLOAT64_MULTI_ARRAY),
-                           (f'{ns}/plan', FLOAT64_MULTI_ARRAY), (f'{ns}/soc', FLOAT64),
-                           (f'{ns}/speed', FLOAT64), (f'{ns}/route_done', BOOL),
-                           ('/clock', CLOCK)]:
-        bag.add_topic(topic, msgtype)
+    for row in Topics(ns).table():
+        bag.add_topic(row.topic, row.msg_type)
 
 
 def _publish_state(bag: BagWriterSession, msg: PlantState, ns: str = NS) -> None:
