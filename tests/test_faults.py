@@ -59,6 +59,25 @@ def _distinct_commands(commands, select=slice(None)) -> np.ndarray:
     return np.array(sorted(first), dtype=int)
 
 
+def _kill_and_restart(spec, env, domain, node, at_step, dead_s):
+    """Run the graph of ``spec``; once the plant is at ``at_step``, SIGKILL ``node``, leave it
+    dead for ``dead_s``, start it again and wait for the route's end. Returns the plant's
+    step at the kill and every process's exit code."""
+    with Watch(domain, spec.namespace) as watch:
+        procs = start_graph(spec, env)
+        try:
+            wait_for(lambda: watch.step >= at_step, f'step {at_step}', 120, procs)
+            procs[node].kill()
+            assert procs[node].wait(timeout=10) == -9
+            killed_at = watch.step
+            time.sleep(dead_s)
+            procs[node] = start_node(spec, node, env)
+            assert procs['plant'].wait(timeout=240) == 0, (spec.out_dir / 'plant.log').read_text()
+        finally:
+            codes = stop_all(procs)
+    return killed_at, codes
+
+
 def _route_done(spec) -> bool:
     return (spec.out_dir / 'plant_summary.json').is_file()
 
@@ -75,18 +94,7 @@ def test_planner_killed_mid_route_and_restarted(tmp_path):
     # command lost to discovery, JOIN_RESEND_S), so the gap is the planner's absence only
     spec = _spec(tmp_path, route, '/f_planner',
                  plant=['-p', 'lockstep_timeout_s:=1.0', '-p', 'min_subscribers:=3'])
-    with Watch(80, '/f_planner') as watch:
-        procs = start_graph(spec, env)
-        try:
-            wait_for(lambda: watch.step >= 60, 'step 60', 120, procs)
-            procs['planner'].kill()
-            assert procs['planner'].wait(timeout=10) == -9
-            killed_at = watch.step
-            time.sleep(3.0)
-            procs['planner'] = start_node(spec, 'planner', env)
-            assert procs['plant'].wait(timeout=240) == 0, (spec.out_dir / 'plant.log').read_text()
-        finally:
-            codes = stop_all(procs)
+    killed_at, codes = _kill_and_restart(spec, env, 80, 'planner', at_step=60, dead_s=3.0)
     assert codes['recorder'] == 0
     summary = read_json(spec.out_dir / 'plant_summary.json')
     bag = read_bag(spec.bag)
@@ -140,18 +148,7 @@ def test_plant_restarted_planner_resynchronises(tmp_path):
     # recorder time stamps on the wall clock: the order of arrival across the restart
     spec = _spec(tmp_path, route, '/f_plant', recorder=['-p', 'use_sim_time:=false'],
                  plant=['-p', 'min_subscribers:=3'])
-    with Watch(81, '/f_plant') as watch:
-        procs = start_graph(spec, env)
-        try:
-            wait_for(lambda: watch.step >= 50, 'step 50', 120, procs)
-            procs['plant'].kill()
-            assert procs['plant'].wait(timeout=10) == -9
-            killed_at = watch.step
-            time.sleep(0.5)
-            procs['plant'] = start_node(spec, 'plant', env)
-            assert procs['plant'].wait(timeout=240) == 0, (spec.out_dir / 'plant.log').read_text()
-        finally:
-            codes = stop_all(procs)
+    killed_at, codes = _kill_and_restart(spec, env, 81, 'plant', at_step=50, dead_s=0.5)
     assert codes['recorder'] == 0
     summary = read_json(spec.out_dir / 'plant_summary.json')    # the second plant's
     # none was missing; the only rejection allowed is a copy of the joining command that
