@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import threading
 import time
@@ -41,6 +40,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'launch_scripts'))
 from run_graph import (  # noqa: E402
     GraphSpec,
+    domain_env,
     _summarise,
     run_graph,
     start_graph,
@@ -51,14 +51,6 @@ from hev_sim_node.bagio import read_bag  # noqa: E402
 from hev_sim_node.cycles import get_cycle  # noqa: E402
 
 PLANT_TOPICS = ('state', 'clock', 'soc', 'speed')
-
-
-def _env(domain: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(domain)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.pop('ROS_STATIC_PEERS', None)
-    return env
 
 
 def _write_route(path: Path, time_s: np.ndarray, speed_m_s: np.ndarray, title: str) -> Path:
@@ -108,7 +100,7 @@ def _save(out: Path, name: str, data: dict) -> Path:
 
 def cmd_multi(args: argparse.Namespace) -> int:
     out = args.out / ('multi_shared_clock' if args.shared_clock else 'multi')
-    env = _env(args.domain_id)
+    env = domain_env(args.domain_id)
     cycle = get_cycle(args.route)
     names = [f'/veh{i + 1}' for i in range(args.vehicles)]
     clock = 'one shared /clock (cross-talk expected)' if args.shared_clock else \
@@ -179,7 +171,7 @@ def cmd_repeat(args: argparse.Namespace) -> int:
     keep = nedc.time_s <= args.route_s
     route = _write_route(out / f'nedc_first_{args.route_s}s.csv', nedc.time_s[keep],
                          nedc.speed_m_s[keep], f'NEDC, first {args.route_s} s')
-    env = _env(args.domain_id)
+    env = domain_env(args.domain_id)
     print(f'reliability repeat: {args.runs} lockstep runs of {route.name} in a row ...',
           flush=True)
     rows, per, ok = [], [], True
@@ -298,7 +290,7 @@ def cmd_long(args: argparse.Namespace) -> int:
                            + [[n * nedc.duration_s]])
     speeds = np.concatenate([nedc.speed_m_s[:-1]] * n + [[nedc.speed_m_s[-1]]])
     route = _write_route(out / f'nedc_x{n}.csv', times, speeds, f'{n} NEDCs back to back')
-    env = _env(args.domain_id)
+    env = domain_env(args.domain_id)
     spec = GraphSpec(route=str(route), out=out / 'run', namespace='/long', overwrite=True)
     print(f'reliability long: {route.name} ({times[-1]:g} s), lockstep ...', flush=True)
     t0 = time.monotonic()

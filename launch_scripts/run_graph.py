@@ -43,7 +43,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 __all__ = ['GraphRun', 'GraphSpec', 'Comparison', 'main', 'run_graph', 'run_comparison',
-           'write_route', 'executable', 'start_graph', 'start_node', 'stop_process']
+           'domain_env', 'write_route', 'executable', 'start_graph', 'start_node', 'stop_process']
 
 #: the planner's two models, in the order --compare runs them (A, then B of the report)
 COMPARE_MODELS = ('exact', 'baseline')
@@ -201,6 +201,17 @@ def start_node(spec: GraphSpec, name: str, env: dict[str, str],
 def stop_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> int | None:
     """SIGINT, then SIGTERM, then SIGKILL (bounded waits); the exit code."""
     return _stop(proc, timeout_s)
+
+
+def domain_env(domain: int, env: dict[str, str] | None = None, **extra: str) -> dict[str, str]:
+    """``env`` (default os.environ) on ROS domain ``domain`` with localhost discovery and no
+    static peers, plus ``extra``: the environment of a test or benchmark graph of its own."""
+    out = dict(os.environ if env is None else env)
+    out['ROS_DOMAIN_ID'] = str(domain)
+    out['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    out.pop('ROS_STATIC_PEERS', None)
+    out.update(extra)
+    return out
 
 
 def write_route(path: Path, duration_s: int, cruise_kmh: float = 50.0,

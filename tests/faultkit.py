@@ -21,7 +21,7 @@ from conftest import ROOT
 
 sys.path.insert(0, str(ROOT / 'launch_scripts'))
 from run_graph import (  # noqa: E402,F401
-    GraphSpec, executable, start_graph, start_node, stop_process, write_route)
+    GraphSpec, domain_env, executable, start_graph, start_node, stop_process, write_route)
 
 __all__ = ['GraphSpec', 'executable', 'start_graph', 'start_node', 'stop_process', 'env_for',
            'write_route', 'wait_for', 'log_lines', 'stop_all', 'read_json', 'Watch', 'pause',
@@ -35,13 +35,7 @@ I_TIME, I_V, I_MODE, I_STEP = 0, 1, 13, 17
 def env_for(domain: int, **extra: str) -> dict[str, str]:
     """The test's environment on its own ROS domain, localhost discovery, ROS logs kept out
     of the home folder."""
-    env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(domain)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.pop('ROS_STATIC_PEERS', None)
-    env['PYTHONUNBUFFERED'] = '1'
-    env.update(extra)
-    return env
+    return domain_env(domain, PYTHONUNBUFFERED='1', **extra)
 
 
 def wait_for(cond: Callable[[], bool], what: str, timeout_s: float,
