@@ -25,6 +25,7 @@ __all__ = [
     'TABLE',
     'Topics',
     'validate_namespace',
+    'join_topic',
     'markdown_table',
 ]
 
@@ -151,6 +152,14 @@ def validate_namespace(namespace: object) -> str:
     return ns
 
 
+def join_topic(namespace: str, topic: str) -> str:
+    """``topic`` under ``namespace``: an absolute topic stays as it is; the root (or an empty)
+    namespace gives ``/topic``. Not validated (a bag's namespace is taken as recorded)."""
+    if topic.startswith('/'):
+        return topic
+    return f'/{topic}' if namespace in ('', '/') else f'{namespace}/{topic}'
+
+
 @dataclass(frozen=True)
 class Topics:
     """Full topic names under ``namespace`` (validated; :class:`TopicNameError` if invalid)."""
@@ -168,9 +177,7 @@ class Topics:
         raise KeyError(f'no topic {key!r}; topics: {", ".join(r.key for r in TABLE)}')
 
     def _join(self, topic: str) -> str:
-        if topic.startswith('/'):
-            return topic
-        return f'/{topic}' if self.namespace == '/' else f'{self.namespace}/{topic}'
+        return join_topic(self.namespace, topic)
 
     @property
     def state(self) -> str:

@@ -8,7 +8,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_check
 from hev_msgs_py import qos
 from hev_msgs_py.errors import TopicNameError
 from hev_msgs_py.schemas import SCHEMAS
-from hev_msgs_py.topics import TABLE, Topics, markdown_table, validate_namespace
+from hev_msgs_py.topics import TABLE, Topics, join_topic, markdown_table, validate_namespace
 
 
 def test_default_names() -> None:
@@ -130,3 +130,10 @@ def test_readme_topic_table_is_the_generated_one() -> None:
     if not readme.is_file():
         pytest.skip('README.md not beside the package sources (installed elsewhere)')
     assert markdown_table('/hev').strip() in readme.read_text(encoding='utf-8')
+
+
+def test_join_topic() -> None:
+    assert join_topic('/hev', 'state') == '/hev/state'
+    assert join_topic('/', 'state') == join_topic('', 'state') == '/state'
+    assert join_topic('/hev', '/clock') == '/clock'
+    assert Topics('/a/b').full('command') == join_topic('/a/b', 'command')

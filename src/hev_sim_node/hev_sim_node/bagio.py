@@ -83,7 +83,7 @@ from hev_msgs_py.schemas import (
     parse_label,
     to_wire,
 )
-from hev_msgs_py.topics import TABLE
+from hev_msgs_py.topics import TABLE, join_topic
 
 from .errors import HevModelError
 
@@ -669,12 +669,7 @@ def _select(info: BagInfo, topics: Iterable[str] | None) -> list[str]:
     for t in topics:
         name = t
         if t not in info.topics and t in keys:
-            rel = keys[t]
-            ns = info.namespace
-            if rel.startswith('/'):
-                name = rel
-            else:
-                name = f'/{rel}' if ns in ('', '/') else f'{ns}/{rel}'
+            name = join_topic(info.namespace, keys[t])
         if name not in info.topics:
             have = ', '.join(sorted(info.topics)) or 'none'
             raise BagReadError(f'bag {str(info.path)!r} has no topic {t!r}; topics: {have}')

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from hev_msgs_py.schemas import PLAN_COLUMNS, Mode, PlannedTrajectory
+from hev_msgs_py.topics import join_topic
 
 from .bagio import BagReadError, BagRun, bag_info, read_bag
 from .battery import Battery
@@ -133,10 +134,6 @@ class RunData:
         return int(self.plan.shape[0])
 
 
-def _topic_name(namespace: str, key: str) -> str:
-    return f'/{key}' if namespace in ('', '/') else f'{namespace}/{key}'
-
-
 def load_run(path: str | os.PathLike[str], route: str | os.PathLike[str] | None = None,
              label: str = '') -> RunData:
     """Read the bag at ``path`` (state, plan and, when recorded, command).
@@ -149,7 +146,7 @@ def load_run(path: str | os.PathLike[str], route: str | os.PathLike[str] | None 
         CycleError: ``route`` is no built-in name and no valid route file.
     """
     info = bag_info(path)
-    has_command = _topic_name(info.namespace, 'command') in info.topics
+    has_command = join_topic(info.namespace, 'command') in info.topics
     run: BagRun = read_bag(path, topics=['state', 'plan'] + (['command'] if has_command else []))
     where = f'bag {str(run.path)!r}'
     plan_topic = run['plan']
@@ -354,7 +351,7 @@ def run_metrics(run: RunData, params: VehicleParams) -> RunMetrics:
         time_in_mode_s=time_in_mode,
         missed_commands=int(s['missed_commands'][-1]),
         rejected_commands=int(s['rejected_commands'][-1]), rejected_by_reason=reasons,
-        commands_recorded=int(run.counts.get(_topic_name(run.namespace, 'command'), 0)),
+        commands_recorded=int(run.counts.get(join_topic(run.namespace, 'command'), 0)),
         plan_total_cost_g=run.plan_total_cost_g)
 
 
