@@ -2,7 +2,7 @@
 """Benchmark: does the plant do what the DP plans? Both formulations, both planner models.
 
     python benchmarks/bench_closed_loop.py [--routes nedc,japan_10_15,udds,hwfet] [--case 2]
-                                           [--graph] [--out out/bench_closed_loop]
+                                           [--graph] [--breakdown] [--out out/bench_closed_loop]
 
 For every route, formulation ('paper': problem 38-39 as printed; 'drivable': SoC and the
 previous mode as state with switch costs, engine drag, brake blending) and planner model
@@ -44,12 +44,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--routes', default='nedc,japan_10_15,udds,hwfet')
     p.add_argument('--case', type=int, default=2)
     p.add_argument('--graph', action='store_true', help='also run the drivable loops in ROS')
+    p.add_argument('--breakdown', action='store_true',
+                   help="per route, where the drivable exact plan's closed loop leaves it: "
+                        "each kind of step's plant cost and SoC against the DP's tables")
     p.add_argument('--domain-id', type=int, default=58,
                    help='the first of the ROS domains the graph runs use (one each)')
     p.add_argument('--out', type=Path, default=Path('out/bench_closed_loop'))
     args = p.parse_args(argv)
 
     from hev_dp_planner.closed_loop import run_closed_loop
+    from hev_dp_planner.gap_breakdown import gap_breakdown
     from hev_dp_planner.planning import plan_route
     from hev_sim_node.battery import Battery
     from hev_sim_node.cycles import get_cycle
@@ -90,6 +94,9 @@ def main(argv: list[str] | None = None) -> int:
                     row.update(_graph_row(name, _route(name), args, model, plan, battery,
                                           gamma, args.domain_id + graph_runs))
                 rows[f'{formulation}/{model}'] = row
+                if args.breakdown and formulation == 'drivable' and model == 'exact':
+                    print(f'\n{name}, drivable exact: where the closed loop leaves the plan')
+                    print(gap_breakdown(plan).table() + '\n', flush=True)
                 print(f'  {name:12s} {formulation:8s} {model:8s} plan {plan.total_cost_g:7.2f} g'
                       f' -> plant {cl.equivalent_cost_g:7.2f} g ({row["gap_pct"]:+5.1f} %), '
                       f'SoC {cl.soc_final:.4f}, solve {plan.solve_seconds:.2f} s', flush=True)

@@ -243,6 +243,19 @@ class PlanResult:
         return (self.soc_change(k, j, soc, Mode.EV)
                 - self.soc_change(k, j, soc, Mode.SPLIT))
 
+    def stage_cost(self, k: int, j: int, soc: float, mode_before: Mode | int = Mode.EV) -> float:
+        """Stage cost (g) of control j at step k as the DP's table has it (switch costs from
+        ``mode_before`` included; for a state-dependent table, at the grid state nearest
+        ``soc``); +inf where the control is infeasible."""
+        table = self._stages.stage(k)
+        if isinstance(table, ModalStage):
+            table = table.tables[int(mode_before)]
+        cost = table.cost
+        if cost.ndim == 1:
+            return float(cost[j])
+        i = int(np.argmin(np.abs(self.problem.soc_grid - soc)))
+        return float(cost[i, j])
+
     def soc_change(self, k: int, j: int, soc: float, mode_before: Mode | int = Mode.EV) -> float:
         """SoC change over step k under control j as the DP's table has it (for a
         state-dependent table, at the grid state nearest ``soc``)."""
