@@ -57,7 +57,8 @@ class GapRow:
     table_cost_g: float
     """The tables' stage costs of the controls applied (switch costs included)."""
     soc_drift: float
-    """Sum of (plant SoC change - table SoC change)."""
+    """Sum of (the plant's SoC change - the tables' SoC change); a start the planner spins
+    up one step early is booked where it spends it, as the drift correction books it."""
 
 
 @dataclass(frozen=True)
@@ -131,7 +132,11 @@ def gap_breakdown(plan: PlanResult, substeps: int = 10,
             plant = (float(after.fuel_g) - float(state.fuel_g)
                      + gamma * battery.electric_energy_j([soc0, soc1]))
             table_cost = plan.stage_cost(k, pc.control_index, soc0, d)
-            table_dx = plan.soc_change(k, pc.control_index, soc0, d)
+            booked = planner.booked
+            if booked is not None and booked[0] == k:
+                table_dx = booked[2]
+            else:
+                table_dx = plan.soc_change(k, pc.control_index, soc0, d)
             cat = _category(d, pc.mode, int(cmd.mode), float(state.omega_e_rad_s),
                             float(cmd.omega_e_ref_rad_s))
             acc = sums.setdefault(cat, [0, 0.0, 0.0, 0.0])

@@ -96,6 +96,13 @@ class PlannerCore:
         return soc + self.drift_sum / self.drift_steps * (self.n_steps - k)
 
     @property
+    def booked(self) -> tuple[int, float, float] | None:
+        """What the last command expects of its step, as the drift correction books it:
+        ``(step, SoC at its start, the tables' SoC change over it)`` (a start spun up one
+        step early included), or None when the look-up failed."""
+        return self._expect
+
+    @property
     def n_steps(self) -> int:
         return self.plan.n_steps
 
