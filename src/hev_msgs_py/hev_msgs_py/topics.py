@@ -27,6 +27,7 @@ __all__ = [
     'validate_namespace',
     'join_topic',
     'markdown_table',
+    'compact_markdown_table',
 ]
 
 DEFAULT_NAMESPACE = '/hev'
@@ -240,4 +241,16 @@ def markdown_table(namespace: str = DEFAULT_NAMESPACE) -> str:
             f'| `{r.topic}` | `{r.msg_type}` | {schema} | `{r.qos}`: {r.qos_summary} | '
             f'{r.publisher} | {r.subscribers} | {r.rate} | {r.description} |'
         )
+    return '\n'.join(out) + '\n'
+
+
+def compact_markdown_table(namespace: str = DEFAULT_NAMESPACE) -> str:
+    """The short topic table of the README (topic, type, schema, QoS in words, publishing
+    node), with full names under ``namespace``; :func:`markdown_table` is the full one."""
+    rows = Topics(namespace).table()
+    out = ['| topic | type | schema | QoS | publisher |', '|---|---|---|---|---|']
+    for r in rows:
+        schema = f'`{r.schema}`' if r.schema else '-'
+        node = r.publisher.split('(', 1)[-1].rstrip(')')
+        out.append(f'| `{r.topic}` | `{r.msg_type}` | {schema} | {r.qos_summary} | {node} |')
     return '\n'.join(out) + '\n'

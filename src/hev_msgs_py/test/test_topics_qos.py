@@ -8,7 +8,14 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_check
 from hev_msgs_py import qos
 from hev_msgs_py.errors import TopicNameError
 from hev_msgs_py.schemas import SCHEMAS
-from hev_msgs_py.topics import TABLE, Topics, join_topic, markdown_table, validate_namespace
+from hev_msgs_py.topics import (
+    TABLE,
+    Topics,
+    compact_markdown_table,
+    join_topic,
+    markdown_table,
+    validate_namespace,
+)
 
 
 def test_default_names() -> None:
@@ -123,13 +130,16 @@ def test_latched_publisher_serves_volatile_and_latched_subscribers() -> None:
         assert compat.name != 'ERROR', reason
 
 
-def test_readme_topic_table_is_the_generated_one() -> None:
-    """The README's topic table is markdown_table('/hev'), so the two cannot drift."""
+def test_readme_topic_tables_are_the_generated_ones() -> None:
+    """The README's short topic table is compact_markdown_table('/hev') and the full one in
+    docs/interfaces.md is markdown_table('/hev'), so neither can drift."""
     from pathlib import Path
-    readme = Path(__file__).resolve().parents[3] / 'README.md'
-    if not readme.is_file():
+    root = Path(__file__).resolve().parents[3]
+    readme, interfaces = root / 'README.md', root / 'docs' / 'interfaces.md'
+    if not readme.is_file() or not interfaces.is_file():
         pytest.skip('README.md not beside the package sources (installed elsewhere)')
-    assert markdown_table('/hev').strip() in readme.read_text(encoding='utf-8')
+    assert compact_markdown_table('/hev').strip() in readme.read_text(encoding='utf-8')
+    assert markdown_table('/hev').strip() in interfaces.read_text(encoding='utf-8')
 
 
 def test_join_topic() -> None:
