@@ -50,6 +50,16 @@ __all__ = ['GraphRun', 'GraphSpec', 'Comparison', 'main', 'run_graph', 'run_comp
 COMPARE_MODELS = ('exact', 'baseline')
 
 
+def _namespace_arg(value: str) -> str:
+    """``--namespace``: a valid absolute ROS 2 namespace (argparse: exit 2 with the reason)."""
+    from hev_msgs_py.errors import TopicNameError
+    from hev_msgs_py.topics import validate_namespace
+    try:
+        return validate_namespace(value)
+    except TopicNameError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def executable(package: str, name: str) -> Path:
     """The installed executable of a package, as ``ros2 run`` finds it."""
     from ament_index_python.packages import PackageNotFoundError, get_package_prefix
@@ -126,7 +136,7 @@ class GraphSpec:
     def command(self, name: str) -> list[str]:
         """The command line of node ``name`` ('recorder', 'planner' or 'plant')."""
         out = self.out_dir
-        common = ['-p', f'namespace:={self.namespace}']
+        common = ['-r', f'__ns:={self.namespace}']       # the standard namespace remap
         if self.namespaced_clock:
             common += ['-r', f'/clock:={self.namespace.rstrip("/")}/clock']
         vehicle = (['-p', f'vehicle_file:={Path(self.vehicle_file).resolve()}']
@@ -410,7 +420,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--pacing', default='lockstep', choices=('lockstep', 'realtime'))
     p.add_argument('--real-time-factor', type=float, default=1.0)
     p.add_argument('--soc0', type=float, default=0.6)
-    p.add_argument('--namespace', default='/hev')
+    p.add_argument('--namespace', default='/hev', type=_namespace_arg,
+                   help='the nodes and their topics (the standard remap -r __ns:=NAMESPACE)')
     p.add_argument('--storage', default='mcap', choices=('mcap', 'sqlite3'))
     p.add_argument('--vehicle', default='', help='vehicle parameter YAML')
     p.add_argument('--out', type=Path, default=Path('out/run'))

@@ -7,7 +7,11 @@
 # - RMW_IMPLEMENTATION=rmw_fastrtps_cpp;
 # - ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the caller set it (see README, "Network"),
 #   and then FASTRTPS_DEFAULT_PROFILES_FILE=config/fastdds_localhost.xml (sockets on 127.0.0.1);
-# - the venv on PATH and the colcon install overlay (install/setup.bash) when it exists.
+# - the venv on PATH and the colcon install overlay (install/setup.bash) when it exists;
+# - the venv's ament index (the ROS wheels' packages: std_msgs, rcl_interfaces, ...) on
+#   AMENT_PREFIX_PATH, after the workspace's, so `ros2 interface show` and ament_index find
+#   them; the project's executables (install/<package>/lib/<package>: hev-dp, hev-compare,
+#   hev-sweep, plant, planner, recorder, replay, ...) on PATH.
 _hev_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export HEV_ROOT="$_hev_root"
 export HEV_VENV="${HEV_VENV:-$_hev_root/.venv}"
@@ -52,4 +56,17 @@ if [ -f "$_hev_root/install/setup.bash" ]; then
   [ "$_hev_had_u" = 1 ] && set -u
   unset _hev_had_u
 fi
-unset _hev_root _hev_ld _hev_libs
+if [ -d "$HEV_VENV/share/ament_index" ]; then
+  case ":${AMENT_PREFIX_PATH:-}:" in
+    *":$HEV_VENV:"*) ;;
+    *) export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:+$AMENT_PREFIX_PATH:}$HEV_VENV" ;;
+  esac
+fi
+for _hev_bin in "$_hev_root"/install/*/lib/*; do
+  [ -d "$_hev_bin" ] || continue
+  case ":$PATH:" in
+    *":$_hev_bin:"*) ;;
+    *) export PATH="$_hev_bin:$PATH" ;;
+  esac
+done
+unset _hev_root _hev_ld _hev_libs _hev_bin

@@ -36,11 +36,13 @@ def test_readme_links_resolve():
 def _controller() -> str:
     text = _text()
     section = text[text.index('## Hooking up your own controller'):]
-    return section[section.index('```python\n') + 10:section.index('\n```', 10)]
+    start = section.index('```python\n') + len('```python\n')
+    return section[start:section.index('\n```', start)]
 
 
 def test_readme_controller_is_about_20_lines_and_drives_a_plant(tmp_path):
     code = _controller()
+    assert 'create_publisher' in code
     assert len(code.strip().splitlines()) <= 24, code
     script = tmp_path / 'my_controller.py'
     script.write_text(code)

@@ -25,13 +25,51 @@ def test_ament_index_finds_package(package):
 
 @pytest.mark.parametrize('package', PACKAGES)
 def test_console_scripts_installed_in_lib(package):
-    scripts = [ep.name for ep in metadata.distribution(package).entry_points
-               if ep.group == 'console_scripts']
+    """Every console script has its wrapper where ``ros2 run`` looks, and its entry point
+    loads (a dangling ``module:function`` fails here, not in a user's shell)."""
+    eps = [ep for ep in metadata.distribution(package).entry_points
+           if ep.group == 'console_scripts']
     lib = ROOT / 'install' / package / 'lib' / package
-    for name in scripts:
-        exe = lib / name
-        assert exe.is_file(), f'{exe} missing: `ros2 run {package} {name}` would fail'
+    for ep in eps:
+        exe = lib / ep.name
+        assert exe.is_file(), f'{exe} missing: `ros2 run {package} {ep.name}` would fail'
         assert os.access(exe, os.X_OK), f'{exe} is not executable'
+        assert callable(ep.load()), f'{ep.name} = {ep.value} does not load'
+
+
+NODE_EXECUTABLES = (('hev_sim_node', 'plant'), ('hev_dp_planner', 'planner'),
+                    ('hev_sim_node', 'recorder'), ('hev_sim_node', 'replay'))
+
+
+@pytest.mark.parametrize('package, name', NODE_EXECUTABLES)
+def test_node_help_prints_usage_and_parameters_and_exits_0(package, name, env_sh, tmp_path):
+    """``--help`` starts nothing (no recording, no 'bag: required'): usage, every parameter."""
+    proc = subprocess.run([name, '--help'], env=env_sh, cwd=tmp_path, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith(f'usage: {name} '), proc.stdout
+    assert '__ns:=' in proc.stdout and 'parameters' in proc.stdout
+    assert list(tmp_path.iterdir()) == []                # nothing written (no bag)
+
+
+def test_env_script_puts_tools_on_path_and_the_venv_on_the_ament_index(env_sh, tmp_path):
+    """After sourcing env.sh: hev-dp and hev-compare by name, and the ROS wheels' packages
+    (std_msgs) in the ament index that ``ros2 interface show`` reads."""
+    for tool in ('hev-dp', 'hev-compare'):
+        proc = subprocess.run(['bash', '-c', f'. "{ROOT}/scripts/env.sh" && {tool} --help'],
+                              cwd=tmp_path, capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr
+        assert proc.stdout.startswith(f'usage: {tool}'), proc.stdout
+    prefixes = env_sh['AMENT_PREFIX_PATH'].split(':')
+    assert env_sh['HEV_VENV'] in prefixes
+    assert prefixes.index(str(ROOT / 'install' / 'hev_sim_node')) < prefixes.index(
+        env_sh['HEV_VENV'])                              # the workspace first
+    python = str(Path(env_sh['HEV_VENV']) / 'bin' / 'python')
+    probe = ('from ament_index_python.packages import get_package_share_directory as s; '
+             'print(s("std_msgs"))')
+    out = subprocess.run([python, '-c', probe], env=env_sh, check=True, capture_output=True,
+                         text=True).stdout.strip()
+    assert Path(out, 'msg', 'Float64MultiArray.msg').is_file(), out
 
 
 def test_vehicle_file_installed_in_share():

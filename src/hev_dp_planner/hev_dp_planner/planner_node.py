@@ -44,8 +44,11 @@ state gets the command for its own step only:
   more (not at the plant's first state: a plant starts only once its command subscription
   has matched a publisher).
 
-Parameters: ``vehicle_file`` ('' = built-in), ``route`` ('nedc'), ``case`` (2), ``model``
-('exact' | 'baseline'), ``soc0`` (0.6), ``namespace`` ('/hev'), ``summary_file`` ('': a JSON
+The node and its topics sit in ``/hev``; ``--ros-args -r __ns:=/car1`` moves both (the
+``namespace`` parameter is a deprecated alias). ``planner --help`` lists the parameters,
+declared read-only with ranges in :data:`hev_dp_planner.planner_params.PLANNER`:
+``vehicle_file`` ('' = built-in), ``route`` ('nedc'), ``case`` (2), ``model``
+('exact' | 'baseline'), ``soc0`` (0.6), ``summary_file`` ('': a JSON
 file for the plan's totals), ``exit_when_done`` (False), ``min_subscribers`` (1: matched
 command subscriptions to wait for), ``match_timeout_s`` (10.0), ``early_steps`` (3),
 ``formulation`` ('drivable' | 'paper'), ``switch_penalty_g`` (0.0), ``infeasible``
@@ -61,7 +64,6 @@ import time
 from pathlib import Path
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor
@@ -73,25 +75,21 @@ from hev_msgs_py.convert import from_msg, to_msg
 from hev_msgs_py.errors import SchemaError
 from hev_msgs_py.qos import COMMAND_QOS, LATCHED_QOS, PLAN_QOS, STATE_QOS
 from hev_msgs_py.schemas import PlantState, PowertrainCommand
-from hev_msgs_py.topics import Topics
+from hev_msgs_py.topics import DEFAULT_NAMESPACE, Topics
 
 from hev_sim_node.components import load_components
 from hev_sim_node.cycles import get_cycle
 from hev_sim_node.errors import HevModelError
 from hev_sim_node.params import load_vehicle_params
-from hev_sim_node.ros_executor import run_node
+from hev_sim_node.node_params import topic_namespace
+from hev_sim_node.ros_executor import declare_parameters, run_node
 from hev_sim_node.vehicle_check import check_components
 
 from .errors import DPError
 from .planner_core import PlannerCore, plan_message
-from .feasibility import INFEASIBLE_POLICIES
+from .planner_params import PLANNER
 from .planning import plan_route
-from .problem import FORMULATIONS
 from .predictor import PlantPredictor, same_physical_state
-
-EARLY_STEPS = 3
-"""Commands the planner sends ahead of their step (a stall of the planner or the plant of up
-to two steps of wall time then costs no command)."""
 
 __all__ = ['PlannerNode', 'main']
 
@@ -112,54 +110,19 @@ class PlannerNode(Node):
     """Thin ROS wrapper around :func:`plan_route` and :class:`PlannerCore`."""
 
     def __init__(self) -> None:
-        super().__init__('planner')
-        desc = ParameterDescriptor
-        self.declare_parameter('vehicle_file', '', desc(description='vehicle YAML'))
-        self.declare_parameter('route', 'nedc', desc(description='nedc, japan_10_15 or CSV'))
-        self.declare_parameter('case', 2, desc(description='DP grid of Table 2 (1-4)'))
-        self.declare_parameter('model', 'exact', desc(description='exact | baseline'))
-        self.declare_parameter('soc0', 0.6, desc(description='initial SoC of the plan'))
-        self.declare_parameter('namespace', '/hev', desc(description='topic namespace'))
-        self.declare_parameter('summary_file', '', desc(description='plan totals JSON'))
-        self.declare_parameter('exit_when_done', False, desc(description='exit after route'))
-        self.declare_parameter('min_subscribers', 1,
-                               desc(description='command subscriptions to wait for'))
-        self.declare_parameter('match_timeout_s', 10.0,
-                               desc(description='wall time to wait for min_subscribers'))
-        self.declare_parameter('formulation', 'drivable',
-                               desc(description="'drivable' (SoC and mode as state, switch "
-                                    "costs, engine drag) or 'paper' (problem 38-39)"))
-        self.declare_parameter('switch_penalty_g', 0.0,
-                               desc(description='drivability penalty per mode switch, g'))
-        self.declare_parameter('infeasible', 'error',
-                               desc(description="'error' or 'best-effort' for steps beyond "
-                                    'the vehicle'))
-        self.declare_parameter('drift_correction', True,
-                               desc(description='hold the terminal window in closed loop'))
-        self.declare_parameter('early_steps', EARLY_STEPS,
-                               desc(description='commands sent ahead of their step, from '
-                                                'the predicted states (0: none)'))
-        g = self.get_parameter
-        self.topics = Topics(str(g('namespace').value))
-        self.min_subscribers = int(g('min_subscribers').value)
-        self.match_timeout_s = float(g('match_timeout_s').value)
-        if self.min_subscribers < 1:
-            raise ParameterException(f'min_subscribers = {self.min_subscribers}: needs at '
-                                     'least 1 (the plant)', ['min_subscribers'])
-        if not self.match_timeout_s > 0.0:
-            raise ParameterException(f'match_timeout_s = {self.match_timeout_s}: must be a '
-                                     'positive number of seconds', ['match_timeout_s'])
-        params = load_vehicle_params(str(g('vehicle_file').value) or None)
+        super().__init__('planner', namespace=DEFAULT_NAMESPACE)  # -r __ns:=/NS moves it
+        cfg = declare_parameters(self, PLANNER)      # read-only, validated (planner_params.py)
+        if cfg['namespace']:
+            self.get_logger().warning("parameter 'namespace' is deprecated: use the standard "
+                                      f"remap --ros-args -r __ns:={cfg['namespace']}")
+        self.topics = Topics(topic_namespace(cfg['namespace'], self.get_namespace()))
+        self.min_subscribers = cfg['min_subscribers']
+        self.match_timeout_s = cfg['match_timeout_s']
+        params = load_vehicle_params(cfg['vehicle_file'] or None)
         check_components(load_components(params))     # before the DP: a bad curve exits 2
-        cycle = get_cycle(str(g('route').value), dt_s=1.0)
-        case, model = int(g('case').value), str(g('model').value)
-        formulation, infeasible = str(g('formulation').value), str(g('infeasible').value)
-        if formulation not in FORMULATIONS:
-            raise ParameterException(f'formulation = {formulation!r}: use one of '
-                                     f'{list(FORMULATIONS)}', ['formulation'])
-        if infeasible not in INFEASIBLE_POLICIES:
-            raise ParameterException(f'infeasible = {infeasible!r}: use one of '
-                                     f'{list(INFEASIBLE_POLICIES)}', ['infeasible'])
+        cycle = get_cycle(cfg['route'], dt_s=1.0)
+        case, model = cfg['case'], cfg['model']
+        formulation, infeasible = cfg['formulation'], cfg['infeasible']
         log = self.get_logger()
         log.info(f'planner: solving the DP for {cycle.name}, case {case}, model {model}')
         t0 = time.perf_counter()
@@ -167,10 +130,10 @@ class PlannerNode(Node):
         def progress(done: int, total: int) -> None:
             if done % max(1, total // 5) == 0:
                 log.info(f'  DP backward pass {100 * done // total} %')
-        self.plan = plan_route(params, cycle, case, model, float(g('soc0').value),
-                               progress=progress, formulation=formulation,  # type: ignore[arg-type]
-                               switch_penalty_g=float(g('switch_penalty_g').value),
-                               infeasible=infeasible)  # type: ignore[arg-type]
+        self.plan = plan_route(params, cycle, case, model, cfg['soc0'],
+                               progress=progress, formulation=formulation,
+                               switch_penalty_g=cfg['switch_penalty_g'],
+                               infeasible=infeasible)
         for d in self.plan.deficits[:20]:
             log.warning(f'planner: step {d.step} is beyond the vehicle: route '
                         f'{d.route_speed_m_s:.2f} m/s, achievable {d.achievable_speed_m_s:.2f} m/s')
@@ -178,23 +141,19 @@ class PlannerNode(Node):
         log.info(f'planner: solved in {time.perf_counter() - t0:.2f} s: total cost '
                  f"{s['total_cost_g']:.2f} g, fuel {s['fuel_g']:.2f} g, {s['km_per_l']:.2f} km/L, "
                  f"SoC {s['soc_initial']:.4f} -> {s['soc_final']:.4f}")
-        summary_file = str(g('summary_file').value)
+        summary_file = cfg['summary_file']
         if summary_file:
             Path(summary_file).parent.mkdir(parents=True, exist_ok=True)
             Path(summary_file).write_text(json.dumps(s, indent=2) + '\n')
-        self.core = PlannerCore(self.plan, drift_correction=bool(g('drift_correction').value))
-        early_steps = g('early_steps').value
-        if isinstance(early_steps, bool) or not isinstance(early_steps, int) \
-                or not 0 <= early_steps <= 9:
-            raise ParameterException(f'early_steps = {early_steps!r}: an integer in 0..9 '
-                                     '(the plant keeps 10 steps of commands)', ['early_steps'])
+        self.core = PlannerCore(self.plan, drift_correction=cfg['drift_correction'])
+        early_steps = cfg['early_steps']
         self.early_steps = early_steps
         self.predictor = PlantPredictor(params, cycle) if early_steps else None
         self._early: dict[int, tuple[PowertrainCommand, PlantState]] = {}
         self.early_sent = 0
         self.early_hits = 0                          # the plant reached the predicted state
         self.early_misses = 0                        # ... it did not: next from the measured
-        self.exit_when_done = bool(g('exit_when_done').value)
+        self.exit_when_done = cfg['exit_when_done']
         self.pub_plan = self.create_publisher(Float64MultiArray, self.topics.plan, PLAN_QOS)
         self.pub_plan.publish(to_msg(plan_message(self.plan)))
         # the command publisher appears only now: the plant waits for it before starting
@@ -418,7 +377,7 @@ def _spin(node: PlannerNode, executor: Executor) -> None:
 
 def main(args: list[str] | None = None) -> int:
     return run_node('planner', PlannerNode, _spin, (HevModelError, DPError, ParameterException),
-                    args)
+                    args, spec=PLANNER)
 
 
 if __name__ == '__main__':  # pragma: no cover

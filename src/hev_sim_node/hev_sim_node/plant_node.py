@@ -7,11 +7,13 @@ Executable ``plant`` (``ros2 run hev_sim_node plant``)::
 The physics is :class:`hev_sim_node.simulation.Powertrain`; command handling is
 :class:`hev_sim_node.plant_core.PlantCore`. This node wires parameters, topics and timers.
 
-Parameters (settable with ``--ros-args -p`` or a YAML params file):
+The node and its topics sit in ``/hev``; ``--ros-args -r __ns:=/car1`` moves both. ``plant
+--help`` lists the parameters (declared read-only with ranges in
+:data:`hev_sim_node.node_params.PLANT`, validated there):
 
 * ``vehicle_file`` (str, '' = the built-in paper prototype), ``route`` (str, 'nedc',
   'japan_10_15' or a CSV path), ``soc0`` (0.6), ``coefficients`` ('consistent' | 'paper');
-* ``namespace`` ('/hev'), ``control_dt_s`` (1.0), ``state_rate_hz`` (10.0, simulated time);
+* ``namespace`` ('': deprecated alias of ``-r __ns:=``), ``control_dt_s`` (1.0), ``state_rate_hz`` (10.0, simulated time);
 * ``pacing``: 'lockstep' (as fast as possible: each control step waits for its command, at
   most ``lockstep_timeout_s``, then holds the last one and counts a miss) or 'realtime'
   (``real_time_factor`` x real time, the latest command held; the schedule starts when the
@@ -60,14 +62,12 @@ gives a vehicle its own simulation time (several vehicles on one ROS domain).
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 import time
 from pathlib import Path
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor
@@ -79,13 +79,14 @@ from hev_msgs_py.convert import bool_msg, from_msg, rows_to_msgs, to_msg
 from hev_msgs_py.errors import SchemaError
 from hev_msgs_py.qos import CLOCK_QOS, COMMAND_QOS, LATCHED_QOS, STATE_QOS
 from hev_msgs_py.schemas import REJECTION_COUNTERS, PlantState, PowertrainCommand
-from hev_msgs_py.topics import Topics
+from hev_msgs_py.topics import DEFAULT_NAMESPACE, Topics
 
 from .cycles import get_cycle
 from .errors import HevModelError
+from .node_params import PLANT, substeps_of, topic_namespace
 from .params import load_vehicle_params
-from .plant_core import MAX_LOOKAHEAD_STEPS, PlantCore
-from .ros_executor import run_node
+from .plant_core import PlantCore
+from .ros_executor import declare_parameters, run_node
 from .vehicle_check import check_components
 
 __all__ = ['PlantNode', 'main']
@@ -113,71 +114,34 @@ class PlantNode(Node):
     """Thin ROS wrapper around :class:`PlantCore`."""
 
     def __init__(self) -> None:
-        super().__init__('plant')
-        desc = ParameterDescriptor
-        self.declare_parameter('vehicle_file', '', desc(description='vehicle YAML ('' = built-in)'))
-        self.declare_parameter('route', 'nedc', desc(description='nedc, japan_10_15 or a CSV'))
-        self.declare_parameter('soc0', 0.6, desc(description='initial state of charge'))
-        self.declare_parameter('coefficients', 'consistent', desc(description='consistent|paper'))
-        self.declare_parameter('namespace', '/hev', desc(description='topic namespace'))
-        self.declare_parameter('control_dt_s', 1.0, desc(description='control step (s)'))
-        self.declare_parameter('state_rate_hz', 10.0, desc(description='state rate, sim time'))
-        self.declare_parameter('pacing', 'lockstep', desc(description='lockstep|realtime'))
-        self.declare_parameter('real_time_factor', 1.0, desc(description='realtime pacing'))
-        self.declare_parameter('lockstep_timeout_s', 10.0,
-                               desc(description='wall wait for the command of a step'))
-        self.declare_parameter('late_grace_s', 1.0,
-                               desc(description='realtime: wall grace for a late command'))
-        self.declare_parameter('hold_timeout_s', 3.0, desc(description='sim s before safe cmd'))
-        self.declare_parameter('max_lookahead_steps', MAX_LOOKAHEAD_STEPS,
-                               desc(description='commands kept at most this many steps ahead'))
-        self.declare_parameter('min_subscribers', 0, desc(description='state subscribers'))
-        self.declare_parameter('min_clock_subscribers', 0, desc(description='/clock subscribers'))
-        self.declare_parameter('start_timeout_s', 120.0, desc(description='wall wait at start'))
-        self.declare_parameter('exit_when_done', True, desc(description='exit after route'))
-        self.declare_parameter('summary_file', '', desc(description='run totals JSON'))
-        g = self.get_parameter
-        self.pacing = str(g('pacing').value)
-        if self.pacing not in ('lockstep', 'realtime'):
-            raise HevModelError(f"pacing = {self.pacing!r}: use 'lockstep' or 'realtime'")
-        rate = float(g('state_rate_hz').value)
-        dt = float(g('control_dt_s').value)
-        substeps = int(round(rate * dt))
-        if not (math.isfinite(rate) and rate > 0 and substeps >= 1
-                and abs(substeps - rate * dt) < 1e-9):
-            raise HevModelError(f'state_rate_hz = {rate!r}: must be a positive multiple of '
-                                f'1/control_dt_s = {1 / dt:g} Hz')
-        self.rtf = float(g('real_time_factor').value)
-        if self.pacing == 'realtime' and not (self.rtf > 0 and math.isfinite(self.rtf)):
-            raise HevModelError(f'real_time_factor = {self.rtf!r}: must be positive')
-        params = load_vehicle_params(str(g('vehicle_file').value) or None)
-        cycle = get_cycle(str(g('route').value), dt_s=dt)
-        lookahead = g('max_lookahead_steps').value
-        if isinstance(lookahead, bool) or not isinstance(lookahead, int) or lookahead < 1:
-            raise HevModelError(f'max_lookahead_steps = {lookahead!r}: must be an integer >= 1')
+        super().__init__('plant', namespace=DEFAULT_NAMESPACE)   # -r __ns:=/NS moves it
+        cfg = declare_parameters(self, PLANT)        # read-only, validated (node_params.py)
+        self.pacing = str(cfg['pacing'])
+        rate, dt = cfg['state_rate_hz'], cfg['control_dt_s']
+        substeps = substeps_of(rate, dt)
+        self.rtf = cfg['real_time_factor']
+        params = load_vehicle_params(cfg['vehicle_file'] or None)
+        cycle = get_cycle(cfg['route'], dt_s=dt)
         try:
-            self.core = PlantCore(params, cycle, float(g('soc0').value), dt, substeps,
-                                  str(g('coefficients').value), float(g('hold_timeout_s').value),
-                                  max_lookahead_steps=lookahead)
+            self.core = PlantCore(params, cycle, cfg['soc0'], dt, substeps,
+                                  cfg['coefficients'], cfg['hold_timeout_s'],
+                                  max_lookahead_steps=cfg['max_lookahead_steps'])
         except ValueError as exc:
             raise HevModelError(str(exc)) from None
         check_components(self.core.powertrain.components)
-        self.topics = Topics(str(g('namespace').value))
+        if cfg['namespace']:
+            self.get_logger().warning("parameter 'namespace' is deprecated: use the standard "
+                                      f"remap --ros-args -r __ns:={cfg['namespace']}")
+        self.topics = Topics(topic_namespace(cfg['namespace'], self.get_namespace()))
         # the name after remapping (-r /clock:=/ns/clock), for the log
         self.clock_topic = self.resolve_topic_name(self.topics.clock)
-        self.lockstep_timeout_s = float(g('lockstep_timeout_s').value)
-        if not (self.lockstep_timeout_s >= 0 and math.isfinite(self.lockstep_timeout_s)):
-            raise HevModelError(f'lockstep_timeout_s = {self.lockstep_timeout_s!r}: must be a '
-                                'finite number of seconds >= 0')
-        self.late_grace_s = float(g('late_grace_s').value)
-        if not (self.late_grace_s >= 0 and math.isfinite(self.late_grace_s)):
-            raise HevModelError(f'late_grace_s = {self.late_grace_s!r}: must be a finite '
-                                'number of seconds >= 0')
-        self.min_subscribers = int(g('min_subscribers').value)
-        self.min_clock_subscribers = int(g('min_clock_subscribers').value)
-        self.start_timeout_s = float(g('start_timeout_s').value)
-        self.exit_when_done = bool(g('exit_when_done').value)
-        self.summary_file = str(g('summary_file').value)
+        self.lockstep_timeout_s = cfg['lockstep_timeout_s']
+        self.late_grace_s = cfg['late_grace_s']
+        self.min_subscribers = cfg['min_subscribers']
+        self.min_clock_subscribers = cfg['min_clock_subscribers']
+        self.start_timeout_s = cfg['start_timeout_s']
+        self.exit_when_done = cfg['exit_when_done']
+        self.summary_file = cfg['summary_file']
 
         self.pub_clock = self.create_publisher(Clock, self.topics.clock, CLOCK_QOS)
         self.pub_state = self.create_publisher(Float64MultiArray, self.topics.state, STATE_QOS)
@@ -494,7 +458,8 @@ def main(args: list[str] | None = None) -> int:
     # integration is not held up by delivery to every subscriber (reliable QoS and the
     # history depth are unchanged); set the variable to SYNCHRONOUS to send in the caller
     os.environ.setdefault(PUBLICATION_MODE_ENV, 'ASYNCHRONOUS')
-    return run_node('plant', PlantNode, _spin, (HevModelError, ParameterException), args)
+    return run_node('plant', PlantNode, _spin, (HevModelError, ParameterException), args,
+                    spec=PLANT)
 
 
 if __name__ == '__main__':  # pragma: no cover

@@ -4,9 +4,12 @@ Executable ``recorder`` (``python -m hev_sim_node.recorder_node``)::
 
     recorder --ros-args -p output:=out/bags/run_1 -p namespace:=/hev -p storage:=mcap
 
-Parameters (read-only once the node runs; validated at start):
+The node sits in ``/hev`` and records that namespace; ``--ros-args -r __ns:=/car1`` moves
+both. ``recorder --help`` lists the parameters (read-only, with ranges, validated in
+:data:`hev_sim_node.node_params.RECORDER`):
 
-* ``namespace`` (str, ``'/hev'``): the namespace whose topics are recorded;
+* ``namespace`` (str, ``''``): deprecated alias of ``-r __ns:=``, the namespace whose topics
+  are recorded (``''``: the node's own);
 * ``output`` (str, ``''``): bag folder; ``''`` makes ``out/bags/run_<YYYYmmdd_HHMMSS>`` under
   the current directory;
 * ``storage`` (str, ``'mcap'``): ``'mcap'`` or ``'sqlite3'``;
@@ -40,7 +43,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import signal
 import struct
 import sys
 import time
@@ -50,14 +52,11 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.executors import Executor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import (
     Qos,
     QosDurability,
@@ -69,11 +68,12 @@ from rosbags.interfaces import (
 
 from hev_msgs_py.errors import TopicNameError
 from hev_msgs_py.qos import PROFILES
-from hev_msgs_py.topics import DEFAULT_NAMESPACE, TABLE, Topics, validate_namespace
+from hev_msgs_py.topics import DEFAULT_NAMESPACE, TABLE, Topics
 
 from .bagio import NAMESPACE_KEY, BagWriteError, BagWriterSession, Storage, jazzy_typestore
 from .node_signals import StopRequest
-from .ros_executor import make_executor, shut_down
+from .node_params import RECORDER, topic_namespace
+from .ros_executor import declare_parameters, run_node
 
 __all__ = [
     'RECORD_DEPTH',
@@ -221,10 +221,9 @@ class RecorderNode(Node):
     """
 
     def __init__(self, **kwargs: Any) -> None:
+        kwargs.setdefault('namespace', DEFAULT_NAMESPACE)      # -r __ns:=/NS moves it
         super().__init__('hev_recorder', **kwargs)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._declare()
-        self.config = self._read_config()
+        self.config = self._read_config(declare_parameters(self, RECORDER))
         topics = Topics(self.config.namespace)
         self.session = BagWriterSession(
             self.config.output,
@@ -267,67 +266,19 @@ class RecorderNode(Node):
 
     # parameters ------------------------------------------------------------------------
 
-    def _declare(self) -> None:
-        def desc(text: str, **kw: Any) -> ParameterDescriptor:
-            return ParameterDescriptor(description=text, read_only=True, **kw)
-
-        self.declare_parameter(
-            'namespace', DEFAULT_NAMESPACE, desc('namespace whose topics are recorded')
-        )
-        self.declare_parameter(
-            'output', '', desc("bag folder; '' = out/bags/run_<timestamp> under the cwd")
-        )
-        self.declare_parameter('storage', 'mcap', desc("'mcap' or 'sqlite3'"))
-        self.declare_parameter('overwrite', False, desc('replace an existing bag folder'))
-        self.declare_parameter(
-            'flush_period_s', 1.0,
-            desc('wall-time period (s) of making the bag durable; > 0', dynamic_typing=True),
-        )
-        self.declare_parameter(
-            'flush_sim_period_s', 0.8,
-            desc('simulated-time period (s) of making the bag durable; >= 0, 0 = off',
-                 dynamic_typing=True),
-        )
-        self.declare_parameter(
-            'discovery_period_s', 1.0,
-            desc('wall-time period (s) of looking for new topics; > 0', dynamic_typing=True),
-        )
-
-    @staticmethod
-    def _on_set_parameters(params: list[Parameter]) -> SetParametersResult:
-        for p in params:
-            try:
-                if p.name == 'namespace':
-                    validate_namespace(p.value)
-                elif p.name == 'storage':
-                    Storage.parse(p.value)
-                elif p.name in ('output',) and not isinstance(p.value, str):
-                    raise ValueError(f'{p.name} = {p.value!r}: must be a path (a string)')
-                elif p.name in ('flush_period_s', 'discovery_period_s'):
-                    ok = isinstance(p.value, (int, float)) and not isinstance(p.value, bool)
-                    if not (ok and 0.0 < float(p.value) < 3600.0):
-                        raise ValueError(f'{p.name} = {p.value!r}: must be in (0, 3600) s')
-                elif p.name == 'flush_sim_period_s':
-                    ok = isinstance(p.value, (int, float)) and not isinstance(p.value, bool)
-                    if not (ok and 0.0 <= float(p.value) < 3600.0):
-                        raise ValueError(f'{p.name} = {p.value!r}: must be in [0, 3600) s')
-            except (TopicNameError, BagWriteError, ValueError) as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
-
-    def _read_config(self) -> RecorderConfig:
-        def get(name: str) -> Any:
-            return self.get_parameter(name).value
-
-        output = str(get('output')) or str(default_output())
+    def _read_config(self, cfg: dict[str, Any]) -> RecorderConfig:
+        if cfg['namespace']:
+            self.get_logger().warning("parameter 'namespace' is deprecated: use the standard "
+                                      f"remap --ros-args -r __ns:={cfg['namespace']}")
+        output = cfg['output'] or str(default_output())
         return RecorderConfig(
-            namespace=validate_namespace(get('namespace')),
+            namespace=topic_namespace(cfg['namespace'], self.get_namespace()),
             output=Path(output).expanduser(),
-            storage=Storage.parse(get('storage')),
-            overwrite=bool(get('overwrite')),
-            flush_period_s=float(get('flush_period_s')),
-            flush_sim_period_s=float(get('flush_sim_period_s')),
-            discovery_period_s=float(get('discovery_period_s')),
+            storage=Storage.parse(cfg['storage']),
+            overwrite=cfg['overwrite'],
+            flush_period_s=cfg['flush_period_s'],
+            flush_sim_period_s=cfg['flush_sim_period_s'],
+            discovery_period_s=cfg['discovery_period_s'],
         )
 
     # recording -------------------------------------------------------------------------
@@ -479,38 +430,20 @@ class RecorderNode(Node):
         return counts
 
 
+def _spin(node: RecorderNode, executor: Executor, stop: StopRequest) -> None:
+    while not stop.requested and rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
+    if stop.requested:
+        node.get_logger().info(f'{stop.signal_name}: stopping')
+        node.drain(executor)
+
+
 def main(args: list[str] | None = None) -> int:
     """Run the recorder until SIGINT/SIGTERM; 0 on a clean close, 2 on a bad configuration."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
-    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    node: RecorderNode | None = None
-    executor: Executor | None = None
-    try:
-        try:
-            node = RecorderNode()
-        except (BagWriteError, TopicNameError, ParameterException, ValueError) as exc:
-            print(f'recorder: {" ".join(str(exc).split())}', file=sys.stderr)
-            return 2
-        executor = make_executor()
-        executor.add_node(node)
-        try:
-            while not stop.requested and rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
-            if stop.requested:
-                node.get_logger().info(f'{stop.signal_name}: stopping')
-                node.drain(executor)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        return 0
-    finally:
-        try:
-            if node is not None:
-                node.close()
-        finally:
-            shut_down(node, executor)
-            for s, handler in previous.items():
-                signal.signal(s, handler)
+    return run_node('recorder', RecorderNode, lambda n, e: _spin(n, e, stop),
+                    (BagWriteError, TopicNameError, ParameterException, ValueError), args,
+                    spec=RECORDER, stop=stop, on_exit=RecorderNode.close)
 
 
 if __name__ == '__main__':

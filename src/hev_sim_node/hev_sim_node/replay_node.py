@@ -4,7 +4,8 @@ Executable ``replay`` (``python -m hev_sim_node.replay_node``)::
 
     replay --ros-args -p bag:=out/bags/run_1 -p rate:=0.0 -p namespace:=/hev_replay
 
-Parameters:
+``replay --help`` lists the parameters (read-only, with ranges, validated in
+:data:`hev_sim_node.node_params.REPLAY`):
 
 * ``bag`` (str, required): bag folder (or ``.mcap``/``.db3`` file), see :mod:`.bagio`;
 * ``rate`` (float, 1.0): real-time factor on the recorded time stamps; ``0.0`` = as fast as
@@ -12,7 +13,7 @@ Parameters:
   takes longer per message than the replay, drops messages, as with ``ros2 bag play``; use
   a rate > 0 for such subscribers);
 * ``namespace`` (str, ``''``): publish the recorded namespace's topics under this namespace
-  instead; ``''`` keeps the recorded names. The recorded namespace is the bag's
+  instead; ``''`` keeps the recorded names, or with ``--ros-args -r __ns:=/NS`` uses ``/NS``. The recorded namespace is the bag's
   ``custom_data.hev_namespace`` (written by the recorder) or the parent of its ``.../state``;
 * ``publish_clock`` (bool, True): replay the recorded ``/clock`` (also when ``topics`` does
   not name it); if the bag has none,
@@ -36,22 +37,16 @@ most 5 s) for reliable subscribers to acknowledge, logs the counts per topic and
 
 from __future__ import annotations
 
-import signal
 import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterException, ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import Qos, QosDurability, QosReliability
 
 from hev_msgs_py.errors import TopicNameError
@@ -61,7 +56,8 @@ from hev_msgs_py.topics import CLOCK_TOPIC, TABLE, validate_namespace
 from .bagio import CLOCK, BagInfo, BagReadError, bag_info, iter_messages, value_cdr
 from .node_signals import StopRequest
 from .recorder_node import message_class
-from .ros_executor import shut_down
+from .node_params import REPLAY
+from .ros_executor import declare_parameters, run_node
 
 __all__ = ['ReplayTopic', 'remap', 'plan_topics', 'ReplayNode', 'main']
 
@@ -155,56 +151,25 @@ def plan_topics(
     return out
 
 
-def _number(value: object, name: str, what: str) -> float:
-    """``value`` as a finite float >= 0, else ValueError naming the parameter."""
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        x = float(value)
-        if 0.0 <= x < 1e6:
-            return x
-    raise ValueError(f'parameter {name} = {value!r}: must be {what}')
-
-
 class ReplayNode(Node):
     """Publishes the messages of a bag (see the module docstring); :meth:`run` does it."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('hev_replay', **kwargs)
-        desc = ParameterDescriptor
-        self.declare_parameter('bag', '', desc(description='bag folder or storage file',
-                                               read_only=True))
-        self.declare_parameter('rate', 1.0, desc(
-            description='real-time factor; 0 = as fast as possible', read_only=True,
-            dynamic_typing=True))
-        self.declare_parameter('namespace', '', desc(
-            description="publish the recorded namespace's topics under this one; '' = keep",
-            read_only=True))
-        self.declare_parameter('publish_clock', True, desc(
-            description='replay /clock (or make one from the bag time stamps)', read_only=True))
-        self.declare_parameter('topics', Parameter.Type.STRING_ARRAY, desc(
-            description='topics to replay (names or table keys); unset = all', read_only=True))
-        self.declare_parameter('wait_for_subscribers_s', 1.0, desc(
-            description='wait at most this long for a subscriber on every topic', read_only=True,
-            dynamic_typing=True))
-        bag = str(self.get_parameter('bag').value)
-        if not bag:
-            raise ValueError('parameter bag: required, e.g. -p bag:=out/bags/run_1')
-        self.rate = _number(self.get_parameter('rate').value, 'rate',
-                            'a real-time factor >= 0 (0 = as fast as possible)')
-        self.wait_s = _number(self.get_parameter('wait_for_subscribers_s').value,
-                              'wait_for_subscribers_s', 'a time >= 0 s')
-        try:
-            topics = list(self.get_parameter('topics').value or [])
-        except ParameterUninitializedException:
-            topics = []
-        self.publish_clock = bool(self.get_parameter('publish_clock').value)
+        cfg = declare_parameters(self, REPLAY)       # read-only, validated (node_params.py)
+        self.rate = cfg['rate']
+        self.wait_s = cfg['wait_for_subscribers_s']
+        topics = list(cfg['topics'])
+        self.publish_clock = cfg['publish_clock']
+        bag = cfg['bag']
         self.bag = bag
         self.info = bag_info(bag)
         if self.info.message_count == 0:
             raise BagReadError(f'bag {bag!r} is empty: nothing to replay')
-        self.plan = plan_topics(
-            self.info, namespace=str(self.get_parameter('namespace').value), topics=topics,
-            publish_clock=self.publish_clock,
-        )
+        # -r __ns:=/NS replays the recorded namespace's topics under /NS (the parameter wins)
+        target = cfg['namespace'] or ('' if self.get_namespace() == '/' else self.get_namespace())
+        self.plan = plan_topics(self.info, namespace=target, topics=topics,
+                                publish_clock=self.publish_clock)
         self.publishers_: dict[str, Any] = {}
         for t in self.plan:
             try:
@@ -293,28 +258,10 @@ class ReplayNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Replay the bag once; 0 when done (or stopped by SIGINT/SIGTERM), 2 on a bad setup."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
-    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    node: ReplayNode | None = None
-    try:
-        try:
-            node = ReplayNode()
-        except (BagReadError, TopicNameError, ParameterException, ValueError) as exc:
-            print(f'replay: {" ".join(str(exc).split())}', file=sys.stderr)
-            return 2
-        try:
-            node.run(stop)
-        except BagReadError as exc:
-            print(f'replay: {exc}', file=sys.stderr)
-            return 2
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        return 0
-    finally:
-        shut_down(node)
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+    return run_node('replay', ReplayNode, lambda n, _e: n.run(stop),
+                    (BagReadError, TopicNameError, ParameterException, ValueError), args,
+                    spec=REPLAY, stop=stop)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,54 @@
+"""The planner node's parameters (ROS-free): declared, validated and shown by ``--help``
+through :class:`hev_sim_node.node_params.NodeSpec`, like those of the other three nodes."""
+
+from __future__ import annotations
+
+from hev_msgs_py.topics import validate_namespace
+from hev_sim_node.node_params import NAMESPACE_ALIAS, NodeSpec, ParamSpec
+
+from .feasibility import INFEASIBLE_POLICIES
+from .problem import FORMULATIONS
+
+__all__ = ['EARLY_STEPS', 'PLANNER']
+
+EARLY_STEPS = 3
+"""Commands the planner sends ahead of their step (a stall of the planner or the plant of up
+to two steps of wall time then costs no command)."""
+
+
+def _check_namespace(value: str) -> None:
+    if value:
+        validate_namespace(value)
+
+
+PLANNER = NodeSpec(
+    prog='planner',
+    summary='Solves the DP for the route, publishes the plan once (latched) and answers '
+            'every step-boundary state of the plant with the command of that step.',
+    example='planner --ros-args -r __ns:=/car1 -p route:=nedc -p case:=2 -p use_sim_time:=true',
+    params=(
+        ParamSpec('vehicle_file', '', "vehicle YAML ('' = the built-in paper prototype)"),
+        ParamSpec('route', 'nedc', "'nedc', 'japan_10_15' or a route CSV"),
+        ParamSpec('case', 2, 'DP grid of Table 2 (1-4)', 1, 4, rule='Table 2 has cases 1-4'),
+        ParamSpec('model', 'exact', "the planner's model", choices=('exact', 'baseline')),
+        ParamSpec('soc0', 0.6, 'initial SoC of the plan', 0.0, 1.0,
+                  rule='outside the SoC bounds [0, 1]'),
+        ParamSpec('namespace', '', NAMESPACE_ALIAS,
+                  check=_check_namespace),
+        ParamSpec('summary_file', '', "JSON file for the plan's totals ('' = none)"),
+        ParamSpec('exit_when_done', False, 'exit after the route'),
+        ParamSpec('min_subscribers', 1, 'matched command subscriptions to wait for before the '
+                  'first command', 1, 10000, rule='needs at least 1 (the plant)'),
+        ParamSpec('match_timeout_s', 10.0, 'wall time to wait for min_subscribers, s', 0.0,
+                  86400.0, low_open=True, rule='must be a positive number of seconds'),
+        ParamSpec('formulation', 'drivable', "'drivable' (SoC and mode as state, switch costs, "
+                  "engine drag) or 'paper' (problem 38-39)", choices=tuple(FORMULATIONS)),
+        ParamSpec('switch_penalty_g', 0.0, 'drivability penalty per mode switch, g', 0.0, 1e6),
+        ParamSpec('infeasible', 'error', "'error' or 'best-effort' for steps beyond the "
+                  'vehicle', choices=tuple(INFEASIBLE_POLICIES)),
+        ParamSpec('drift_correction', True, 'hold the terminal window in closed loop'),
+        ParamSpec('early_steps', EARLY_STEPS, 'commands sent ahead of their step, from the '
+                  'predicted states (0: none)', 0, 9,
+                  rule='an integer in 0..9 (the plant keeps 10 steps of commands)'),
+    ),
+)
