@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from hev_sim_node.cycles import get_cycle
 from hev_sim_node.demo import run_rules
 from hev_sim_node.dynamics import Mode
 from hev_sim_node.errors import BatteryPowerError
@@ -97,9 +98,17 @@ def test_inverter_power_limit_and_strict_battery_error(params):
 
 
 def test_demo_drives_all_modes_with_energy_balance():
-    r = run_rules('japan_10_15')
-    assert all(r.mode_counts[m] > 10 for m in ('ev', 'parallel', 'split')) or \
-        (r.mode_counts['ev'] > 10 and r.mode_counts['split'] > 10)
+    """The rule controller on NEDC, whose extra-urban part is fast enough for parallel mode
+    (above 27 m/s; Japan 10-15 never is): EV, power-split and parallel each for more than 10
+    steps, the energy balance closed, the route followed (measured: 621 EV, 66 parallel and
+    493 power-split steps, 10.94 km, speed error 0.30 m/s RMS, residual 1e-9)."""
+    r = run_rules('nedc')
+    assert all(r.mode_counts[m] > 10 for m in ('ev', 'parallel', 'split')), r.mode_counts
     assert abs(r.energy_residual_rel) < 1e-6, r
     assert r.fuel_g > 0
-    assert r.distance_km == pytest.approx(4.165, rel=0.03)
+    cycle = get_cycle('nedc')
+    want_km = float(np.trapezoid(cycle.speed_m_s, cycle.time_s)) / 1000.0
+    assert r.distance_km == pytest.approx(want_km, rel=0.03)
+    assert r.speed_rms_error_m_s < 0.5, r
+
+
