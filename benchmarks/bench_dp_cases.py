@@ -19,8 +19,8 @@ In the same run:
   replayed open loop in the exact model's tables (cost and final SoC it really gets);
 - the table worker: NEDC case 1 built in one process, against the default (a forked worker
   builds tables during the backward pass), with the ratio;
-- the peak memory: max RSS of the process (``ru_maxrss``), of its table worker, and the peak traced allocation of
-  the biggest case re-run under ``tracemalloc``;
+- the peak memory: max RSS of the process (``ru_maxrss``), of its table worker, and the peak
+  traced allocation of the biggest case re-run under ``tracemalloc``;
 - PASS/FAIL against the targets: case 4 NEDC <= 10 s, case 1 NEDC <= 1 s, peak memory < 2 GB.
 
 Results are written as JSON to ``out/bench_dp_cases.json`` (``--out``).

@@ -31,7 +31,8 @@ node = rclpy.create_node('bench_executor_sub')
 qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                  history=HistoryPolicy.KEEP_LAST)
 got = [0]
-node.create_subscription(Float64MultiArray, '/bench_executor', lambda m: got.__setitem__(0, got[0] + 1), qos, raw=True)
+node.create_subscription(Float64MultiArray, '/bench_executor',
+                         lambda m: got.__setitem__(0, got[0] + 1), qos, raw=True)
 ex = make_executor(kind=kind)
 ex.add_node(node)
 t_first = c_first = None
@@ -48,7 +49,8 @@ while got[0] < n and time.monotonic() < deadline:
     if t_first is None and got[0]:
         t_first, c_first, n_first = time.monotonic(), time.process_time(), got[0]
 cpu = time.process_time() - (c_first or 0.0)
-print(f'{got[0]} {cpu / max(got[0] - n_first, 1) * 1e6:.1f} {time.monotonic() - (t_first or 0):.2f}')
+print(f'{got[0]} {cpu / max(got[0] - n_first, 1) * 1e6:.1f} '
+      f'{time.monotonic() - (t_first or 0):.2f}')
 ex.shutdown(timeout_sec=1.0)
 rclpy.shutdown()
 '''

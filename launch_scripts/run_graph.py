@@ -330,8 +330,9 @@ def run_comparison(route: str = 'nedc', case: int = 2, pacing: str = 'lockstep',
                    infeasible: str = 'error') -> Comparison:
     """The graph on one route with each planner model in turn, then ``hev-compare``.
 
-    Each run's summary is printed when it ends (unless ``quiet``). Both bags are checked before the first run starts: without ``overwrite`` an existing bag
-    stops everything (nothing is run, nothing is replaced).
+    Each run's summary is printed when it ends (unless ``quiet``). Both bags are checked
+    before the first run starts: without ``overwrite`` an existing bag stops everything
+    (nothing is run, nothing is replaced).
     """
     out = Path(out).resolve()
     for model in COMPARE_MODELS:

@@ -45,17 +45,15 @@ INF = math.inf
 def interp_nodes(P: list[float], W: list[float], q: float) -> float:
     """Linear interpolation of node values ``W`` at positions ``P`` (ascending) at ``q``.
 
-    Parameters
-    ----------
-    P, W : list of float
-        Node positions (grid-position units) and values (``inf`` allowed).
-    q : float
-        Query position.
+    Args:
+        P, W (list of float):
+            Node positions (grid-position units) and values (``inf`` allowed).
+        q (float):
+            Query position.
 
-    Returns
-    -------
-    float
-        The interpolated value with the module's exact rules.
+    Returns:
+        float:
+            The interpolated value with the module's exact rules.
     """
     if not P:
         return INF
@@ -214,15 +212,13 @@ def reference_solve(stages: Stages, grid: DPGrid, terminal: TerminalWindow,
                     progress: Callable[[int, int], None] | None = None) -> DPSolution:
     """Solve the DP with explicit loops (same outputs as :func:`dp_core.solve`).
 
-    Parameters
-    ----------
-    stages, grid, terminal, method, progress
-        As for :func:`hev_dp_planner.dp_core.solve`.
+    Args:
+        stages, grid, terminal, method, progress:
+            As for :func:`hev_dp_planner.dp_core.solve`.
 
-    Returns
-    -------
-    DPSolution
-        ``stats`` is empty; ``message`` is ``'optimal'`` or names the infeasible step.
+    Returns:
+        DPSolution:
+            ``stats`` is empty; ``message`` is ``'optimal'`` or names the infeasible step.
     """
     t0 = time.perf_counter()
     if method not in ('boundary_line', 'naive'):

@@ -23,12 +23,11 @@ class DPError(ValueError):
 class GridError(DPError):
     """An option of the state grid (or of the terminal window) is invalid.
 
-    Attributes
-    ----------
-    field : str
-        Name of the offending option (``'dx'``, ``'x_min'``, ...).
-    value : object
-        The offending value.
+    Attributes:
+        field (str):
+            Name of the offending option (``'dx'``, ``'x_min'``, ...).
+        value (object):
+            The offending value.
     """
 
     def __init__(self, field: str, value: object, reason: str) -> None:
@@ -40,12 +39,11 @@ class GridError(DPError):
 class TableError(DPError):
     """A stage table (cost and state change of every control at one step) is invalid.
 
-    Attributes
-    ----------
-    field : str
-        ``'cost'``, ``'dx'`` or ``'stages'``.
-    step : int or None
-        Step index of the offending table, when known.
+    Attributes:
+        field (str):
+            ``'cost'``, ``'dx'`` or ``'stages'``.
+        step (int or None):
+            Step index of the offending table, when known.
     """
 
     def __init__(self, field: str, reason: str, step: int | None = None) -> None:
@@ -59,13 +57,12 @@ class TableError(DPError):
 class InfeasibleError(DPError):
     """No state of the grid can reach the terminal window (or no trajectory exists).
 
-    Attributes
-    ----------
-    step : int or None
-        The step from which (going backwards, down to step 0) the problem is infeasible.
-    solution : object or None
-        The (infeasible) :class:`~hev_dp_planner.dp_core.DPSolution`, when one was built;
-        it carries the per-step report (``no_control_steps``, ``infeasible_from``, ...).
+    Attributes:
+        step (int or None):
+            The step from which (going backwards, down to step 0) the problem is infeasible.
+        solution (object or None):
+            The (infeasible) :class:`~hev_dp_planner.dp_core.DPSolution`, when one was built;
+            it carries the per-step report (``no_control_steps``, ``infeasible_from``, ...).
     """
 
     def __init__(self, message: str, step: int | None = None, solution: Any = None) -> None:

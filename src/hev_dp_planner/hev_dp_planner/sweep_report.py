@@ -189,7 +189,7 @@ def write_report(rows: list[dict[str, Any]], spec: SweepSpec, out: Path,
              f'{len(spec.jobs)} jobs ({", ".join(spec.swept) or "nothing"} swept): '
              f'{len(ok)} ok, {len(failed)} failed. '
              + (f'Last run: {wall_s:.1f} s of wall time.' if math.isfinite(wall_s) else ''),
-             '', f'- table: [results.parquet](results.parquet), [results.csv](results.csv) '
+             '', '- table: [results.parquet](results.parquet), [results.csv](results.csv) '
              '(one row per job; `rows.jsonl` is the journal `--resume` reads)']
     lines += [f'- ![{p.stem}]({p.name}) [{p.name}]({p.name})' for p in plots]
     if ok:

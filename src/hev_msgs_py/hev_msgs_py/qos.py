@@ -20,8 +20,8 @@ Use :func:`qos_for` (a fresh copy per call) or the module constants (do not muta
 * ``PLAN_QOS`` / ``LATCHED_QOS``: reliable, keep-last 1, transient-local ("latched"): the plan
   and the end-of-route flag are published once, a late subscriber (the recorder, a tool)
   still gets the last one. A subscriber must also ask for transient-local to get it.
-* ``CLOCK_QOS`` (publisher of ``/clock``): reliable, keep-last 1000 (as the state), volatile. rclpy's
-  TimeSource (and rclcpp's ClockQoS) *subscribe* to ``/clock`` best-effort, keep-last 1; a
+* ``CLOCK_QOS`` (publisher of ``/clock``): reliable, keep-last 1000 (as the state), volatile.
+  rclpy's TimeSource (and rclcpp's ClockQoS) *subscribe* to ``/clock`` best-effort, keep-last 1; a
   reliable publisher is compatible with best-effort and reliable subscribers alike, while a
   best-effort publisher would not match a reliable subscriber. The rosbag2 recorder adapts
   its subscription to the publishers' offered QoS, so a reliable ``/clock`` is recorded

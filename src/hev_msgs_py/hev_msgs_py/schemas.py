@@ -601,7 +601,8 @@ def check_rows(schema: Schema[Any] | type[Any], rows: npt.ArrayLike) -> FloatArr
     arr = np.asarray(rows, dtype=np.float64)
     if arr.ndim != 2 or arr.shape[1] != sch.n_fields:
         raise WrongLength(sch.label, 'rows', arr.shape,
-                          f'must be (m, {sch.n_fields}): one row of {sch.n_fields} fields per message')
+                          f'must be (m, {sch.n_fields}): one row of {sch.n_fields} fields '
+                          'per message')
     _check_rows(sch, arr, label=sch.label, rows=True)
     return arr
 
@@ -745,7 +746,8 @@ class PowertrainCommand(Record):
     )
     u_c1: int = flag('clutch 1: 0 open, 1 engaged')
     u_c2: int = flag('clutch 2: 0 open, 1 engaged; (u_c1, u_c2) in (0,0) (1,1) (0,1)')
-    tau_e_nm: float = spec('N*m', 'engine torque request; < 0 asks a fuel cut (the engine is then dragged)')
+    tau_e_nm: float = spec('N*m', 'engine torque request; < 0 asks a fuel cut (the engine is '
+                           'then dragged)')
     omega_e_ref_rad_s: float = spec(
         'rad/s', 'engine speed reference (power-split, where engine speed is a free state)'
     )

@@ -1,6 +1,7 @@
 """Model demo: drive a route with simple fixed rules through all three modes.
 
-    demo [--cycle nedc|japan_10_15|PATH] [--vehicle FILE] [--soc0 0.6] [--coefficients consistent|paper]
+    demo [--cycle nedc|japan_10_15|PATH] [--vehicle FILE] [--soc0 0.6]
+         [--coefficients consistent|paper]
 
 Prints distance, fuel, km/L, final SoC, mode counts, clutch energy loss, the speed-tracking
 error and the energy-balance residual of the integration:

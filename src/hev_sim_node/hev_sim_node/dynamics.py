@@ -212,7 +212,8 @@ class PowertrainModel:
         return np.array([[c.a11, c.a12], [c.a21, c.a22]])
 
     # ------------------------------------------------------------------ road load
-    def road_load_n(self, v_m_s: np.ndarray | float, moving: np.ndarray | bool = True) -> np.ndarray:
+    def road_load_n(self, v_m_s: np.ndarray | float,
+                    moving: np.ndarray | bool = True) -> np.ndarray:
         """F(v) of eq. (2); the rolling term acts only while the vehicle moves."""
         v = _num(v_m_s)
         roll = self._f_roll_n * (moving if isinstance(moving, (bool, np.bool_))
@@ -328,7 +329,8 @@ class PowertrainModel:
         return _where(x_t >= 0.0, dv_t, dv_r)
 
     def split_engine_accel_vehicle_held(self, tau_e_nm, tau_g_nm):
-        """d omega_e/dt in power-split with the vehicle held at rest: a11 dw_e = tau_e + b11 tau_g."""
+        """d omega_e/dt in power-split with the vehicle held at rest:
+        a11 dw_e = tau_e + b11 tau_g."""
         c = self._traction
         return (_num(tau_e_nm) + c.b11 * _num(tau_g_nm)) / c.a11
 

@@ -286,8 +286,9 @@ PLANT = NodeSpec(
                   0.0, 3600.0, rule='must be a finite number of seconds >= 0'),
         ParamSpec('hold_timeout_s', 3.0, 'simulated s without a command before the safe '
                   'command', 0.0, 86400.0),
-        ParamSpec('max_lookahead_steps', MAX_LOOKAHEAD_STEPS, 'commands kept at most this many steps ahead',
-                  1, 100000, rule='must be an integer >= 1 (at most 100000)'),
+        ParamSpec('max_lookahead_steps', MAX_LOOKAHEAD_STEPS,
+                  'commands kept at most this many steps ahead', 1, 100000,
+                  rule='must be an integer >= 1 (at most 100000)'),
         ParamSpec('min_subscribers', 0, 'state subscriptions to wait for before starting',
                   0, 10000),
         ParamSpec('min_clock_subscribers', 0, '/clock subscriptions to wait for', 0, 10000),

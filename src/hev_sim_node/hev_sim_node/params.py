@@ -215,7 +215,8 @@ def load_vehicle_params(path: str | Path | None = None) -> VehicleParams:
     try:
         text = file.read_text(encoding='utf-8')
     except OSError as exc:
-        raise ParameterError('file', str(file), f'cannot read the parameter file ({exc.strerror})') from exc
+        raise ParameterError('file', str(file),
+                             f'cannot read the parameter file ({exc.strerror})') from exc
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -316,7 +317,8 @@ def _validate(p: VehicleParams, source: str) -> None:
              'must lie in (0, 1]: a driveline cannot create energy', source)
     _require(d.spin_loss_nm_per_m_s >= 0, 'driveline.spin_loss_nm_per_m_s',
              d.spin_loss_nm_per_m_s, 'must not be negative: A_eta(v) is a drag', source)
-    _require(e.max_torque_nm > 0, 'engine.max_torque_nm', e.max_torque_nm, 'must be positive', source)
+    _require(e.max_torque_nm > 0, 'engine.max_torque_nm', e.max_torque_nm, 'must be positive',
+             source)
     _require(0 < e.idle_speed_rpm < e.max_speed_rpm, 'engine.idle_speed_rpm', e.idle_speed_rpm,
              f'must lie in (0, engine.max_speed_rpm = {e.max_speed_rpm})', source)
     for key in ('map_torque_scale', 'map_speed_scale', 'displacement_l'):

@@ -20,9 +20,9 @@ Command rules (documented in the README):
   plant's current speeds (in the command's mode): a torque beyond the limit by more than
   ``LIMIT_TOL_REL`` of it plus ``LIMIT_TOL_NM`` rejects it (``rejected_torque_limit``) and
   the step runs as one without a command. (An engine below its firing speed does not fire:
-  it is dragged, whatever it is asked, and not rejected.) Within that tolerance the torques are clamped to
-  the limits (``clamped_commands``), and the inverters keep the battery within its power
-  limits.
+  it is dragged, whatever it is asked, and not rejected.) Within that tolerance the torques
+  are clamped to the limits (``clamped_commands``), and the inverters keep the battery
+  within its power limits.
 - A step without a command for it holds the last accepted command and counts a miss. After
   ``hold_timeout_s`` of simulated time without any accepted command, the plant applies the
   safe command: EV, no machine torque, the friction brake decelerating the vehicle at

@@ -13,7 +13,8 @@ The node and its topics sit in ``/hev``; ``--ros-args -r __ns:=/car1`` moves bot
 
 * ``vehicle_file`` (str, '' = the built-in paper prototype), ``route`` (str, 'nedc',
   'japan_10_15' or a CSV path), ``soc0`` (0.6), ``coefficients`` ('consistent' | 'paper');
-* ``namespace`` ('': deprecated alias of ``-r __ns:=``), ``control_dt_s`` (1.0), ``state_rate_hz`` (10.0, simulated time);
+* ``namespace`` ('': deprecated alias of ``-r __ns:=``), ``control_dt_s`` (1.0),
+  ``state_rate_hz`` (10.0, simulated time);
 * ``pacing``: 'lockstep' (as fast as possible: each control step waits for its command, at
   most ``lockstep_timeout_s``, then holds the last one and counts a miss) or 'realtime'
   (``real_time_factor`` x real time, the latest command held; the schedule starts when the

@@ -20,14 +20,17 @@ both. ``recorder --help`` lists the parameters (read-only, with ranges, validate
 * ``flush_sim_period_s`` (float, 0.8, simulated time; 0 = off): the bag is also made durable
   whenever the recorded ``/clock`` has advanced this much since the last flush
   (:class:`SimTimeFlush`), so a run faster than real time (lockstep) loses at most this much
-  simulated time plus one state period (0.9 s at 10 Hz) when the recorder is killed. A ``/clock`` with more than one publisher (several
-  plants on one domain without remapping) is warned about: its times mix;
+  simulated time plus one state period (0.9 s at 10 Hz) when the recorder is killed. A
+  ``/clock`` with more than one publisher (several plants on one domain without remapping)
+  is warned about: its times mix;
 * ``discovery_period_s`` (float, 1.0, wall time): how often new topics under the namespace
   are looked for (``get_topic_names_and_types``) and subscribed to.
 
 Topic names are resolved with the node's remapping rules (``-r /clock:=/v1/clock`` records
-the vehicle's own clock as ``/v1/clock``). Subscriptions are ``raw=True`` (the CDR bytes go to the bag untouched), reliable, keep-last
-``RECORD_DEPTH`` (20000: a recorder held up by a busy machine catches up later), volatile for the per-step topics and ``/clock``, transient-local for the latched
+the vehicle's own clock as ``/v1/clock``). Subscriptions are ``raw=True`` (the CDR bytes go
+to the bag untouched), reliable, keep-last ``RECORD_DEPTH`` (20000: a recorder held up by a
+busy machine catches up later), volatile for the per-step topics and ``/clock``,
+transient-local for the latched
 ``plan`` and ``route_done`` (matching :mod:`hev_msgs_py.qos`; a best-effort publisher would
 not be matched and is warned about). Discovered topics get reliable / transient-local only
 if every publisher offers it. Time stamps are the receive time on the node's clock (ROS
@@ -398,8 +401,9 @@ class RecorderNode(Node):
 
     def drain(self, executor: Executor) -> None:
         """Take what the middleware already holds (bounded: idle for 0.3 s of waits in a
-        row, or 30 s in all: a backlog of RECORD_DEPTH messages a topic takes seconds). Idle counts the executor's own waits that brought nothing, not
-        wall time, so a recorder descheduled on a busy machine does not stop early."""
+        row, or 30 s in all: a backlog of RECORD_DEPTH messages a topic takes seconds). Idle
+        counts the executor's own waits that brought nothing, not wall time, so a recorder
+        descheduled on a busy machine does not stop early."""
         start = time.monotonic()
         seen = self._received
         idle_waits = 0

@@ -13,7 +13,8 @@ Executable ``replay`` (``python -m hev_sim_node.replay_node``)::
   takes longer per message than the replay, drops messages, as with ``ros2 bag play``; use
   a rate > 0 for such subscribers);
 * ``namespace`` (str, ``''``): publish the recorded namespace's topics under this namespace
-  instead; ``''`` keeps the recorded names, or with ``--ros-args -r __ns:=/NS`` uses ``/NS``. The recorded namespace is the bag's
+  instead; ``''`` keeps the recorded names, or with ``--ros-args -r __ns:=/NS`` uses ``/NS``.
+  The recorded namespace is the bag's
   ``custom_data.hev_namespace`` (written by the recorder) or the parent of its ``.../state``;
 * ``publish_clock`` (bool, True): replay the recorded ``/clock`` (also when ``topics`` does
   not name it); if the bag has none,

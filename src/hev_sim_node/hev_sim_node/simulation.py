@@ -290,9 +290,9 @@ class Powertrain:
             target = -0.5 * tol
             e_f = excess(f, m_on, g_on)
             if e_f > 0.0:
-                lo, e_lo, hi, e_hi = 0.0, e0, f, e_f
+                lo, hi, e_hi = 0.0, f, e_f
             else:
-                lo, e_lo, hi, e_hi = f, e_f, 1.0, e1
+                lo, hi, e_hi = f, 1.0, e1
             # the other point of the secant: the sample of the quadratic nearest to f
             f_b, e_b = min(((0.0, e0), (0.5, e_half), (1.0, e1)), key=lambda p: abs(p[0] - f))
             f_a, e_a = f, e_f
@@ -307,7 +307,7 @@ class Powertrain:
                     f_n = 0.5 * (lo + hi)
                 e_n = excess(f_n, m_on, g_on)
                 if e_n <= 0.0:
-                    lo, e_lo = f_n, e_n
+                    lo = f_n
                 else:
                     hi, e_hi = f_n, e_n
                 f_b, e_b, f_a, e_a = f_a, e_a, f_n, e_n

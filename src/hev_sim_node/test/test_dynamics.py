@@ -61,7 +61,8 @@ def _power_residual(model: PowertrainModel, mode: Mode, s: dict) -> np.ndarray:
 def test_energy_balance_consistent(lossless, mode):
     model = PowertrainModel(lossless)
     residual = _power_residual(model, mode, _random_state(2000))
-    assert np.max(np.abs(residual)) < 1e-9, f'{mode.name}: max residual {np.max(np.abs(residual)):.3g}'
+    worst = np.max(np.abs(residual))
+    assert worst < 1e-9, f'{mode.name}: max residual {worst:.3g}'
 
 
 @pytest.mark.parametrize('mode', [Mode.PARALLEL, Mode.SPLIT])

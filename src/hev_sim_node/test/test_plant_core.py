@@ -111,7 +111,8 @@ def test_state_rows_equal_the_state_records(core):
     for s, f, rec in zip(states, core.substep_flows, recs):
         ref = core.state_message_for(s, f)
         for name in PlantStateMsg.SCHEMA.field_names:
-            assert getattr(rec, name) == pytest.approx(getattr(ref, name), rel=1e-12, abs=1e-9), name
+            want = pytest.approx(getattr(ref, name), rel=1e-12, abs=1e-9)
+            assert getattr(rec, name) == want, name
     assert recs[-1].mode == Mode.SPLIT and recs[-1].step_index == 2
 
 

@@ -284,8 +284,8 @@ def check_recorded(run: Run, counts: dict[str, int]) -> None:
 
 def test_rosbags_cdr_and_rclpy_cdr_agree() -> None:
     """What a raw subscription records (Fast CDR) reads with rosbags, and what bagio writes
-    reads with rclpy. (Bytes may differ only in alignment padding, which Fast CDR does not
-    zero.)"""
+    reads with rclpy (bytes may differ only in alignment padding, which Fast CDR does not
+    zero)."""
     ts = bagio.jazzy_typestore()
     for rec in (make_state(7), make_command(3), make_plan()):
         rclpy_bytes = serialize_message(to_msg(rec))
