@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Every test: sets up the workspace when needed (venv from PyPI, colcon build), runs the
-# package tests with `colcon test` (per-package pytest arguments from colcon.meta), gates on
+# Every test: sets up the workspace when needed (venv from PyPI, colcon build), runs ruff
+# and mypy --strict (configuration and the checked modules in pyproject.toml), the package tests with `colcon test` (per-package pytest arguments from colcon.meta), gates on
 # `colcon test-result`, then runs the workspace tests in tests/ with pytest.
 # Exits non-zero when any test fails.
 set -euo pipefail
@@ -12,6 +12,10 @@ cd "$root"
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ( $$ % 90 ) + 10 ))}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 echo "run_tests: ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE"
+echo "run_tests: ruff check"
+ruff check "$root"
+echo "run_tests: mypy --strict"
+mypy --config-file "$root/pyproject.toml"
 rm -rf "$root/build/"*/pytest.xml
 colcon test --base-paths src --event-handlers console_direct+ --return-code-on-test-failure
 colcon test-result --all --verbose

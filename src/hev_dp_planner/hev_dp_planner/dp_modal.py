@@ -443,7 +443,7 @@ def lookup_modal(solution: ModalSolution, stage: ModalStage, k: int, x: float,
     best_j, best_v = -1, math.inf
     for t, pr in enumerate(row):
         p = pr.prep if pr is not None else None
-        if p is None or p.empty or nodes_next[t].P.size == 0:
+        if pr is None or p is None or p.empty or nodes_next[t].P.size == 0:
             continue
         if p.two_d:
             rt = _row_tables(p, q0, g.n)

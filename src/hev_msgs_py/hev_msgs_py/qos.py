@@ -60,7 +60,7 @@ COMMAND_DEPTH = 1000
 def _profile(
     depth: int, reliability: ReliabilityPolicy, durability: DurabilityPolicy
 ) -> QoSProfile:
-    return QoSProfile(
+    return QoSProfile(  # type: ignore[no-untyped-call]  # rclpy's constructor is unannotated
         history=HistoryPolicy.KEEP_LAST,
         depth=depth,
         reliability=reliability,

@@ -582,7 +582,7 @@ def _trusted_record(schema: Schema[R], values: Sequence[float]) -> R:
     rec = object.__new__(schema.record_type)
     for (name, conv), x in zip(_converters(schema), values):
         object.__setattr__(rec, name, conv(x))
-    return cast(R, rec)
+    return rec
 
 
 def check_rows(schema: Schema[Any] | type[Any], rows: npt.ArrayLike) -> FloatArray:

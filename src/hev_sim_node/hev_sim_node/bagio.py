@@ -59,7 +59,7 @@ from enum import Enum
 from functools import lru_cache
 from pathlib import Path
 from types import MappingProxyType, TracebackType
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -122,7 +122,7 @@ CLOCK = 'rosgraph_msgs/msg/Clock'
 NAMESPACE_KEY = 'hev_namespace'
 """``custom_data`` key under which the recorder stores the recorded namespace."""
 
-BAG_VERSION = 9
+BAG_VERSION: Literal[9] = 9
 """rosbag2 metadata version written (Jazzy writes 9)."""
 
 _SCHEMA_OF_TOPIC: Mapping[str, Schema[Any]] = MappingProxyType(

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,7 +100,7 @@ class RuleController:
             tau_m, limit)
 
 
-def _bisect_to_limit(power, torque: float, limit_w: float) -> float:
+def _bisect_to_limit(power: Callable[[float], float], torque: float, limit_w: float) -> float:
     """Largest torque in [0, torque] whose power stays at or below limit_w (bounded bisection)."""
     if torque <= 0.0 or power(torque) <= limit_w:
         return torque

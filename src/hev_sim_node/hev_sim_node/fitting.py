@@ -299,7 +299,7 @@ def machine_loss_points(data_dir: str | Path, spec: MachineSpec) -> LossPoints:
 def _lstsq(columns: Sequence[FloatArray], y: FloatArray, weights: FloatArray) -> FloatArray:
     a = np.column_stack(columns)
     coef, *_ = np.linalg.lstsq(a * weights[:, None], y * weights, rcond=None)
-    return coef
+    return np.asarray(coef, dtype=np.float64)
 
 
 def _centred_axis(values: FloatArray) -> dict[str, float]:

@@ -152,7 +152,7 @@ class ParamSpec:
 
     def help_line(self) -> str:
         """``name (kind, default D, in [a, b]): description``."""
-        default = list(self.default) if self.kind == 'str[]' else self.default
+        default = list(self.default) if isinstance(self.default, tuple) else self.default
         shown = 'unset' if default == [] else repr(default)
         extra = self.constraint()
         return (f'  {self.name} ({self.kind}, default {shown}'

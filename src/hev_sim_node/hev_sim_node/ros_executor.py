@@ -54,7 +54,7 @@ def make_executor(context: Any = None, kind: str | None = None) -> Executor:
         raise ValueError(f'{EXECUTOR_ENV} = {chosen!r}: use one of {", ".join(EXECUTOR_KINDS)}')
     if chosen == 'events':
         try:
-            from rclpy.experimental import EventsExecutor
+            from rclpy.experimental import EventsExecutor  # type: ignore[attr-defined]
         except ImportError:
             chosen = 'single'
         else:
@@ -96,7 +96,7 @@ def declare_parameters(node: Node, spec: NodeSpec) -> dict[str, Any]:
         if p.kind == 'str[]' and not p.default:
             node.declare_parameter(p.name, Parameter.Type.STRING_ARRAY, descriptor(p))
         else:
-            default = list(p.default) if p.kind == 'str[]' else p.default
+            default = list(p.default) if isinstance(p.default, tuple) else p.default
             node.declare_parameter(p.name, default, descriptor(p))
         try:
             value = node.get_parameter(p.name).value
@@ -106,7 +106,7 @@ def declare_parameters(node: Node, spec: NodeSpec) -> dict[str, Any]:
     return spec.validate(values)
 
 
-def run_node(prog: str, make_node: Callable[[], N], spin: Callable[[N, Executor], None],
+def run_node(prog: str, make_node: Callable[[], N], spin: Callable[[N, Executor], object],
              errors: tuple[type[BaseException], ...],
              args: Sequence[str] | None = None, *, spec: NodeSpec | None = None,
              stop: StopRequest | None = None,
@@ -126,11 +126,12 @@ def run_node(prog: str, make_node: Callable[[], N], spin: Callable[[N, Executor]
     if wants_help(argv):
         print(spec.usage() if spec is not None else f'usage: {prog} [--ros-args ...]')
         return 0
+    ros_args = None if args is None else list(args)
     if stop is not None:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
         previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     else:
-        rclpy.init(args=args)
+        rclpy.init(args=ros_args)
         previous = {}
     node: N | None = None
     executor: Executor | None = None
@@ -161,5 +162,5 @@ def shut_down(node: Node | None, executor: Executor | None = None) -> None:
     if executor is not None:
         executor.shutdown(timeout_sec=1.0)
     if node is not None:
-        node.destroy_node()
-    rclpy.try_shutdown()
+        node.destroy_node()  # type: ignore[no-untyped-call]  # rclpy: unannotated
+    rclpy.try_shutdown()  # type: ignore[attr-defined]  # not in rclpy's __all__
