@@ -155,7 +155,7 @@ class PlannerCore:
             # leaving power-split: first bring the engine to the speed the next mode imposes
             # (0 in EV, k G_rf v in parallel) with MG1, so the clutch does not dissipate the
             # engine's and MG1's kinetic energy; the policy's mode follows one step later
-            target = 0.0 if mode == Mode.EV else self.exact.k * self.exact.g_rf * v
+            target = 0.0 if mode == Mode.EV else self.exact.parallel_engine_speed_rad_s(v)
             if abs(w_e_meas - target) > self.sync_tolerance_rad_s:
                 self.sync_steps += 1
                 mode, tau_e_plan, w_e_plan, spin_down = Mode.SPLIT, 0.0, target, True
@@ -167,7 +167,7 @@ class PlannerCore:
             tau_e = tau_e_cmd = w_e = 0.0
         else:
             if mode == Mode.PARALLEL:
-                w_e = self.exact.k * self.exact.g_rf * v
+                w_e = self.exact.parallel_engine_speed_rad_s(v)
             else:
                 w_e = w_e_meas
                 dwe = (w_e_plan - w_e_meas) / dt

@@ -135,7 +135,7 @@ class PlanResult:
     def fired(self) -> np.ndarray:
         """Steps whose engine is fuelled (power-split, or parallel at a torque >= 0 and at
         least its firing speed)."""
-        w_par = self.problem.exact.k * self.problem.exact.g_rf * self.v_m_s[:-1]
+        w_par = self.problem.exact.parallel_engine_speed_rad_s(self.v_m_s[:-1])
         firing = self.problem.components.engine.firing_speed_rad_s
         return (self.mode == Mode.SPLIT) | ((self.mode == Mode.PARALLEL)
                                             & (self.tau_e_nm >= 0.0) & (w_par >= firing))

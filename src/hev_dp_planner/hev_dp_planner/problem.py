@@ -270,7 +270,7 @@ class HevDpProblem:
         # EV
         ev = self.model.demand_torques(Mode.EV, v, a, moving=moving, charge_limit_w=charge)
         # parallel: engine speed fixed by the vehicle speed, eq. (24)
-        w_par = self.exact.k * self.exact.g_rf * v
+        w_par = self.exact.parallel_engine_speed_rad_s(v)
         tau_par = cand.tau_par
         par = self.model.demand_torques(Mode.PARALLEL, v, a, tau_e_nm=tau_par, moving=moving,
                                         charge_limit_w=charge)
@@ -391,10 +391,10 @@ class HevDpProblem:
         if j >= self.n_controls_paper:       # the drivable formulation's two extras
             if j == self.j_ev_brake:
                 return Mode.EV, 0.0, 0.0
-            w_par = self.exact.k * self.exact.g_rf * float(self.v_mid_m_s[k])
+            w_par = self.exact.parallel_engine_speed_rad_s(float(self.v_mid_m_s[k]))
             return Mode.PARALLEL, -float(self.components.engine.friction_torque_nm(w_par)), w_par
         if j <= n_par:
-            w_par = self.exact.k * self.exact.g_rf * float(self.v_mid_m_s[k])
+            w_par = self.exact.parallel_engine_speed_rad_s(float(self.v_mid_m_s[k]))
             return Mode.PARALLEL, float(self.tau_e_grid_nm[j - 1]), w_par
         i = j - 1 - n_par
         return Mode.SPLIT, float(self._split_tau[i]), float(self._split_omega[i])

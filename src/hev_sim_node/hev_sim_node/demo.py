@@ -58,7 +58,7 @@ class RuleController:
         tau_e, w_e, dwe = 0.0, 0.0, 0.0
         idle = p.engine.idle_speed_rpm * RPM_TO_RAD_S
         if mode == Mode.PARALLEL:
-            w_e = pt.model.k * pt.model.g_rf * v
+            w_e = pt.model.parallel_engine_speed_rad_s(v)
             if w_e >= idle:
                 tau_e = min(self.parallel_tau_e_nm, float(pt.components.engine.max_torque_nm(w_e)))
         elif mode == Mode.SPLIT:

@@ -21,7 +21,7 @@ points at once). Speeds in rad/s, torques in Nm, vehicle speed in m/s.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -230,6 +230,12 @@ class PowertrainModel:
             - self.a_eta_nm(v_m_s) * self.params.driveline.g_f / self.r_tire
 
     # ------------------------------------------------------------------ kinematics
+    def parallel_engine_speed_rad_s(self, v_m_s: Any) -> Any:
+        """Engine speed in parallel mode, k G_rf v (eqs. (24), (28b): both clutches engaged,
+        the engine turns with the wheels). The one place this is computed: the plant, the
+        DP, the planner, the switching and the demo call it (``tests``: a copy fails)."""
+        return self.k * self.g_rf * v_m_s
+
     def speeds(self, mode: Mode | int, omega_e_rad_s: np.ndarray | float,
                v_m_s: np.ndarray | float) -> Speeds:
         """Speeds of every part, eqs. (14)-(16), (24); EV has omega_e = omega_g = 0."""
@@ -273,7 +279,7 @@ class PowertrainModel:
             return 0.0 * dv, dv
         if mode == Mode.PARALLEL:                                   # eq. (28a)
             dv = (rhs_v + c.drive_e * tau_e) / (c.m_sigma + c.m_e)
-            return self.k * self.g_rf * dv, dv
+            return self.parallel_engine_speed_rad_s(dv), dv       # d/dt of a linear map
         r1 = tau_e + c.b11 * tau_g                                  # eq. (29a)
         r2 = rhs_v + c.b22 * tau_e
         det = c.a11 * c.a22 - c.a12 * c.a21

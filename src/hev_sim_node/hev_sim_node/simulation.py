@@ -210,7 +210,7 @@ class Powertrain:
         if mode == Mode.EV:
             w_e = 0.0
         elif mode == Mode.PARALLEL:
-            w_e = self.model.k * self.model.g_rf * v
+            w_e = self.model.parallel_engine_speed_rad_s(v)
         else:
             w_e = max(w_e, 0.0)
         return w_e, v, soc
@@ -405,7 +405,7 @@ class Powertrain:
         if mode == Mode.EV:
             y[0] = 0.0
         elif mode == Mode.PARALLEL:
-            y[0] = self.model.k * self.model.g_rf * y[1]
+            y[0] = self.model.parallel_engine_speed_rad_s(y[1])
         else:
             y[0] = max(y[0], 0.0)
         return y
@@ -427,7 +427,7 @@ class Powertrain:
         if mode == Mode.EV:
             w_e = 0.0
         elif mode == Mode.PARALLEL:
-            w_e = self.model.k * self.model.g_rf * v
+            w_e = self.model.parallel_engine_speed_rad_s(v)
         else:
             w_e = y[0] if y[0] > 0.0 else 0.0
         if w_e == y[0] and v == y[1]:
@@ -572,5 +572,5 @@ class Powertrain:
         if not (self.params.battery.soc_min <= soc <= self.params.battery.soc_max):
             raise ModeError(f'initial SoC {soc!r} is outside [{self.params.battery.soc_min}, '
                             f'{self.params.battery.soc_max}] (battery.soc_min/soc_max)')
-        w_e = self.model.k * self.model.g_rf * v_m_s if mode == Mode.PARALLEL else 0.0
+        w_e = self.model.parallel_engine_speed_rad_s(v_m_s) if mode == Mode.PARALLEL else 0.0
         return PlantState(0.0, Mode(mode), w_e, v_m_s, soc, 0.0, 0.0)

@@ -188,7 +188,7 @@ class SwitchCosts:
         to the new speed within a step (the start fuel too when it was not fuelled)."""
         w_all = np.asarray(omega_to_rad_s, dtype=float)
         w_to, inverse = np.unique(w_all, return_inverse=True)
-        w_par = self.model.k * self.model.g_rf * v_m_s
+        w_par = self.model.parallel_engine_speed_rad_s(v_m_s)
         e, fuel = self._spin(v_m_s, a_m_s2, w_par, w_to, dt_s, fuelled=True)
         return SwitchEnergy(e[inverse].reshape(w_all.shape),
                             fuel[inverse].reshape(w_all.shape)

@@ -206,3 +206,44 @@ def test_energy_balance_engine_held_in_split(lossless):
     scale = np.abs(s['tau_g'] * w.omega_g_rad_s) + np.abs(s['tau_m'] * w.omega_m_rad_s) \
         + np.abs(s['tau_b'] * w.omega_wheel_rad_s)
     assert np.max(np.abs(dke - power) / scale) < 1e-9
+
+
+def test_parallel_engine_speed_is_computed_once():
+    """k G_rf v, the engine speed in parallel mode, has one function in the model; the plant,
+    the DP, the planner, the switching and the demo call it. It agrees with speeds() and with
+    the plant's state after a parallel step, and no module writes the product out again."""
+    import re
+    from pathlib import Path
+
+    from hev_sim_node.simulation import Command, Powertrain
+
+    params = load_vehicle_params()
+    model = PowertrainModel(params)
+    v = np.linspace(0.0, 40.0, 81)
+    assert np.allclose(model.parallel_engine_speed_rad_s(v),
+                       model.speeds(Mode.PARALLEL, 0.0, v).omega_e_rad_s, rtol=1e-15, atol=0)
+    assert model.parallel_engine_speed_rad_s(10.0) == pytest.approx(
+        model.k * params.g_rf_per_m * 10.0, rel=1e-15)
+    pt = Powertrain(params)
+    state = pt.initial_state(0.6)
+    ev = Command(0, 0, 0.0, 0.0, 120.0, 0.0)
+    for _ in range(8):
+        state = pt.step(state, ev, 1.0).state               # EV up to a speed
+    par = pt.step(state, Command(1, 1, 60.0, 0.0, 60.0, 0.0), 1.0).state
+    assert par.mode == Mode.PARALLEL
+    assert par.omega_e_rad_s == pytest.approx(model.parallel_engine_speed_rad_s(par.v_m_s),
+                                              rel=1e-12)
+    src = Path(__file__).resolve().parents[2]                # src/
+    copy = re.compile(r'\bk\s*\*\s*[\w.]*g_rf\s*\*')
+    found = [f'{p.relative_to(src)}:{i}' for p in sorted(src.rglob('*.py')) if '/test/' not in
+             str(p) for i, line in enumerate(p.read_text().splitlines(), 1) if copy.search(line)
+             and 'def parallel_engine_speed_rad_s' not in line]
+    assert found == ['hev_sim_node/hev_sim_node/dynamics.py:' + str(_line_of_the_function())], \
+        f'k * g_rf * v written out again: {found}; call model.parallel_engine_speed_rad_s(v)'
+
+
+def _line_of_the_function() -> int:
+    import inspect
+
+    lines, start = inspect.getsourcelines(PowertrainModel.parallel_engine_speed_rad_s)
+    return start + next(i for i, x in enumerate(lines) if 'return self.k * self.g_rf' in x)
