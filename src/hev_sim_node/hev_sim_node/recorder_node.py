@@ -2,7 +2,7 @@
 
 Executable ``recorder`` (``python -m hev_sim_node.recorder_node``)::
 
-    recorder --ros-args -p output:=out/bags/run_1 -p namespace:=/hev -p storage:=mcap
+    recorder --ros-args -r __ns:=/hev -p output:=out/bags/run_1 -p storage:=mcap
 
 The node sits in ``/hev`` and records that namespace; ``--ros-args -r __ns:=/car1`` moves
 both. ``recorder --help`` lists the parameters (read-only, with ranges, validated in

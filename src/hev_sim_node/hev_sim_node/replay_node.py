@@ -2,7 +2,7 @@
 
 Executable ``replay`` (``python -m hev_sim_node.replay_node``)::
 
-    replay --ros-args -p bag:=out/bags/run_1 -p rate:=0.0 -p namespace:=/hev_replay
+    replay --ros-args -p bag:=out/bags/run_1 -p rate:=0.0 -r __ns:=/hev_replay
 
 ``replay --help`` lists the parameters (read-only, with ranges, validated in
 :data:`hev_sim_node.node_params.REPLAY`):
