@@ -184,8 +184,8 @@ class PlannerCore:
             else:
                 tau_e = tau_e_cmd = min(tau_e_plan, float(eng.max_torque_nm(w_e)))
         d = p.driveline
-        w_m = d.eps2 * self.exact.g_rf * v
-        w_g = (1 + d.eps1) * w_e - d.eps1 * self.exact.g_rf * v if mode == Mode.SPLIT else 0.0
+        w_m = self.exact.motor_speed_rad_s(v)
+        w_g = self.exact.generator_speed_rad_s(w_e, v) if mode == Mode.SPLIT else 0.0
         m_lim = float(p.motor.max_torque_at(w_m))
         g_lim = float(p.generator.max_torque_at(w_g))
         # the DP may brake with the friction brake alone (regeneration is optional): then no

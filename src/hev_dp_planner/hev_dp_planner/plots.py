@@ -31,7 +31,6 @@ def write_plan_figures(r: PlanResult, folder: Path) -> list[Path]:
     t = r.time_s
     paths: list[Path] = []
     d = r.problem.params.driveline
-    g_rf = r.problem.exact.g_rf
     v = r.v_m_s[:-1]
 
     # Figures 4-5: clutch operations
@@ -63,8 +62,9 @@ def write_plan_figures(r: PlanResult, folder: Path) -> list[Path]:
     paths.append(_save(fig, folder / 'torques.png'))
 
     # Figure 7: speeds
-    w_m = d.eps2 * g_rf * v
-    w_g = np.where(r.mode == Mode.SPLIT, (1 + d.eps1) * r.omega_e_rad_s - d.eps1 * g_rf * v, 0.0)
+    model = r.problem.exact
+    w_m = model.motor_speed_rad_s(v)
+    w_g = np.where(r.mode == Mode.SPLIT, model.generator_speed_rad_s(r.omega_e_rad_s, v), 0.0)
     fig, ax = plt.subplots(figsize=(10, 4.5))
     ax.plot(t, r.omega_e_rad_s / RPM_TO_RAD_S, label='engine')
     ax.plot(t, w_m / RPM_TO_RAD_S, label='motor')

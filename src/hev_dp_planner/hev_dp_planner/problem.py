@@ -264,8 +264,7 @@ class HevDpProblem:
         eng = self.components.engine
         mot, gen = self.components.motor, self.components.generator
         charge = p.battery.max_charge_power_w
-        d = p.driveline
-        w_m = d.eps2 * self.exact.g_rf * v                                   # eq. (15)
+        w_m = self.exact.motor_speed_rad_s(v)                                # eq. (15)
         motor_speed_ok = abs(w_m) <= p.motor.max_speed_rad_s
         # EV
         ev = self.model.demand_torques(Mode.EV, v, a, moving=moving, charge_limit_w=charge)
@@ -289,7 +288,7 @@ class HevDpProblem:
                                         omega_e_rad_s=w_e_1d[None, :], domega_ed_rad_s2=0.0,
                                         moving=moving, charge_limit_w=charge)
         tau_g_1d = np.broadcast_to(spl.tau_g_nm, (n_tau, n_w))[:, 0]
-        w_g_1d = (1 + d.eps1) * w_e_1d - d.eps1 * self.exact.g_rf * v           # eq. (16)
+        w_g_1d = self.exact.generator_speed_rad_s(w_e_1d, v)                    # eq. (16)
         gen_ok_1d = ((np.abs(w_g_1d) <= p.generator.max_speed_rad_s)
                      & (w_e_1d <= p.engine.max_speed_rpm * RPM_TO_RAD_S + 1e-9))
         spl_ok = (np.broadcast_to(spl.feasible, (n_tau, n_w))

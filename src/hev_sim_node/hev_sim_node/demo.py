@@ -71,10 +71,10 @@ class RuleController:
         dem = pt.model.demand_torques(mode, v, a, tau_e_nm=tau_e, omega_e_rad_s=w_e,
                                       domega_ed_rad_s2=dwe,
                                       charge_limit_w=p.battery.max_charge_power_w)
-        w_m = p.driveline.eps2 * pt.model.g_rf * v
+        w_m = pt.model.motor_speed_rad_s(v)
         tau_m = float(np.clip(dem.tau_m_nm, -p.motor.max_torque_at(w_m),
                               p.motor.max_torque_at(w_m)))
-        w_g = (1 + p.driveline.eps1) * w_e - p.driveline.eps1 * pt.model.g_rf * v
+        w_g = pt.model.generator_speed_rad_s(w_e, v)
         g_lim = float(p.generator.max_torque_at(w_g))
         tau_g = float(np.clip(dem.tau_g_nm, -g_lim, g_lim)) if mode == Mode.SPLIT else 0.0
         if mode == Mode.SPLIT and tau_g * w_g > 0.0:

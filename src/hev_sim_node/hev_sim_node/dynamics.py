@@ -236,6 +236,16 @@ class PowertrainModel:
         DP, the planner, the switching and the demo call it (``tests``: a copy fails)."""
         return self.k * self.g_rf * v_m_s
 
+    def motor_speed_rad_s(self, v_m_s: Any) -> Any:
+        """MG2 speed, eps2 G_rf v (eq. (15)), in every mode."""
+        return self.params.driveline.eps2 * self.g_rf * v_m_s
+
+    def generator_speed_rad_s(self, omega_e_rad_s: Any, v_m_s: Any) -> Any:
+        """MG1 speed, (1 + eps1) omega_e - eps1 G_rf v (eq. (16)); in power-split, where the
+        engine speed is free (0 in EV, where the engine and MG1 stand still)."""
+        d = self.params.driveline
+        return (1 + d.eps1) * omega_e_rad_s - d.eps1 * self.g_rf * v_m_s
+
     def speeds(self, mode: Mode | int, omega_e_rad_s: np.ndarray | float,
                v_m_s: np.ndarray | float) -> Speeds:
         """Speeds of every part, eqs. (14)-(16), (24); EV has omega_e = omega_g = 0."""
@@ -408,12 +418,12 @@ class PowertrainModel:
         tau_pera = x / self._eta_for(x)
         t_ring = (tau_pera + i_t * dv) / d.g_r + i_rot * dv          # eqs. (18b), (19)
         tau_m_req = (t_ring - tau_cl) / d.eps2                       # eq. (18a) at the sun
-        w_m = d.eps2 * self.g_rf * v                                 # eq. (15)
+        w_m = self.motor_speed_rad_s(v)                              # eq. (15)
         t_lim = self.params.motor.max_torque_at(w_m)
         tau_m_min = -t_lim
         if charge_limit_w is not None:
-            w_g = (1 + d.eps1) * (np.asarray(omega_e_rad_s, dtype=float)
-                                  if mode == Mode.SPLIT else 0.0) - d.eps1 * self.g_rf * v
+            w_g = self.generator_speed_rad_s(np.asarray(omega_e_rad_s, dtype=float)
+                                             if mode == Mode.SPLIT else 0.0, v)
             p_g = tau_g * (w_g if mode == Mode.SPLIT else 0.0)
             tau_m_batt = np.where(w_m > 1e-9, (-charge_limit_w - p_g) / np.maximum(w_m, 1e-9),
                                   -np.inf)

@@ -208,6 +208,27 @@ def test_energy_balance_engine_held_in_split(lossless):
     assert np.max(np.abs(dke - power) / scale) < 1e-9
 
 
+def test_machine_speeds_have_one_function_each():
+    """MG2's eq. (15) and MG1's eq. (16) are model functions (the DP, the planner, the plots and
+    the demo call them): they agree with speeds(), and no module writes them out again."""
+    import re
+    from pathlib import Path
+
+    model = PowertrainModel(load_vehicle_params())
+    v = np.linspace(0.0, 40.0, 81)
+    w_e = np.linspace(0.0, 500.0, 81)
+    s = model.speeds(Mode.SPLIT, w_e, v)
+    assert np.allclose(model.motor_speed_rad_s(v), s.omega_m_rad_s, rtol=1e-14, atol=1e-12)
+    assert np.allclose(model.generator_speed_rad_s(w_e, v), s.omega_g_rad_s, rtol=1e-14,
+                       atol=1e-9)
+    src = Path(__file__).resolve().parents[2]
+    copy = re.compile(r'\beps[12]\s*\*\s*[\w.]*g_rf\b')
+    found = [f'{p.relative_to(src)}:{i}' for p in sorted(src.rglob('*.py')) if '/test/' not in
+             str(p) for i, line in enumerate(p.read_text().splitlines(), 1) if copy.search(line)]
+    assert all(f.startswith('hev_sim_node/hev_sim_node/dynamics.py:') for f in found), found
+    assert len(found) == 2, found                          # the two functions themselves
+
+
 def test_parallel_engine_speed_is_computed_once():
     """k G_rf v, the engine speed in parallel mode, has one function in the model; the plant,
     the DP, the planner, the switching and the demo call it. It agrees with speeds() and with
