@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hev_msgs_py.schemas import PlannedTrajectory, PlantState, PowertrainCommand
+from hev_msgs_py.schemas import PLAN_MODEL_CODES, PlannedTrajectory, PlantState, PowertrainCommand
 
 from hev_sim_node.dynamics import Mode
 from hev_sim_node.params import RPM_TO_RAD_S
@@ -25,7 +25,7 @@ from .problem import discrete_state
 
 __all__ = ['PlannerCore', 'MODEL_CODES', 'plan_message']
 
-MODEL_CODES = {'exact': 0, 'baseline': 1}
+MODEL_CODES = PLAN_MODEL_CODES   # what model_code means is the message's (hev_msgs_py)
 
 
 def plan_message(plan: PlanResult) -> PlannedTrajectory:

@@ -15,6 +15,7 @@ from typing import Callable
 
 import numpy as np
 
+from hev_msgs_py.schemas import PLAN_TERMINAL_HALF_WIDTH
 from hev_sim_node.cycles import DriveCycle
 from hev_sim_node.dynamics import Mode
 from hev_sim_node.params import VehicleParams
@@ -29,8 +30,8 @@ from .table_worker import TableWorker, workers_wanted
 
 __all__ = ['PlanResult', 'PlannedControl', 'plan_route', 'TERMINAL_HALF_WIDTH']
 
-#: |SoC(N) - SoC(0)| <= 0.005, problem (38)
-TERMINAL_HALF_WIDTH = 0.005
+#: |SoC(N) - SoC(0)| <= 0.005, problem (38); defined with the plan message (hev_msgs_py)
+TERMINAL_HALF_WIDTH = PLAN_TERMINAL_HALF_WIDTH
 #: soft look-up outside the feasible SoC tube: g of fuel per unit of SoC beyond it (10 g per
 #: 0.001 of SoC, some 50 times the marginal value of charge along the routes measured)
 OUTSIDE_PENALTY_G = 1.0e4

@@ -101,6 +101,8 @@ __all__ = [
     'PLAN_POINT',
     'PLANNED_TRAJECTORY',
     'PLAN_COLUMNS',
+    'PLAN_MODEL_CODES',
+    'PLAN_TERMINAL_HALF_WIDTH',
     'SCHEMAS',
     'REJECTION_COUNTERS',
     'rejection_counter',
@@ -811,6 +813,13 @@ class PlanPoint(Record):
 PLAN_POINT: Schema[PlanPoint] = PlanPoint.SCHEMA
 PLAN_COLUMNS: tuple[str, ...] = PLAN_POINT.field_names
 """Column names of :attr:`PlannedTrajectory.points`, in order."""
+
+PLAN_MODEL_CODES: dict[str, int] = {'exact': 0, 'baseline': 1}
+"""``PlannedTrajectory.model_code``: the powertrain model the planner used, by name."""
+
+PLAN_TERMINAL_HALF_WIDTH = 0.005
+"""The terminal window of every plan, |SoC(N) - SoC(0)| <= this (problem (38)); a report
+measures how far a run ends outside it."""
 
 
 @_record(

@@ -38,7 +38,14 @@ from pathlib import Path
 
 import numpy as np
 
-from hev_msgs_py.schemas import PLAN_COLUMNS, Mode, PlannedTrajectory
+from hev_msgs_py.schemas import (
+    PLAN_COLUMNS,
+    PLAN_MODEL_CODES,
+    PLAN_TERMINAL_HALF_WIDTH,
+    Mode,
+    PlannedTrajectory,
+    mode_from_clutches,
+)
 from hev_msgs_py.topics import join_topic
 
 from .bagio import BagReadError, BagRun, bag_info, read_bag
@@ -72,20 +79,11 @@ _STEP_TOL = 1e-6
 
 
 def _planner_conventions() -> tuple[dict[int, str], float]:
-    """Model names by ``model_code`` and the terminal half-width |SoC(N) - SoC(0)|, as the
-    planner defines them (:data:`hev_dp_planner.planner_core.MODEL_CODES`,
-    :data:`hev_dp_planner.planning.TERMINAL_HALF_WIDTH`).
-
-    hev_dp_planner depends on this package, not the other way round, so it is imported here
-    and only here; without it the codes are shown as numbers and the window is problem
-    (38)'s 0.005.
-    """
-    try:
-        from hev_dp_planner.planner_core import MODEL_CODES
-        from hev_dp_planner.planning import TERMINAL_HALF_WIDTH
-    except ImportError:
-        return {}, 0.005                                   # problem (38)
-    return {int(code): name for name, code in MODEL_CODES.items()}, float(TERMINAL_HALF_WIDTH)
+    """Model names by ``model_code`` and the terminal half-width |SoC(N) - SoC(0)|: what the
+    plan message means (:data:`hev_msgs_py.schemas.PLAN_MODEL_CODES`,
+    :data:`hev_msgs_py.schemas.PLAN_TERMINAL_HALF_WIDTH`)."""
+    return ({int(code): name for name, code in PLAN_MODEL_CODES.items()},
+            float(PLAN_TERMINAL_HALF_WIDTH))
 
 
 # --------------------------------------------------------------------------------------------
@@ -184,7 +182,8 @@ def load_run(path: str | os.PathLike[str], route: str | os.PathLike[str] | None 
         col = cmd.columns.index
         cmd_step = cv[:, col('step_index')].astype(int)
         c1, c2 = cv[:, col('u_c1')], cv[:, col('u_c2')]
-        cmd_mode = np.where(c1 > 0.5, Mode.PARALLEL, np.where(c2 > 0.5, Mode.SPLIT, Mode.EV))
+        cmd_mode = np.array([mode_from_clutches(int(a), int(b)) for a, b in zip(c1, c2)],
+                            dtype=int)
         cmd_ref = cv[:, col('omega_e_ref_rad_s')]
 
     pts = np.asarray(plan_rec.points, dtype=float)

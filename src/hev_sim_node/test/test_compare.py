@@ -521,3 +521,16 @@ def test_bad_route_and_out_is_a_file(tmp_path, capsys):
 def test_plan_columns_used_exist():
     for name in ('time_s', 'mode', 'omega_e_rad_s', 'tau_e_nm', 'v_m_s', 'soc', 'cost_g'):
         assert name in PLAN_COLUMNS
+
+
+def test_compare_does_not_import_the_planner() -> None:
+    """What the plan message means (model codes, the terminal window) is hev_msgs_py's, so the
+    analysis imports nothing of hev_dp_planner (the package direction: planner -> sim)."""
+    import subprocess
+    import sys
+
+    probe = ('import sys, hev_sim_node.compare; '
+             'print(sorted(m for m in sys.modules if m.startswith("hev_dp_planner")))')
+    out = subprocess.run([sys.executable, '-c', probe], check=True, capture_output=True,
+                         text=True).stdout.strip()
+    assert out == '[]', out
