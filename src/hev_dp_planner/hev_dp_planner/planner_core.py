@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hev_msgs_py.schemas import PlannedTrajectory, PlantState, PowertrainCommand
+from hev_msgs_py.schemas import PLAN_MODEL_CODES, PlannedTrajectory, PlantState, PowertrainCommand
 
 from hev_sim_node.dynamics import Mode
 from hev_sim_node.params import RPM_TO_RAD_S
@@ -25,7 +25,7 @@ from .problem import discrete_state
 
 __all__ = ['PlannerCore', 'MODEL_CODES', 'plan_message']
 
-MODEL_CODES = {'exact': 0, 'baseline': 1}
+MODEL_CODES = PLAN_MODEL_CODES   # what model_code means is the message's (hev_msgs_py)
 
 
 def plan_message(plan: PlanResult) -> PlannedTrajectory:
@@ -162,7 +162,7 @@ class PlannerCore:
             # leaving power-split: first bring the engine to the speed the next mode imposes
             # (0 in EV, k G_rf v in parallel) with MG1, so the clutch does not dissipate the
             # engine's and MG1's kinetic energy; the policy's mode follows one step later
-            target = 0.0 if mode == Mode.EV else self.exact.k * self.exact.g_rf * v
+            target = 0.0 if mode == Mode.EV else self.exact.parallel_engine_speed_rad_s(v)
             if abs(w_e_meas - target) > self.sync_tolerance_rad_s:
                 self.sync_steps += 1
                 mode, tau_e_plan, w_e_plan, spin_down = Mode.SPLIT, 0.0, target, True
@@ -174,7 +174,7 @@ class PlannerCore:
             tau_e = tau_e_cmd = w_e = 0.0
         else:
             if mode == Mode.PARALLEL:
-                w_e = self.exact.k * self.exact.g_rf * v
+                w_e = self.exact.parallel_engine_speed_rad_s(v)
             else:
                 w_e = w_e_meas
                 dwe = (w_e_plan - w_e_meas) / dt
@@ -191,8 +191,8 @@ class PlannerCore:
             else:
                 tau_e = tau_e_cmd = min(tau_e_plan, float(eng.max_torque_nm(w_e)))
         d = p.driveline
-        w_m = d.eps2 * self.exact.g_rf * v
-        w_g = (1 + d.eps1) * w_e - d.eps1 * self.exact.g_rf * v if mode == Mode.SPLIT else 0.0
+        w_m = self.exact.motor_speed_rad_s(v)
+        w_g = self.exact.generator_speed_rad_s(w_e, v) if mode == Mode.SPLIT else 0.0
         m_lim = float(p.motor.max_torque_at(w_m))
         g_lim = float(p.generator.max_torque_at(w_g))
         # the DP may brake with the friction brake alone (regeneration is optional): then no

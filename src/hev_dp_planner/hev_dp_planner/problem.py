@@ -264,13 +264,12 @@ class HevDpProblem:
         eng = self.components.engine
         mot, gen = self.components.motor, self.components.generator
         charge = p.battery.max_charge_power_w
-        d = p.driveline
-        w_m = d.eps2 * self.exact.g_rf * v                                   # eq. (15)
+        w_m = self.exact.motor_speed_rad_s(v)                                # eq. (15)
         motor_speed_ok = abs(w_m) <= p.motor.max_speed_rad_s
         # EV
         ev = self.model.demand_torques(Mode.EV, v, a, moving=moving, charge_limit_w=charge)
         # parallel: engine speed fixed by the vehicle speed, eq. (24)
-        w_par = self.exact.k * self.exact.g_rf * v
+        w_par = self.exact.parallel_engine_speed_rad_s(v)
         tau_par = cand.tau_par
         par = self.model.demand_torques(Mode.PARALLEL, v, a, tau_e_nm=tau_par, moving=moving,
                                         charge_limit_w=charge)
@@ -289,7 +288,7 @@ class HevDpProblem:
                                         omega_e_rad_s=w_e_1d[None, :], domega_ed_rad_s2=0.0,
                                         moving=moving, charge_limit_w=charge)
         tau_g_1d = np.broadcast_to(spl.tau_g_nm, (n_tau, n_w))[:, 0]
-        w_g_1d = (1 + d.eps1) * w_e_1d - d.eps1 * self.exact.g_rf * v           # eq. (16)
+        w_g_1d = self.exact.generator_speed_rad_s(w_e_1d, v)                    # eq. (16)
         gen_ok_1d = ((np.abs(w_g_1d) <= p.generator.max_speed_rad_s)
                      & (w_e_1d <= p.engine.max_speed_rpm * RPM_TO_RAD_S + 1e-9))
         spl_ok = (np.broadcast_to(spl.feasible, (n_tau, n_w))
@@ -391,10 +390,10 @@ class HevDpProblem:
         if j >= self.n_controls_paper:       # the drivable formulation's two extras
             if j == self.j_ev_brake:
                 return Mode.EV, 0.0, 0.0
-            w_par = self.exact.k * self.exact.g_rf * float(self.v_mid_m_s[k])
+            w_par = self.exact.parallel_engine_speed_rad_s(float(self.v_mid_m_s[k]))
             return Mode.PARALLEL, -float(self.components.engine.friction_torque_nm(w_par)), w_par
         if j <= n_par:
-            w_par = self.exact.k * self.exact.g_rf * float(self.v_mid_m_s[k])
+            w_par = self.exact.parallel_engine_speed_rad_s(float(self.v_mid_m_s[k]))
             return Mode.PARALLEL, float(self.tau_e_grid_nm[j - 1]), w_par
         i = j - 1 - n_par
         return Mode.SPLIT, float(self._split_tau[i]), float(self._split_omega[i])

@@ -101,6 +101,8 @@ __all__ = [
     'PLAN_POINT',
     'PLANNED_TRAJECTORY',
     'PLAN_COLUMNS',
+    'PLAN_MODEL_CODES',
+    'PLAN_TERMINAL_HALF_WIDTH',
     'SCHEMAS',
     'REJECTION_COUNTERS',
     'rejection_counter',
@@ -582,7 +584,7 @@ def _trusted_record(schema: Schema[R], values: Sequence[float]) -> R:
     rec = object.__new__(schema.record_type)
     for (name, conv), x in zip(_converters(schema), values):
         object.__setattr__(rec, name, conv(x))
-    return cast(R, rec)
+    return rec
 
 
 def check_rows(schema: Schema[Any] | type[Any], rows: npt.ArrayLike) -> FloatArray:
@@ -601,7 +603,8 @@ def check_rows(schema: Schema[Any] | type[Any], rows: npt.ArrayLike) -> FloatArr
     arr = np.asarray(rows, dtype=np.float64)
     if arr.ndim != 2 or arr.shape[1] != sch.n_fields:
         raise WrongLength(sch.label, 'rows', arr.shape,
-                          f'must be (m, {sch.n_fields}): one row of {sch.n_fields} fields per message')
+                          f'must be (m, {sch.n_fields}): one row of {sch.n_fields} fields '
+                          'per message')
     _check_rows(sch, arr, label=sch.label, rows=True)
     return arr
 
@@ -745,7 +748,8 @@ class PowertrainCommand(Record):
     )
     u_c1: int = flag('clutch 1: 0 open, 1 engaged')
     u_c2: int = flag('clutch 2: 0 open, 1 engaged; (u_c1, u_c2) in (0,0) (1,1) (0,1)')
-    tau_e_nm: float = spec('N*m', 'engine torque request; < 0 asks a fuel cut (the engine is then dragged)')
+    tau_e_nm: float = spec('N*m', 'engine torque request; < 0 asks a fuel cut (the engine is '
+                           'then dragged)')
     omega_e_ref_rad_s: float = spec(
         'rad/s', 'engine speed reference (power-split, where engine speed is a free state)'
     )
@@ -809,6 +813,13 @@ class PlanPoint(Record):
 PLAN_POINT: Schema[PlanPoint] = PlanPoint.SCHEMA
 PLAN_COLUMNS: tuple[str, ...] = PLAN_POINT.field_names
 """Column names of :attr:`PlannedTrajectory.points`, in order."""
+
+PLAN_MODEL_CODES: dict[str, int] = {'exact': 0, 'baseline': 1}
+"""``PlannedTrajectory.model_code``: the powertrain model the planner used, by name."""
+
+PLAN_TERMINAL_HALF_WIDTH = 0.005
+"""The terminal window of every plan, |SoC(N) - SoC(0)| <= this (problem (38)); a report
+measures how far a run ends outside it."""
 
 
 @_record(

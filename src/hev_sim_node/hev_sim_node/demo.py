@@ -1,6 +1,7 @@
 """Model demo: drive a route with simple fixed rules through all three modes.
 
-    demo [--cycle nedc|japan_10_15|PATH] [--vehicle FILE] [--soc0 0.6] [--coefficients consistent|paper]
+    demo [--cycle nedc|japan_10_15|PATH] [--vehicle FILE] [--soc0 0.6]
+         [--coefficients consistent|paper]
 
 Prints distance, fuel, km/L, final SoC, mode counts, clutch energy loss, the speed-tracking
 error and the energy-balance residual of the integration:
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,7 +58,7 @@ class RuleController:
         tau_e, w_e, dwe = 0.0, 0.0, 0.0
         idle = p.engine.idle_speed_rpm * RPM_TO_RAD_S
         if mode == Mode.PARALLEL:
-            w_e = pt.model.k * pt.model.g_rf * v
+            w_e = pt.model.parallel_engine_speed_rad_s(v)
             if w_e >= idle:
                 tau_e = min(self.parallel_tau_e_nm, float(pt.components.engine.max_torque_nm(w_e)))
         elif mode == Mode.SPLIT:
@@ -69,10 +71,10 @@ class RuleController:
         dem = pt.model.demand_torques(mode, v, a, tau_e_nm=tau_e, omega_e_rad_s=w_e,
                                       domega_ed_rad_s2=dwe,
                                       charge_limit_w=p.battery.max_charge_power_w)
-        w_m = p.driveline.eps2 * pt.model.g_rf * v
+        w_m = pt.model.motor_speed_rad_s(v)
         tau_m = float(np.clip(dem.tau_m_nm, -p.motor.max_torque_at(w_m),
                               p.motor.max_torque_at(w_m)))
-        w_g = (1 + p.driveline.eps1) * w_e - p.driveline.eps1 * pt.model.g_rf * v
+        w_g = pt.model.generator_speed_rad_s(w_e, v)
         g_lim = float(p.generator.max_torque_at(w_g))
         tau_g = float(np.clip(dem.tau_g_nm, -g_lim, g_lim)) if mode == Mode.SPLIT else 0.0
         if mode == Mode.SPLIT and tau_g * w_g > 0.0:
@@ -98,7 +100,7 @@ class RuleController:
             tau_m, limit)
 
 
-def _bisect_to_limit(power, torque: float, limit_w: float) -> float:
+def _bisect_to_limit(power: Callable[[float], float], torque: float, limit_w: float) -> float:
     """Largest torque in [0, torque] whose power stays at or below limit_w (bounded bisection)."""
     if torque <= 0.0 or power(torque) <= limit_w:
         return torque

@@ -21,7 +21,7 @@ points at once). Speeds in rad/s, torques in Nm, vehicle speed in m/s.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -212,7 +212,8 @@ class PowertrainModel:
         return np.array([[c.a11, c.a12], [c.a21, c.a22]])
 
     # ------------------------------------------------------------------ road load
-    def road_load_n(self, v_m_s: np.ndarray | float, moving: np.ndarray | bool = True) -> np.ndarray:
+    def road_load_n(self, v_m_s: np.ndarray | float,
+                    moving: np.ndarray | bool = True) -> np.ndarray:
         """F(v) of eq. (2); the rolling term acts only while the vehicle moves."""
         v = _num(v_m_s)
         roll = self._f_roll_n * (moving if isinstance(moving, (bool, np.bool_))
@@ -229,6 +230,22 @@ class PowertrainModel:
             - self.a_eta_nm(v_m_s) * self.params.driveline.g_f / self.r_tire
 
     # ------------------------------------------------------------------ kinematics
+    def parallel_engine_speed_rad_s(self, v_m_s: Any) -> Any:
+        """Engine speed in parallel mode, k G_rf v (eqs. (24), (28b): both clutches engaged,
+        the engine turns with the wheels). The one place this is computed: the plant, the
+        DP, the planner, the switching and the demo call it (``tests``: a copy fails)."""
+        return self.k * self.g_rf * v_m_s
+
+    def motor_speed_rad_s(self, v_m_s: Any) -> Any:
+        """MG2 speed, eps2 G_rf v (eq. (15)), in every mode."""
+        return self.params.driveline.eps2 * self.g_rf * v_m_s
+
+    def generator_speed_rad_s(self, omega_e_rad_s: Any, v_m_s: Any) -> Any:
+        """MG1 speed, (1 + eps1) omega_e - eps1 G_rf v (eq. (16)); in power-split, where the
+        engine speed is free (0 in EV, where the engine and MG1 stand still)."""
+        d = self.params.driveline
+        return (1 + d.eps1) * omega_e_rad_s - d.eps1 * self.g_rf * v_m_s
+
     def speeds(self, mode: Mode | int, omega_e_rad_s: np.ndarray | float,
                v_m_s: np.ndarray | float) -> Speeds:
         """Speeds of every part, eqs. (14)-(16), (24); EV has omega_e = omega_g = 0."""
@@ -272,7 +289,7 @@ class PowertrainModel:
             return 0.0 * dv, dv
         if mode == Mode.PARALLEL:                                   # eq. (28a)
             dv = (rhs_v + c.drive_e * tau_e) / (c.m_sigma + c.m_e)
-            return self.k * self.g_rf * dv, dv
+            return self.parallel_engine_speed_rad_s(dv), dv       # d/dt of a linear map
         r1 = tau_e + c.b11 * tau_g                                  # eq. (29a)
         r2 = rhs_v + c.b22 * tau_e
         det = c.a11 * c.a22 - c.a12 * c.a21
@@ -328,7 +345,8 @@ class PowertrainModel:
         return _where(x_t >= 0.0, dv_t, dv_r)
 
     def split_engine_accel_vehicle_held(self, tau_e_nm, tau_g_nm):
-        """d omega_e/dt in power-split with the vehicle held at rest: a11 dw_e = tau_e + b11 tau_g."""
+        """d omega_e/dt in power-split with the vehicle held at rest:
+        a11 dw_e = tau_e + b11 tau_g."""
         c = self._traction
         return (_num(tau_e_nm) + c.b11 * _num(tau_g_nm)) / c.a11
 
@@ -400,12 +418,12 @@ class PowertrainModel:
         tau_pera = x / self._eta_for(x)
         t_ring = (tau_pera + i_t * dv) / d.g_r + i_rot * dv          # eqs. (18b), (19)
         tau_m_req = (t_ring - tau_cl) / d.eps2                       # eq. (18a) at the sun
-        w_m = d.eps2 * self.g_rf * v                                 # eq. (15)
+        w_m = self.motor_speed_rad_s(v)                              # eq. (15)
         t_lim = self.params.motor.max_torque_at(w_m)
         tau_m_min = -t_lim
         if charge_limit_w is not None:
-            w_g = (1 + d.eps1) * (np.asarray(omega_e_rad_s, dtype=float)
-                                  if mode == Mode.SPLIT else 0.0) - d.eps1 * self.g_rf * v
+            w_g = self.generator_speed_rad_s(np.asarray(omega_e_rad_s, dtype=float)
+                                             if mode == Mode.SPLIT else 0.0, v)
             p_g = tau_g * (w_g if mode == Mode.SPLIT else 0.0)
             tau_m_batt = np.where(w_m > 1e-9, (-charge_limit_w - p_g) / np.maximum(w_m, 1e-9),
                                   -np.inf)

@@ -61,7 +61,8 @@ def _power_residual(model: PowertrainModel, mode: Mode, s: dict) -> np.ndarray:
 def test_energy_balance_consistent(lossless, mode):
     model = PowertrainModel(lossless)
     residual = _power_residual(model, mode, _random_state(2000))
-    assert np.max(np.abs(residual)) < 1e-9, f'{mode.name}: max residual {np.max(np.abs(residual)):.3g}'
+    worst = np.max(np.abs(residual))
+    assert worst < 1e-9, f'{mode.name}: max residual {worst:.3g}'
 
 
 @pytest.mark.parametrize('mode', [Mode.PARALLEL, Mode.SPLIT])
@@ -205,3 +206,65 @@ def test_energy_balance_engine_held_in_split(lossless):
     scale = np.abs(s['tau_g'] * w.omega_g_rad_s) + np.abs(s['tau_m'] * w.omega_m_rad_s) \
         + np.abs(s['tau_b'] * w.omega_wheel_rad_s)
     assert np.max(np.abs(dke - power) / scale) < 1e-9
+
+
+def test_machine_speeds_have_one_function_each():
+    """MG2's eq. (15) and MG1's eq. (16) are model functions (the DP, the planner, the plots and
+    the demo call them): they agree with speeds(), and no module writes them out again."""
+    import re
+    from pathlib import Path
+
+    model = PowertrainModel(load_vehicle_params())
+    v = np.linspace(0.0, 40.0, 81)
+    w_e = np.linspace(0.0, 500.0, 81)
+    s = model.speeds(Mode.SPLIT, w_e, v)
+    assert np.allclose(model.motor_speed_rad_s(v), s.omega_m_rad_s, rtol=1e-14, atol=1e-12)
+    assert np.allclose(model.generator_speed_rad_s(w_e, v), s.omega_g_rad_s, rtol=1e-14,
+                       atol=1e-9)
+    src = Path(__file__).resolve().parents[2]
+    copy = re.compile(r'\beps[12]\s*\*\s*[\w.]*g_rf\b')
+    found = [f'{p.relative_to(src)}:{i}' for p in sorted(src.rglob('*.py')) if '/test/' not in
+             str(p) for i, line in enumerate(p.read_text().splitlines(), 1) if copy.search(line)]
+    assert all(f.startswith('hev_sim_node/hev_sim_node/dynamics.py:') for f in found), found
+    assert len(found) == 2, found                          # the two functions themselves
+
+
+def test_parallel_engine_speed_is_computed_once():
+    """k G_rf v, the engine speed in parallel mode, has one function in the model; the plant,
+    the DP, the planner, the switching and the demo call it. It agrees with speeds() and with
+    the plant's state after a parallel step, and no module writes the product out again."""
+    import re
+    from pathlib import Path
+
+    from hev_sim_node.simulation import Command, Powertrain
+
+    params = load_vehicle_params()
+    model = PowertrainModel(params)
+    v = np.linspace(0.0, 40.0, 81)
+    assert np.allclose(model.parallel_engine_speed_rad_s(v),
+                       model.speeds(Mode.PARALLEL, 0.0, v).omega_e_rad_s, rtol=1e-15, atol=0)
+    assert model.parallel_engine_speed_rad_s(10.0) == pytest.approx(
+        model.k * params.g_rf_per_m * 10.0, rel=1e-15)
+    pt = Powertrain(params)
+    state = pt.initial_state(0.6)
+    ev = Command(0, 0, 0.0, 0.0, 120.0, 0.0)
+    for _ in range(8):
+        state = pt.step(state, ev, 1.0).state               # EV up to a speed
+    par = pt.step(state, Command(1, 1, 60.0, 0.0, 60.0, 0.0), 1.0).state
+    assert par.mode == Mode.PARALLEL
+    assert par.omega_e_rad_s == pytest.approx(model.parallel_engine_speed_rad_s(par.v_m_s),
+                                              rel=1e-12)
+    src = Path(__file__).resolve().parents[2]                # src/
+    copy = re.compile(r'\bk\s*\*\s*[\w.]*g_rf\s*\*')
+    found = [f'{p.relative_to(src)}:{i}' for p in sorted(src.rglob('*.py')) if '/test/' not in
+             str(p) for i, line in enumerate(p.read_text().splitlines(), 1) if copy.search(line)
+             and 'def parallel_engine_speed_rad_s' not in line]
+    assert found == ['hev_sim_node/hev_sim_node/dynamics.py:' + str(_line_of_the_function())], \
+        f'k * g_rf * v written out again: {found}; call model.parallel_engine_speed_rad_s(v)'
+
+
+def _line_of_the_function() -> int:
+    import inspect
+
+    lines, start = inspect.getsourcelines(PowertrainModel.parallel_engine_speed_rad_s)
+    return start + next(i for i, x in enumerate(lines) if 'return self.k * self.g_rf' in x)
