@@ -103,8 +103,10 @@ STALL_S = 0.1
 not run) counts as this much of ``lockstep_timeout_s``."""
 DRAIN_EVENTS = 200
 """Lockstep: events taken from the executor, at most, before a miss is counted."""
-ACK_TIMEOUT_S = 5.0
-"""After the route: wall time, at most, to wait until every subscriber acknowledged."""
+ACK_TIMEOUT_S = 30.0
+"""After the route: wall time, at most, to wait until every subscriber acknowledged (a
+recorder on a busy machine can be seconds behind; what the plant's writers hold when it
+leaves is lost to it). The wait ends early once no subscriber is left."""
 LATENCY_STEPS = 32
 """Boundary-state publication times kept for the command latency (steps)."""
 
@@ -448,7 +450,8 @@ def _spin(node: PlantNode, executor: Executor) -> None:
         deadline = time.monotonic() + ACK_TIMEOUT_S
         while rclpy.ok() and pubs and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.02)
-            pubs = [p for p in pubs if not p.wait_for_all_acked(Duration(seconds=0))]
+            pubs = [p for p in pubs if p.get_subscription_count() > 0
+                    and not p.wait_for_all_acked(Duration(seconds=0))]
         end = time.monotonic() + 0.2
         while rclpy.ok() and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
