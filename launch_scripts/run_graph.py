@@ -14,7 +14,9 @@ with SIGINT, and prints a summary read back from the bag. Everything is written 
 ``--compare`` runs the graph twice on the same route and DP case, with the planner's
 ``model=exact`` into ``--out/exact`` and ``model=baseline`` into ``--out/baseline`` (one after
 the other, never two graphs at once), then writes the report of ``hev-compare`` on both bags
-into ``--out/report`` and prints where it is.
+into ``--out/report`` and prints where it is; ``--with-ecms`` adds a third run with the ECMS
+node (``--out/ecms``) to the report. ``--controller ecms`` runs one graph with the ECMS node
+in the planner's place.
 
 Discovery stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set) and the
 graph runs on the ROS_DOMAIN_ID of the environment (``--domain-id`` to choose one).
@@ -48,6 +50,8 @@ __all__ = ['GraphRun', 'GraphSpec', 'Comparison', 'main', 'run_graph', 'run_comp
 
 #: the planner's two models, in the order --compare runs them (A, then B of the report)
 COMPARE_MODELS = ('exact', 'baseline')
+#: the nodes that can command the plant (``--controller``)
+CONTROLLERS = ('planner', 'ecms')
 
 
 def executable(package: str, name: str) -> Path:
@@ -114,6 +118,9 @@ class GraphSpec:
     formulation: str = 'drivable'
     infeasible: str = 'error'
     """Extra ``--ros-args`` per node: ``(('plant', ('-p', 'x:=1')),)``."""
+    controller: str = 'planner'
+    """What commands the plant: ``planner`` (the DP) or ``ecms`` (the adaptive ECMS node,
+    ``hev_dp_planner``'s ``ecms``; same topics, its log is ``planner.log`` too)."""
 
     @property
     def out_dir(self) -> Path:
@@ -138,11 +145,14 @@ class GraphSpec:
                     '-p', f'overwrite:={str(self.overwrite).lower()}',
                     '-p', 'use_sim_time:=true', *extra]
         if name == 'planner':
-            return [str(executable('hev_dp_planner', 'planner')), '--ros-args', *common,
+            if self.controller not in CONTROLLERS:
+                raise ValueError(f'controller {self.controller!r}: use one of {CONTROLLERS}')
+            ecms = self.controller == 'ecms'
+            own = [] if ecms else ['-p', f'infeasible:={self.infeasible}']
+            return [str(executable('hev_dp_planner', self.controller)), '--ros-args', *common,
                     '-p', f'route:={self.route}', '-p', f'case:={self.case}',
                     '-p', f'model:={self.model}', '-p', f'soc0:={self.soc0}', *vehicle,
-                    '-p', f'formulation:={self.formulation}',
-                    '-p', f'infeasible:={self.infeasible}',
+                    '-p', f'formulation:={self.formulation}', *own,
                     '-p', f'summary_file:={out / "plan_summary.json"}',
                     '-p', 'min_subscribers:=2',             # the plant and the recorder
                     '-p', 'use_sim_time:=true', *extra]
@@ -258,24 +268,25 @@ def run_graph(route: str = 'nedc', case: int = 2, model: str = 'exact',
               vehicle_file: str = '', env: dict[str, str] | None = None,
               quiet: bool = False, namespaced_clock: bool = False,
               node_args: dict[str, list[str]] | None = None, formulation: str = 'drivable',
-              infeasible: str = 'error') -> GraphRun:
+              infeasible: str = 'error', controller: str = 'planner') -> GraphRun:
     """Run recorder, planner and plant for one route; returns the run's summary.
 
     ``namespaced_clock`` remaps ``/clock`` to ``<namespace>/clock`` in every node;
-    ``node_args`` adds ``--ros-args`` arguments per node (``{'plant': ['-p', 'x:=1']}``).
+    ``node_args`` adds ``--ros-args`` arguments per node (``{'plant': ['-p', 'x:=1']}``);
+    ``controller`` 'ecms' starts the ECMS node in the planner's place.
     """
     spec = GraphSpec(route, case, model, pacing, Path(out), namespace, soc0, storage,
                      real_time_factor, overwrite, vehicle_file, namespaced_clock,
                      tuple((k, tuple(v)) for k, v in (node_args or {}).items()),
-                     formulation, infeasible)
+                     formulation, infeasible, controller)
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
     out, bag = spec.out_dir, spec.bag
     t0 = time.monotonic()
     procs: dict[str, subprocess.Popen] = {}
     try:
         procs = start_graph(spec, env)
-        say(f'run_graph: started recorder, planner, plant (route {route}, case {case}, model '
-            f'{model}, {pacing}); logs in {out}')
+        say(f'run_graph: started recorder, {controller}, plant (route {route}, case {case}, '
+            f'model {model}, {pacing}); logs in {out}')
         deadline = t0 + timeout_s
         while procs['plant'].poll() is None and time.monotonic() < deadline:
             for name in ('planner', 'recorder'):
@@ -317,14 +328,18 @@ def run_comparison(route: str = 'nedc', case: int = 2, pacing: str = 'lockstep',
                    timeout_s: float = 1800.0, overwrite: bool = False,
                    vehicle_file: str = '', env: dict[str, str] | None = None,
                    quiet: bool = False, formulation: str = 'drivable',
-                   infeasible: str = 'error') -> Comparison:
+                   infeasible: str = 'error', with_ecms: bool = False) -> Comparison:
     """The graph on one route with each planner model in turn, then ``hev-compare``.
+
+    ``with_ecms`` adds a third run with the ECMS node in the planner's place (``OUT/ecms``),
+    and the report shows the three side by side.
 
     Each run's summary is printed when it ends (unless ``quiet``). Both bags are checked before the first run starts: without ``overwrite`` an existing bag
     stops everything (nothing is run, nothing is replaced).
     """
     out = Path(out).resolve()
-    for model in COMPARE_MODELS:
+    names = COMPARE_MODELS + (('ecms',) if with_ecms else ())
+    for model in names:
         bag = out / model / 'bag'
         if bag.exists() and not overwrite:
             raise SystemExit(f'run_graph: {bag} exists already; choose another --out or pass '
@@ -336,9 +351,14 @@ def run_comparison(route: str = 'nedc', case: int = 2, pacing: str = 'lockstep',
                                 env, quiet, formulation=formulation, infeasible=infeasible)
         if not quiet:
             _print_run(runs[model], f'model {model}: ')
+    if with_ecms:
+        runs['ecms'] = run_graph(route, case, 'exact', pacing, out / 'ecms', namespace, soc0,
+                                 storage, real_time_factor, timeout_s, overwrite, vehicle_file,
+                                 env, quiet, formulation=formulation, controller='ecms')
+        if not quiet:
+            _print_run(runs['ecms'], 'ECMS: ')
     report_dir = out / 'report'
-    args = [str(runs[m].bag) for m in COMPARE_MODELS] + ['--out', str(report_dir),
-                                                         '--route', route]
+    args = [str(runs[m].bag) for m in names] + ['--out', str(report_dir), '--route', route]
     if vehicle_file:
         args += ['--vehicle', str(Path(vehicle_file).resolve())]
     from hev_sim_node.compare import main as compare_main
@@ -377,7 +397,8 @@ def _print_run(r: GraphRun, title: str = '') -> None:
     print(f'run_graph: {title}route {"completed" if r.completed else "NOT completed"} in '
           f'{r.wall_s:.1f} s wall')
     if plan:
-        print(f"  plan (DP):  cost {plan['total_cost_g']:.2f} g, fuel {plan['fuel_g']:.2f} g, "
+        what = 'ECMS forecast' if plan.get('controller') == 'ecms' else 'DP'
+        print(f"  plan ({what}):  cost {plan['total_cost_g']:.2f} g, fuel {plan['fuel_g']:.2f} g, "
               f"{plan['km_per_l']:.2f} km/L, SoC {plan['soc_initial']:.4f} -> "
               f"{plan['soc_final']:.4f}, solved in {plan['solve_seconds']:.2f} s "
               f"({plan.get('formulation', 'paper')} formulation)")
@@ -423,9 +444,18 @@ def main(argv: list[str] | None = None) -> int:
                    help='the planner DP formulation (default drivable)')
     p.add_argument('--infeasible', default='error', choices=('error', 'best-effort'),
                    help='steps beyond the vehicle: planner exits 2, or drives the closest route')
+    p.add_argument('--controller', default='planner', choices=CONTROLLERS,
+                   help='what commands the plant: the DP planner (default) or the adaptive '
+                   'ECMS node; not with --compare')
+    p.add_argument('--with-ecms', action='store_true',
+                   help='with --compare: a third run with the ECMS into OUT/ecms, in the report')
     args = p.parse_args(argv)
     if args.compare and args.model is not None:
         p.error('--compare runs both models; leave out --model')
+    if args.compare and args.controller != 'planner':
+        p.error('--compare runs the planner; add the ECMS with --with-ecms')
+    if args.with_ecms and not args.compare:
+        p.error('--with-ecms goes with --compare; one ECMS run is --controller ecms')
     try:
         return _main(args)
     except SystemExit as exc:
@@ -443,7 +473,7 @@ def _main(args: argparse.Namespace) -> int:
         c = run_comparison(args.route, args.case, args.pacing, args.out, args.namespace,
                            args.soc0, args.storage, args.real_time_factor, args.timeout,
                            args.overwrite, args.vehicle, env, formulation=args.formulation,
-                           infeasible=args.infeasible)
+                           infeasible=args.infeasible, with_ecms=args.with_ecms)
         if c.report is None:
             print(f'run_graph: no report: hev-compare exited with code {c.compare_rc}')
         else:
@@ -452,7 +482,8 @@ def _main(args: argparse.Namespace) -> int:
     r = run_graph(args.route, args.case, args.model or 'exact', args.pacing, args.out,
                   args.namespace, args.soc0, args.storage, args.real_time_factor, args.timeout,
                   args.overwrite, args.vehicle, env, namespaced_clock=args.namespaced_clock,
-                  formulation=args.formulation, infeasible=args.infeasible)
+                  formulation=args.formulation, infeasible=args.infeasible,
+                  controller=args.controller)
     _print_run(r)
     return 0 if r.completed and 'counts' in r.summary.get('bag', {}) else 1
 

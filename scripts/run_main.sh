@@ -2,7 +2,8 @@
 # The main job: sets up the workspace when needed (venv from PyPI, colcon build), then runs
 # the node graph on NEDC twice, one run after the other, with the same DP case (2): recorder,
 # DP planner and plant in lockstep as separate ROS 2 processes (localhost discovery), first
-# with the planner's exact model, then with the one-dimensional baseline. Each run's bag,
+# with the planner's exact model, then with the one-dimensional baseline, then with the
+# adaptive ECMS node in the planner's place (out/run_nedc/ecms/). Each run's bag,
 # logs and summary.json are in out/run_nedc/exact/ and out/run_nedc/baseline/; hev-compare
 # then writes the comparison of the two bags to out/run_nedc/report/report.md and the path is
 # printed at the end.
@@ -15,4 +16,4 @@ cd "$root"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ( $$ % 90 ) + 10 ))}"
 exec python "$root/launch_scripts/run_graph.py" --compare --route nedc --case 2 \
-  --pacing lockstep --out "$root/out/run_nedc" --overwrite "$@"
+  --pacing lockstep --with-ecms --out "$root/out/run_nedc" --overwrite "$@"

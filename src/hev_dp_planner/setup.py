@@ -24,6 +24,7 @@ setup(
             'hev-dp = hev_dp_planner.cli:main',
             'hev-sweep = hev_dp_planner.sweep:main',
             'planner = hev_dp_planner.planner_node:main',
+            'ecms = hev_dp_planner.ecms_node:main',
             'dp_benchmark = hev_dp_planner.benchmark:main',
         ],
     },

@@ -72,20 +72,20 @@ from std_msgs.msg import Bool, Float64MultiArray
 from hev_msgs_py.convert import from_msg, to_msg
 from hev_msgs_py.errors import SchemaError
 from hev_msgs_py.qos import COMMAND_QOS, LATCHED_QOS, PLAN_QOS, STATE_QOS
-from hev_msgs_py.schemas import PlantState, PowertrainCommand
+from hev_msgs_py.schemas import PlannedTrajectory, PlantState, PowertrainCommand
 from hev_msgs_py.topics import Topics
 
 from hev_sim_node.components import load_components
-from hev_sim_node.cycles import get_cycle
+from hev_sim_node.cycles import DriveCycle, get_cycle
 from hev_sim_node.errors import HevModelError
-from hev_sim_node.params import load_vehicle_params
+from hev_sim_node.params import VehicleParams, load_vehicle_params
 from hev_sim_node.ros_executor import run_node
 from hev_sim_node.vehicle_check import check_components
 
 from .errors import DPError
 from .planner_core import PlannerCore, plan_message
 from .feasibility import INFEASIBLE_POLICIES
-from .planning import plan_route
+from .planning import PlanResult, plan_route
 from .problem import FORMULATIONS
 from .predictor import PlantPredictor, same_physical_state
 
@@ -111,8 +111,10 @@ _I_STEP = PlantState.SCHEMA.index('step_index')
 class PlannerNode(Node):
     """Thin ROS wrapper around :func:`plan_route` and :class:`PlannerCore`."""
 
+    NODE_NAME = 'planner'
+
     def __init__(self) -> None:
-        super().__init__('planner')
+        super().__init__(self.NODE_NAME)
         desc = ParameterDescriptor
         self.declare_parameter('vehicle_file', '', desc(description='vehicle YAML'))
         self.declare_parameter('route', 'nedc', desc(description='nedc, japan_10_15 or CSV'))
@@ -131,11 +133,6 @@ class PlannerNode(Node):
                                     "costs, engine drag) or 'paper' (problem 38-39)"))
         self.declare_parameter('switch_penalty_g', 0.0,
                                desc(description='drivability penalty per mode switch, g'))
-        self.declare_parameter('infeasible', 'error',
-                               desc(description="'error' or 'best-effort' for steps beyond "
-                                    'the vehicle'))
-        self.declare_parameter('drift_correction', True,
-                               desc(description='hold the terminal window in closed loop'))
         self.declare_parameter('early_steps', EARLY_STEPS,
                                desc(description='commands sent ahead of their step, from '
                                                 'the predicted states (0: none)'))
@@ -152,6 +149,60 @@ class PlannerNode(Node):
         params = load_vehicle_params(str(g('vehicle_file').value) or None)
         check_components(load_components(params))     # before the DP: a bad curve exits 2
         cycle = get_cycle(str(g('route').value), dt_s=1.0)
+        self.plan, self.core, plan_msg = self._make_controller(params, cycle)
+        early_steps = g('early_steps').value
+        if isinstance(early_steps, bool) or not isinstance(early_steps, int) \
+                or not 0 <= early_steps <= 9:
+            raise ParameterException(f'early_steps = {early_steps!r}: an integer in 0..9 '
+                                     '(the plant keeps 10 steps of commands)', ['early_steps'])
+        self.early_steps = early_steps
+        self.predictor = PlantPredictor(params, cycle) if early_steps else None
+        self._early: dict[int, tuple[PowertrainCommand, PlantState]] = {}
+        self.early_sent = 0
+        self.early_hits = 0                          # the plant reached the predicted state
+        self.early_misses = 0                        # ... it did not: next from the measured
+        self.exit_when_done = bool(g('exit_when_done').value)
+        self.pub_plan = self.create_publisher(Float64MultiArray, self.topics.plan, PLAN_QOS)
+        self.pub_plan.publish(to_msg(plan_msg))
+        # the command publisher appears only now: the plant waits for it before starting
+        self.pub_cmd = self.create_publisher(Float64MultiArray, self.topics.command, COMMAND_QOS)
+        self.sub_state = self.create_subscription(Float64MultiArray, self.topics.state,
+                                                  self._on_state, STATE_QOS)
+        self.sub_done = self.create_subscription(Bool, self.topics.route_done, self._on_done,
+                                                 LATCHED_QOS)
+        self.last_command = None
+        self._last_answered: tuple[float, ...] | None = None
+        self._latest_time_s = -1.0
+        self.commands_sent = 0
+        self.bad_states = 0
+        self.resyncs = 0
+        self.resent = 0
+        self._join: tuple[PowertrainCommand, float] | None = None
+        self._command_topic = self.resolve_topic_name(self.topics.command)
+        self._all_matched_since: float | None = None
+        self._one_matched_since: float | None = None
+        self._waiting_since = time.monotonic()
+        self._floor = self.min_subscribers           # 1 once min_subscribers matched
+        self._deferred: Float64MultiArray | None = None
+        # a wall-clock timer: with use_sim_time a ROS timer would stop with the plant
+        self._timer = self.create_timer(
+            0.05, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.done = False
+        self._done_since: float | None = None        # route_done seen, 'route done' not logged
+
+    def _make_controller(self, params: VehicleParams, cycle: DriveCycle
+                         ) -> tuple[PlanResult, PlannerCore, PlannedTrajectory]:
+        """The controller of this node (the hook a node with another controller, the ECMS,
+        overrides): the plan (what the command wiring reads: ``problem.dt_s``), the core
+        whose ``command(state)`` answers each boundary state, and the plan message published
+        once."""
+        g = self.get_parameter
+        desc = ParameterDescriptor
+        self.declare_parameter('infeasible', 'error',
+                               desc(description="'error' or 'best-effort' for steps beyond "
+                                    'the vehicle'))
+        self.declare_parameter('drift_correction', True,
+                               desc(description='hold the terminal window in closed loop'))
         case, model = int(g('case').value), str(g('model').value)
         formulation, infeasible = str(g('formulation').value), str(g('infeasible').value)
         if formulation not in FORMULATIONS:
@@ -182,46 +233,8 @@ class PlannerNode(Node):
         if summary_file:
             Path(summary_file).parent.mkdir(parents=True, exist_ok=True)
             Path(summary_file).write_text(json.dumps(s, indent=2) + '\n')
-        self.core = PlannerCore(self.plan, drift_correction=bool(g('drift_correction').value))
-        early_steps = g('early_steps').value
-        if isinstance(early_steps, bool) or not isinstance(early_steps, int) \
-                or not 0 <= early_steps <= 9:
-            raise ParameterException(f'early_steps = {early_steps!r}: an integer in 0..9 '
-                                     '(the plant keeps 10 steps of commands)', ['early_steps'])
-        self.early_steps = early_steps
-        self.predictor = PlantPredictor(params, cycle) if early_steps else None
-        self._early: dict[int, tuple[PowertrainCommand, PlantState]] = {}
-        self.early_sent = 0
-        self.early_hits = 0                          # the plant reached the predicted state
-        self.early_misses = 0                        # ... it did not: next from the measured
-        self.exit_when_done = bool(g('exit_when_done').value)
-        self.pub_plan = self.create_publisher(Float64MultiArray, self.topics.plan, PLAN_QOS)
-        self.pub_plan.publish(to_msg(plan_message(self.plan)))
-        # the command publisher appears only now: the plant waits for it before starting
-        self.pub_cmd = self.create_publisher(Float64MultiArray, self.topics.command, COMMAND_QOS)
-        self.sub_state = self.create_subscription(Float64MultiArray, self.topics.state,
-                                                  self._on_state, STATE_QOS)
-        self.sub_done = self.create_subscription(Bool, self.topics.route_done, self._on_done,
-                                                 LATCHED_QOS)
-        self.last_command = None
-        self._last_answered: tuple[float, ...] | None = None
-        self._latest_time_s = -1.0
-        self.commands_sent = 0
-        self.bad_states = 0
-        self.resyncs = 0
-        self.resent = 0
-        self._join: tuple[PowertrainCommand, float] | None = None
-        self._command_topic = self.resolve_topic_name(self.topics.command)
-        self._all_matched_since: float | None = None
-        self._one_matched_since: float | None = None
-        self._waiting_since = time.monotonic()
-        self._floor = self.min_subscribers           # 1 once min_subscribers matched
-        self._deferred: Float64MultiArray | None = None
-        # a wall-clock timer: with use_sim_time a ROS timer would stop with the plant
-        self._timer = self.create_timer(
-            0.05, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.done = False
-        self._done_since: float | None = None        # route_done seen, 'route done' not logged
+        core = PlannerCore(self.plan, drift_correction=bool(g('drift_correction').value))
+        return self.plan, core, plan_message(self.plan)
 
     def _on_state(self, msg: Float64MultiArray) -> None:
         # sub-step states (10 per step) are skipped before the full decode: only a state at a

@@ -1,12 +1,13 @@
 """``hev-compare``: runs of the node graph read back from their bags, measured and compared.
 
-    hev-compare BAG_A [BAG_B] --out DIR [--route nedc|japan_10_15|PATH] [--vehicle FILE]
+    hev-compare BAG_A [BAG_B ...] --out DIR [--route nedc|japan_10_15|PATH] [--vehicle FILE]
                 [--top N]
 
 Reads bags of our schema with rosbags (:func:`hev_sim_node.bagio.read_bag`: a bag of the
 recorder, of ``ros2 bag record`` or from another machine) and writes ``DIR/report.md``, the
 PNG figures it shows and ``DIR/metrics.json``. With one bag the report summarises that run;
-with two it puts them side by side with the difference B - A.
+with two or more it puts them side by side with the differences to the first (B - A,
+C - A, ...).
 
 Per run (:class:`RunMetrics`): speed tracking against the route (RMS and maximum error),
 engine-speed tracking against the plan, fuel, km/L, final SoC and any violation of the
@@ -582,40 +583,53 @@ class Comparison:
                     'power-split engine shaft': asdict(dem.engine_summary()),
                     'steps_left_out': dem.steps_left_out},
             })
-        if len(self.metrics) == 2:
-            a, b = (m.as_dict() for m in self.metrics)
-            out['difference_b_minus_a'] = {
-                k: b[k] - a[k] for k in a if not k.endswith('_time_s')
-                and isinstance(a[k], (int, float)) and isinstance(b[k], (int, float))}
+        def diff(a: dict, b: dict) -> dict:
+            return {k: b[k] - a[k] for k in a if not k.endswith('_time_s')
+                    and isinstance(a[k], (int, float)) and isinstance(b[k], (int, float))}
+        if len(self.metrics) >= 2:
+            first = self.metrics[0].as_dict()
+            out['difference_b_minus_a'] = diff(first, self.metrics[1].as_dict())
+            out['difference_to_first'] = {
+                r.label: diff(first, m.as_dict())
+                for r, m in zip(self.runs[1:], self.metrics[1:])}
         out['notes'] = list(self.notes)
         return out
 
 
 def _labels(runs: list[RunData]) -> list[str]:
-    if len(runs) == 2 and runs[0].model == runs[1].model:
-        return ['A', 'B']
-    return [r.model for r in runs]
+    """The runs' models, or A, B, C, ... when two runs have the same one."""
+    models = [r.model for r in runs]
+    if len(set(models)) < len(models):
+        return [_letter(i) for i in range(len(runs))]
+    return models
+
+
+def _letter(i: int) -> str:
+    """A, B, ..., Z, then A2, B2, ..."""
+    return chr(ord('A') + i % 26) + (str(i // 26 + 1) if i >= 26 else '')
 
 
 def compare_bags(bags: Sequence[str | os.PathLike[str]], route: str | None = None,
                  vehicle: str | os.PathLike[str] | None = None) -> Comparison:
-    """Read one or two bags and compute the metrics and the demand-torque analysis."""
-    if not 1 <= len(bags) <= 2:
-        raise CompareError(f'{len(bags)} bags given: compare one or two')
+    """Read one or more bags and compute the metrics and the demand-torque analysis."""
+    if len(bags) < 1:
+        raise CompareError('no bag given: give one or more')
     params = load_vehicle_params(vehicle)
     runs = [load_run(b, route) for b in bags]
     runs = [replace(r, label=lab) for r, lab in zip(runs, _labels(runs))]
     metrics = tuple(run_metrics(r, params) for r in runs)
     demand = tuple(demand_analysis(r, params) for r in runs)
     notes = [f'{r.label}: {n}' for r in runs for n in r.notes]
-    if len(runs) == 2:
-        a, b = runs
+    a = runs[0]
+    for b in runs[1:]:
+        pair = 'the two plans' if len(runs) == 2 else f'the plans of {a.label} and {b.label}'
+        diff = 'B - A' if len(runs) == 2 else f'{b.label} - {a.label}'
         if a.n_steps != b.n_steps or not np.allclose(a.plan_column('v_m_s'),
                                                       b.plan_column('v_m_s'), atol=1e-9):
-            notes.append('the two plans are not for the same route (step count or speeds '
-                         'differ): the differences B - A compare different drives')
+            notes.append(f'{pair} are not for the same route (step count or speeds '
+                         f'differ): the differences {diff} compare different drives')
         if a.case_code != b.case_code:
-            notes.append(f'the two plans use different DP cases ({a.case_code} and '
+            notes.append(f'{pair} use different DP cases ({a.case_code} and '
                          f'{b.case_code})')
     return Comparison(tuple(runs), metrics, demand,
                       str(vehicle) if vehicle else 'built-in paper_prototype.yaml',
@@ -629,10 +643,10 @@ def compare_bags(bags: Sequence[str | os.PathLike[str]], route: str | None = Non
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog='hev-compare',
-        description='Report on one run of the node graph, or compare two (e.g. the exact and '
-                    'the baseline planner), from their bags; with the demand-torque analysis '
-                    'of the paper\'s section 4.1.')
-    p.add_argument('bags', nargs='+', metavar='BAG', help='one or two bags (folder or file)')
+        description='Report on one run of the node graph, or compare two or more (e.g. the '
+                    'exact and the baseline planner and the ECMS), from their bags; with the '
+                    'demand-torque analysis of the paper\'s section 4.1.')
+    p.add_argument('bags', nargs='+', metavar='BAG', help='one or more bags (folder or file)')
     p.add_argument('--out', type=Path, required=True,
                    help='folder for report.md, metrics.json and the figures')
     p.add_argument('--route', default=None, help='route to track (nedc, japan_10_15 or a CSV); '
@@ -663,8 +677,6 @@ def _fmt(x: float, digits: int = 3) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if len(args.bags) > 2:
-        parser.error(f'{len(args.bags)} bags given: compare one or two')
     if args.top < 1:
         parser.error(f'--top {args.top}: give at least 1 row')
     try:

@@ -32,7 +32,18 @@ from .params import RPM_TO_RAD_S  # noqa: E402
 
 __all__ = ['write_report']
 
-_COLORS = ('tab:blue', 'tab:red')
+_PALETTE = ('tab:blue', 'tab:red', 'tab:green', 'tab:purple', 'tab:orange', 'tab:brown',
+            'tab:pink', 'tab:olive', 'tab:cyan', 'tab:gray')
+
+
+class _Colors:
+    """Run i's colour (the palette repeats beyond ten runs)."""
+
+    def __getitem__(self, i: int) -> str:
+        return _PALETTE[i % len(_PALETTE)]
+
+
+_COLORS = _Colors()
 _MODE_FILE = {Mode.EV: 'ev', Mode.PARALLEL: 'parallel', Mode.SPLIT: 'split'}
 
 
@@ -287,8 +298,8 @@ def _metric_rows(c: Comparison) -> list[list[str]]:
     for name, get, digits in rows:
         vals = [get(m) for m in c.metrics]
         row = [name] + [_num(v, digits) for v in vals]
-        if len(vals) == 2:
-            a, b = vals
+        a = vals[0]
+        for b in vals[1:]:            # the differences to the first run (B - A, C - A, ...)
             if name in _NO_DIFF:
                 row.append('-')
             elif isinstance(a, (int, float)) and isinstance(b, (int, float)) \
@@ -415,15 +426,18 @@ def write_report(c: Comparison, out: Path, top: int = 10) -> Path:
     """Write report.md and the figures into ``out`` (created); returns the report's path."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    two = len(c.runs) == 2
+    two = len(c.runs) >= 2
+    letters = [chr(ord('A') + i % 26) + (str(i // 26 + 1) if i >= 26 else '')
+               for i in range(len(c.runs))]
     figs = [_fig_speed(c, out), _fig_engine_speed(c, out), _fig_torques(c, out),
             _fig_modes(c, out), _fig_soc(c, out), _fig_fuel(c, out)]
     demand_figs = [{mode: _fig_demand(d, mode, out) for mode in Mode} for d in c.demand]
 
-    title = (f'# Run comparison: {c.runs[0].label} (A) and {c.runs[1].label} (B)' if two
+    named = [f'{r.label} ({letters[i]})' for i, r in enumerate(c.runs)]
+    title = (f'# Run comparison: {", ".join(named[:-1])} and {named[-1]}' if two
              else f'# Run report: {c.runs[0].label}')
     lines = [title, '']
-    lines += _table(['', *[f'{"AB"[i] + ": " if two else ""}{r.label}'
+    lines += _table(['', *[f'{letters[i] + ": " if two else ""}{r.label}'
                            for i, r in enumerate(c.runs)]],
                     [['bag', *[f'`{r.path}`' for r in c.runs]],
                      ['model (model_code)', *[f'{r.model} ({r.model_code})' for r in c.runs]],
@@ -435,7 +449,7 @@ def write_report(c: Comparison, out: Path, top: int = 10) -> Path:
                      ['messages read', *[', '.join(f'{k} {v}' for k, v in r.counts.items())
                                          for r in c.runs]]])
     lines += ['', f'Vehicle parameters: {c.params_source}.', '', '## Metrics', '']
-    header = ['metric', *[r.label for r in c.runs]] + (['B - A'] if two else [])
+    header = ['metric', *[r.label for r in c.runs]] + [f'{x} - A' for x in letters[1:]]
     lines += _table(header, _metric_rows(c))
     m0 = c.metrics[0]
     lines += ['', _DEFINITIONS.format(density=m0.fuel_density_g_per_l,
