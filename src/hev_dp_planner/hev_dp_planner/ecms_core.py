@@ -88,13 +88,13 @@ class EcmsParams:
         back is not made by the engine before it (0: a constant target).
     """
 
-    s0_g_per_kj: float = 0.135
-    kp_g_per_kj: float = 3.0
-    ki_g_per_kj_s: float = 0.01
+    s0_g_per_kj: float = 0.075
+    kp_g_per_kj: float = 1.5
+    ki_g_per_kj_s: float = 0.003
     soc_target: float = 0.6
     s_min_g_per_kj: float = 0.0
     s_max_g_per_kj: float = 1.0
-    regen_share: float = 0.5
+    regen_share: float = 0.4
 
     def validate(self, soc_min: float = 0.0, soc_max: float = 1.0) -> 'EcmsParams':
         """Raise :class:`GridError` naming the first bad field; returns self."""
@@ -130,9 +130,12 @@ class EcmsParams:
 
 
 DEFAULT_ECMS = EcmsParams()
-"""s0 near the hindsight s of NEDC and Japan 10-15 (docs/ecms.md); kp = 3 g/kJ per unit of
-SoC (0.03 g/kJ, a fifth of s0, at 0.01 below the target); ki = 0.01 g/kJ per unit SoC x s
-(the integral alone adds 0.03 g/kJ after 300 s 0.01 below the target)."""
+"""Tuned on NEDC (docs/ecms.md): s0 = 0.075 g/kJ, a little above the hindsight s of NEDC
+(0.071-0.072: the final SoC moves by some 0.25 over NEDC between s = 0.070 and 0.075, so the
+gains are small): kp = 1.5 g/kJ per unit of SoC (0.015 g/kJ, a fifth of s0, at 0.01 below
+the reference), ki = 0.003 g/kJ per (unit of SoC x s) (the integral adds 0.009 g/kJ after
+300 s at 0.01 below), regen_share 0.4 (at 120 km/h the reference is 0.08 below the target:
+the kinetic energy is 0.2 of the battery's charge)."""
 
 
 def equivalence_from_costate(problem: HevDpProblem, costate_g_per_soc: float,
