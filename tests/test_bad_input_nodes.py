@@ -74,12 +74,21 @@ PLANNER_ONLY = {
     'min-subscribers-zero': (lambda t: ['-p', 'min_subscribers:=0'],
                              ['min_subscribers = 0', 'at least 1']),
 }
+ECMS_ONLY = {
+    'gain-negative': (lambda t: ['-p', 'kp_g_per_kj:=-1.0'],
+                      ['kp_g_per_kj = -1.0', '>= 0']),
+    'integral-gain-negative': (lambda t: ['-p', 'ki_g_per_kj_s:=-0.01'],
+                               ['ki_g_per_kj_s = -0.01', '>= 0']),
+    'soc-target-outside': (lambda t: ['-p', 'soc_target:=1.5'],
+                           ['soc_target = 1.5', 'inside the SoC bounds']),
+}
 
 
 @pytest.mark.parametrize('node, case', [('plant', c) for c in {**CASES, **PLANT_ONLY}]
-                         + [('planner', c) for c in {**CASES, **PLANNER_ONLY}])
+                         + [('planner', c) for c in {**CASES, **PLANNER_ONLY}]
+                         + [('ecms', c) for c in {**CASES, **PLANNER_ONLY, **ECMS_ONLY}])
 def test_bad_input_exits_2_with_one_line(tmp_path, node, case):
-    args_of, fragments = {**CASES, **PLANT_ONLY, **PLANNER_ONLY}[case]
+    args_of, fragments = {**CASES, **PLANT_ONLY, **PLANNER_ONLY, **ECMS_ONLY}[case]
     inputs = tmp_path / 'in'
     inputs.mkdir()
     args = args_of(inputs)

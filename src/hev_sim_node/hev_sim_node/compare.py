@@ -73,8 +73,9 @@ _STEP_TOL = 1e-6
 
 
 def _planner_conventions() -> tuple[dict[int, str], float]:
-    """Model names by ``model_code`` and the terminal half-width |SoC(N) - SoC(0)|, as the
-    planner defines them (:data:`hev_dp_planner.planner_core.MODEL_CODES`,
+    """Model names by ``model_code`` (the ECMS node's plan: 'ecms') and the terminal
+    half-width |SoC(N) - SoC(0)|, as the planner defines them
+    (:data:`hev_dp_planner.planner_core.MODEL_CODES`,
     :data:`hev_dp_planner.planning.TERMINAL_HALF_WIDTH`).
 
     hev_dp_planner depends on this package, not the other way round, so it is imported here
@@ -82,11 +83,14 @@ def _planner_conventions() -> tuple[dict[int, str], float]:
     (38)'s 0.005.
     """
     try:
+        from hev_dp_planner.ecms_core import ECMS_MODEL_CODE
         from hev_dp_planner.planner_core import MODEL_CODES
         from hev_dp_planner.planning import TERMINAL_HALF_WIDTH
     except ImportError:
         return {}, 0.005                                   # problem (38)
-    return {int(code): name for name, code in MODEL_CODES.items()}, float(TERMINAL_HALF_WIDTH)
+    names = {int(code): name for name, code in MODEL_CODES.items()}
+    names[int(ECMS_MODEL_CODE)] = 'ecms'                   # the ECMS node's forecast
+    return names, float(TERMINAL_HALF_WIDTH)
 
 
 # --------------------------------------------------------------------------------------------
