@@ -442,7 +442,7 @@ def _closed_loop_with(problem: HevDpProblem, ecms: EcmsParams, soc0: float,
 
 
 def hindsight_equivalence(problem: HevDpProblem, soc0: float = 0.6,
-                          s_low: float = 0.02, s_high: float = 0.6,
+                          s_low: float = 0.04, s_high: float = 0.15,
                           tolerance_soc: float = 0.001, max_iterations: int = 14,
                           half_width: float = TERMINAL_HALF_WIDTH,
                           run: Callable[[float], ClosedLoopResult] | None = None

@@ -418,6 +418,33 @@ def test_same_model_twice_is_labelled_a_and_b(tmp_path):
     assert [r.label for r in c2.runs] == ['exact', 'model code 7']
 
 
+def test_three_bags_side_by_side(bags, tmp_path):
+    """Two or more bags: every run in the tables and figures, the differences to the first
+    (B - A, C - A); the two-bag report keeps its B - A column."""
+    out = tmp_path / 'three'
+    assert compare.main([str(bags['exact']), str(bags['baseline']), str(bags['exact']),
+                         '--out', str(out)]) == 0
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert [r['label'] for r in metrics['runs']] == ['A', 'B', 'C']    # a model twice
+    diff = metrics['difference_to_first']
+    assert set(diff) == {'B', 'C'}
+    fuel = [r['metrics']['fuel_g'] for r in metrics['runs']]
+    assert diff['B']['fuel_g'] == pytest.approx(fuel[1] - fuel[0])
+    assert diff['C']['fuel_g'] == 0.0
+    assert metrics['difference_b_minus_a'] == diff['B']
+    report = (out / 'report.md').read_text()
+    assert report.startswith('# Run comparison: A (A), B (B) and C (C)')
+    assert '| metric | A | B | C | B - A | C - A |' in report
+    row = next(line for line in report.splitlines() if line.startswith('| fuel (g) |'))
+    assert row.count('|') == 7 and row.rstrip().endswith('| 0.00 |'), row
+    for name in ('speed.png', 'soc.png', 'fuel.png', 'modes.png', 'engine_speed.png'):
+        assert (out / name).stat().st_size > 0
+    c = compare.compare_bags([bags['exact'], bags['baseline'], bags['exact'], bags['baseline']])
+    assert [r.label for r in c.runs] == ['A', 'B', 'C', 'D']
+    assert [r.label for r in compare.compare_bags([bags['exact'], bags['baseline']]).runs] \
+        == ['exact', 'baseline']
+
+
 # -------------------------------------------------------------------------------------------
 # errors: one line, exit code 2, no report
 
