@@ -53,8 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     from hev_dp_planner.closed_loop import run_closed_loop
-    from hev_dp_planner.ecms_core import (DEFAULT_ECMS, EcmsParams, TimedCore,
-                                          hindsight_equivalence, make_ecms_core)
+    from hev_dp_planner.ecms_core import (DEFAULT_ECMS, TimedCore, hindsight_equivalence,
+                                          make_ecms_core)
     from hev_dp_planner.planning import plan_route
     from hev_sim_node.cycles import get_cycle
     from hev_sim_node.params import load_vehicle_params
@@ -119,7 +119,8 @@ def main(argv: list[str] | None = None) -> int:
         results[name] = row
         print(f'\n{name} ({km:.2f} km, {row["n_steps"]} steps):')
         print(f'  DP closed loop      {dp.equivalent_cost_g:8.2f} g   SoC {dp.soc_final:.4f}   '
-              f'starts/km {row["dp_starts_per_km"]:.2f}   (plan {plan.total_cost_g:.2f} g)')
+              f'starts/km {row["dp_starts_per_km"]:.2f}   '
+              f'(plan {plan.total_cost_g:.2f} g)')
         print(f'  ECMS adaptive       {ecms.equivalent_cost_g:8.2f} g   SoC {ecms.soc_final:.4f}   '
               f'starts/km {row["ecms_starts_per_km"]:.2f}   gap {row["ecms_gap_pct"]:+.1f} % '
               f'(expected +3..+8 %); s {row["ecms_s_min"]:.4f}..{row["ecms_s_max"]:.4f} g/kJ')

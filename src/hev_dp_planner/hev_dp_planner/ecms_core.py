@@ -46,7 +46,7 @@ from __future__ import annotations
 import math
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -482,7 +482,3 @@ def hindsight_equivalence(problem: HevDpProblem, soc0: float = 0.6,
     inside = abs(r_best.soc_final - soc0) <= half_width
     return HindsightResult(s_best, r_best, len(trials), inside,
                            tuple((s, r.soc_final) for s, r in trials))
-
-
-def with_soc_target(ecms: EcmsParams, soc_target: float) -> EcmsParams:
-    return replace(ecms, soc_target=soc_target)
