@@ -122,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
               f'starts/km {row["dp_starts_per_km"]:.2f}   '
               f'(plan {plan.total_cost_g:.2f} g)')
         print(f'  ECMS adaptive       {ecms.equivalent_cost_g:8.2f} g   SoC '
-              f'{ecms.soc_final:.4f}   starts/km {row["ecms_starts_per_km"]:.2f}   gap {row["ecms_gap_pct"]:+.1f} % '
+              f'{ecms.soc_final:.4f}   starts/km {row["ecms_starts_per_km"]:.2f}   '
+              f'gap {row["ecms_gap_pct"]:+.1f} % '
               f'(expected +3..+8 %); s {row["ecms_s_min"]:.4f}..{row["ecms_s_max"]:.4f} g/kJ')
         print(f'  ECMS hindsight s={hind.s_g_per_kj:.5f} {h.equivalent_cost_g:8.2f} g   SoC '
               f'{h.soc_final:.4f}{"" if hind.in_window else " (window NOT met)"}   starts/km '
