@@ -181,6 +181,8 @@ class EcmsPolicy:
         self.s_history: dict[int, float] = {}
         self.no_control_steps = 0
         self.tables_built = 0
+        self.power_margin = True
+        self._p_dis_w = problem.params.battery.max_discharge_power_w
         self.starting = False
         """Set by :class:`EcmsCore` from the measured state: power-split with the engine
         turning below its firing speed (a start under way)."""
@@ -259,6 +261,11 @@ class EcmsPolicy:
         g = self.grid
         soc_next = soc + dx
         inside = (soc_next >= g.soc_min) & (soc_next <= g.soc_max)
+        if self.power_margin:
+            # the step's mean electrochemical power, switch energy included, within the
+            # battery's discharge limit: the table checks the drive's power alone, and a
+            # start whose spin-up and drive exceed the limit is slowed by the inverters
+            inside &= e_j <= self._p_dis_w * self.problem.dt_s
         cand = np.where(inside, j_s, np.inf)
         j = int(np.argmin(cand))
         if not math.isfinite(float(cand[j])):
