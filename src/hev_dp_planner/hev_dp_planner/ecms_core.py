@@ -261,17 +261,22 @@ class EcmsPolicy:
         g = self.grid
         soc_next = soc + dx
         inside = (soc_next >= g.soc_min) & (soc_next <= g.soc_max)
+        pools = [inside]
         if self.power_margin:
-            # the step's mean electrochemical power, switch energy included, within the
-            # battery's discharge limit: the table checks the drive's power alone, and a
-            # start whose spin-up and drive exceed the limit is slowed by the inverters
-            inside &= e_j <= self._p_dis_w * self.problem.dt_s
-        cand = np.where(inside, j_s, np.inf)
-        j = int(np.argmin(cand))
-        if not math.isfinite(float(cand[j])):
-            j = int(np.argmin(j_s))                     # the bounds cannot be held: the best
-            if not math.isfinite(float(j_s[j])):
-                return -1, math.inf
+            # the step's electrochemical energy, switch energy included, at most the
+            # battery's discharge limit times the step: the table checks the drive's
+            # terminal power alone, and a start whose spin-up and drive exceed the limit is
+            # slowed by the inverters; the electrochemical side keeps a margin of the
+            # resistance losses below the limit (some 5 % at 12 kW)
+            pools.insert(0, inside & (e_j <= self._p_dis_w * self.problem.dt_s))
+        pools.append(np.ones_like(inside))   # neither can be held: the best of all
+        for pool in pools:
+            cand = np.where(pool, j_s, np.inf)
+            j = int(np.argmin(cand))
+            if math.isfinite(float(cand[j])):
+                break
+        else:
+            return -1, math.inf
         return j, float(j_s[j])
 
     def lookup(self, k: int, soc: float, mode_before: Mode | int | None = None,

@@ -148,6 +148,24 @@ def test_soc_reference_lowers_with_the_kinetic_energy(short_problem):
         0.6 - 0.5 * 0.5 * PARAMS.body.mass_kg * v[k_fast] ** 2 / u_q)
 
 
+def test_power_margin_keeps_the_step_energy_within_the_discharge_limit(short_problem):
+    """Where a control's electrochemical energy over the step (a start's spin-up included)
+    is within the battery's discharge limit times the step, the ECMS takes one of those."""
+    pol = EcmsPolicy(short_problem, EcmsParams.constant(0.02))     # cheap battery energy
+    u_q = float(short_problem.battery.ocv_v(0.6)) * PARAMS.battery.capacity_c
+    limit_j = PARAMS.battery.max_discharge_power_w * short_problem.dt_s
+    over = 0
+    for k in range(short_problem.n_steps):
+        table = short_problem.stage(k).tables[Mode.EV]
+        e = -u_q * table.dx
+        finite = np.isfinite(table.cost)
+        over += int(np.any(finite & (e > limit_j)))
+        j, _ = pol.choose(k, 0.6, int(Mode.EV), 0.02)
+        if np.any(finite & (e <= limit_j)):
+            assert e[j] <= limit_j, (k, e[j])
+    assert over > 0            # the rule had something to exclude on this route
+
+
 def test_ecms_cost_is_the_table_cost_at_gamma(short_problem):
     """At s = Gamma_e the ECMS cost of every control is the DP's stage cost (33)."""
     pol = EcmsPolicy(short_problem, EcmsParams.constant(PARAMS.cost.gamma_e_g_per_kj))
