@@ -79,6 +79,7 @@ def test_ecms_reproduces_the_dp_where_its_costate_is_constant(formulation, gamma
     assert equivalence_from_costate(plan.problem, 0.0) == pytest.approx(s)
     problem = HevDpProblem(PARAMS, cycle, CASES[2], formulation=formulation)
     policy = EcmsPolicy(problem, EcmsParams.constant(s))
+    policy.power_margin = False        # the ECMS's own rule (the DP has no such margin)
     same = [policy.choose(k, float(plan.soc[k]), int(d_next[k]), s)[0] == int(plan.control[k])
             for k in range(plan.n_steps)]
     assert np.mean(same) >= 0.95, np.flatnonzero(~np.asarray(same))
