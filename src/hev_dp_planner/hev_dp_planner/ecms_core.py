@@ -14,7 +14,8 @@ cost is eq. (33), fuel + Gamma_e E, so ``J_s = cost + (s - Gamma_e) E`` is read 
 and there is no second copy of the model. The table depends on the route's speeds at the
 start and the end of the step only (v(k), v(k+1)), the current state on the measured SoC and
 the discrete state: nothing of the future route is used. Controls that leave the SoC bounds
-of the grid are not taken.
+of the grid are not taken, nor, where others remain, those whose electrochemical energy over
+the step exceeds the battery's discharge limit times the step (``EcmsPolicy.power_margin``).
 
 Link with the DP: the DP takes ``argmin cost_j + V_{k+1}(x + dx_j, d_j)``. Where V_{k+1} is
 linear in x with slope lambda (g per unit of SoC) and the same for every discrete state,
