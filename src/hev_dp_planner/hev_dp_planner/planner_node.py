@@ -62,6 +62,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import rclpy
 from rclpy.duration import Duration
@@ -74,21 +75,21 @@ from std_msgs.msg import Bool, Float64MultiArray
 from hev_msgs_py.convert import from_msg, to_msg
 from hev_msgs_py.errors import SchemaError
 from hev_msgs_py.qos import COMMAND_QOS, LATCHED_QOS, PLAN_QOS, STATE_QOS
-from hev_msgs_py.schemas import PlantState, PowertrainCommand
+from hev_msgs_py.schemas import PlannedTrajectory, PlantState, PowertrainCommand
 from hev_msgs_py.topics import DEFAULT_NAMESPACE, Topics
 
 from hev_sim_node.components import load_components
-from hev_sim_node.cycles import get_cycle
+from hev_sim_node.cycles import DriveCycle, get_cycle
 from hev_sim_node.errors import HevModelError
-from hev_sim_node.params import load_vehicle_params
-from hev_sim_node.node_params import topic_namespace
+from hev_sim_node.node_params import NodeSpec, topic_namespace
+from hev_sim_node.params import VehicleParams, load_vehicle_params
 from hev_sim_node.ros_executor import declare_parameters, run_node
 from hev_sim_node.vehicle_check import check_components
 
 from .errors import DPError
 from .planner_core import PlannerCore, plan_message
 from .planner_params import PLANNER
-from .planning import plan_route
+from .planning import PlanResult, plan_route
 from .predictor import PlantPredictor, same_physical_state
 
 __all__ = ['PlannerNode', 'main']
@@ -109,9 +110,12 @@ _I_STEP = PlantState.SCHEMA.index('step_index')
 class PlannerNode(Node):
     """Thin ROS wrapper around :func:`plan_route` and :class:`PlannerCore`."""
 
+    NODE_NAME = 'planner'
+    SPEC: NodeSpec = PLANNER
+
     def __init__(self) -> None:
-        super().__init__('planner', namespace=DEFAULT_NAMESPACE)  # -r __ns:=/NS moves it
-        cfg = declare_parameters(self, PLANNER)      # read-only, validated (planner_params.py)
+        super().__init__(self.NODE_NAME, namespace=DEFAULT_NAMESPACE)  # -r __ns:=/NS moves it
+        cfg = declare_parameters(self, self.SPEC)    # read-only, validated (planner_params.py)
         if cfg['namespace']:
             self.get_logger().warning("parameter 'namespace' is deprecated: use the standard "
                                       f"remap --ros-args -r __ns:={cfg['namespace']}")
@@ -121,31 +125,7 @@ class PlannerNode(Node):
         params = load_vehicle_params(cfg['vehicle_file'] or None)
         check_components(load_components(params))     # before the DP: a bad curve exits 2
         cycle = get_cycle(cfg['route'], dt_s=1.0)
-        case, model = cfg['case'], cfg['model']
-        formulation, infeasible = cfg['formulation'], cfg['infeasible']
-        log = self.get_logger()
-        log.info(f'planner: solving the DP for {cycle.name}, case {case}, model {model}')
-        t0 = time.perf_counter()
-
-        def progress(done: int, total: int) -> None:
-            if done % max(1, total // 5) == 0:
-                log.info(f'  DP backward pass {100 * done // total} %')
-        self.plan = plan_route(params, cycle, case, model, cfg['soc0'],
-                               progress=progress, formulation=formulation,
-                               switch_penalty_g=cfg['switch_penalty_g'],
-                               infeasible=infeasible)
-        for d in self.plan.deficits[:20]:
-            log.warning(f'planner: step {d.step} is beyond the vehicle: route '
-                        f'{d.route_speed_m_s:.2f} m/s, achievable {d.achievable_speed_m_s:.2f} m/s')
-        s = self.plan.summary()
-        log.info(f'planner: solved in {time.perf_counter() - t0:.2f} s: total cost '
-                 f"{s['total_cost_g']:.2f} g, fuel {s['fuel_g']:.2f} g, {s['km_per_l']:.2f} km/L, "
-                 f"SoC {s['soc_initial']:.4f} -> {s['soc_final']:.4f}")
-        summary_file = cfg['summary_file']
-        if summary_file:
-            Path(summary_file).parent.mkdir(parents=True, exist_ok=True)
-            Path(summary_file).write_text(json.dumps(s, indent=2) + '\n')
-        self.core = PlannerCore(self.plan, drift_correction=cfg['drift_correction'])
+        self.plan, self.core, plan_msg = self._make_controller(params, cycle, cfg)
         early_steps = cfg['early_steps']
         self.early_steps = early_steps
         self.predictor = PlantPredictor(params, cycle) if early_steps else None
@@ -155,7 +135,7 @@ class PlannerNode(Node):
         self.early_misses = 0                        # ... it did not: next from the measured
         self.exit_when_done = cfg['exit_when_done']
         self.pub_plan = self.create_publisher(Float64MultiArray, self.topics.plan, PLAN_QOS)
-        self.pub_plan.publish(to_msg(plan_message(self.plan)))
+        self.pub_plan.publish(to_msg(plan_msg))
         # the command publisher appears only now: the plant waits for it before starting
         self.pub_cmd = self.create_publisher(Float64MultiArray, self.topics.command, COMMAND_QOS)
         self.sub_state = self.create_subscription(Float64MultiArray, self.topics.state,
@@ -181,6 +161,39 @@ class PlannerNode(Node):
             0.05, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.done = False
         self._done_since: float | None = None        # route_done seen, 'route done' not logged
+
+    def _make_controller(self, params: VehicleParams, cycle: DriveCycle, cfg: dict[str, Any]
+                         ) -> tuple[PlanResult, PlannerCore, PlannedTrajectory]:
+        """The controller of this node (the hook a node with another controller, the ECMS,
+        overrides): the plan (what the command wiring reads: ``problem.dt_s``), the core
+        whose ``command(state)`` answers each boundary state, and the plan message published
+        once. ``cfg``: the validated parameters of :attr:`SPEC`."""
+        case, model = cfg['case'], cfg['model']
+        formulation, infeasible = cfg['formulation'], cfg['infeasible']
+        log = self.get_logger()
+        log.info(f'planner: solving the DP for {cycle.name}, case {case}, model {model}')
+        t0 = time.perf_counter()
+
+        def progress(done: int, total: int) -> None:
+            if done % max(1, total // 5) == 0:
+                log.info(f'  DP backward pass {100 * done // total} %')
+        self.plan = plan_route(params, cycle, case, model, cfg['soc0'],
+                               progress=progress, formulation=formulation,
+                               switch_penalty_g=cfg['switch_penalty_g'],
+                               infeasible=infeasible)
+        for d in self.plan.deficits[:20]:
+            log.warning(f'planner: step {d.step} is beyond the vehicle: route '
+                        f'{d.route_speed_m_s:.2f} m/s, achievable {d.achievable_speed_m_s:.2f} m/s')
+        s = self.plan.summary()
+        log.info(f'planner: solved in {time.perf_counter() - t0:.2f} s: total cost '
+                 f"{s['total_cost_g']:.2f} g, fuel {s['fuel_g']:.2f} g, {s['km_per_l']:.2f} km/L, "
+                 f"SoC {s['soc_initial']:.4f} -> {s['soc_final']:.4f}")
+        summary_file = cfg['summary_file']
+        if summary_file:
+            Path(summary_file).parent.mkdir(parents=True, exist_ok=True)
+            Path(summary_file).write_text(json.dumps(s, indent=2) + '\n')
+        core = PlannerCore(self.plan, drift_correction=cfg['drift_correction'])
+        return self.plan, core, plan_message(self.plan)
 
     def _on_state(self, msg: Float64MultiArray) -> None:
         # sub-step states (10 per step) are skipped before the full decode: only a state at a

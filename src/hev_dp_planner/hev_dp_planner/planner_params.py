@@ -9,7 +9,7 @@ from hev_sim_node.node_params import NAMESPACE_ALIAS, NodeSpec, ParamSpec
 from .feasibility import INFEASIBLE_POLICIES
 from .problem import FORMULATIONS
 
-__all__ = ['EARLY_STEPS', 'PLANNER']
+__all__ = ['EARLY_STEPS', 'PLANNER', 'ECMS']
 
 EARLY_STEPS = 3
 """Commands the planner sends ahead of their step (a stall of the planner or the plant of up
@@ -51,4 +51,38 @@ PLANNER = NodeSpec(
                   'predicted states (0: none)', 0, 9,
                   rule='an integer in 0..9 (the plant keeps 10 steps of commands)'),
     ),
+)
+
+
+def _check_soc_target(value: float) -> None:
+    if value >= 0.0 and not 0.0 <= value <= 1.0:
+        raise ValueError(f'soc_target = {value!r}: must lie inside the SoC bounds [0, 1] '
+                         '(or < 0: soc0)')
+
+
+def _ecms_params() -> tuple[ParamSpec, ...]:
+    from .ecms_core import DEFAULT_ECMS
+    shared = tuple(p for p in PLANNER.params if p.name not in ('infeasible', 'drift_correction'))
+    gains = (
+        ('s0_g_per_kj', 's at the target SoC, g of fuel per kJ of electrochemical energy'),
+        ('kp_g_per_kj', 'proportional gain, g/kJ per unit of SoC below the target'),
+        ('ki_g_per_kj_s', 'integral gain, g/kJ per (unit of SoC x s)'),
+        ('s_min_g_per_kj', 'lower clamp of s, g/kJ'),
+        ('s_max_g_per_kj', 'upper clamp of s, g/kJ'),
+    )
+    return shared + tuple(
+        ParamSpec(name, float(getattr(DEFAULT_ECMS, name)), text, 0.0, None,
+                  rule='must be a finite number >= 0') for name, text in gains) + (
+        ParamSpec('soc_target', -1.0, 'SoC the feedback holds (< 0: soc0)',
+                  check=_check_soc_target),)
+
+
+ECMS = NodeSpec(
+    prog='ecms',
+    summary='Adaptive ECMS on the planner\'s command topic: at every step boundary the control '
+            "of the step's stage table that minimises fuel + s(t) x the battery's "
+            'electrochemical energy, s(t) from a PI on the SoC; causal (the route\'s current '
+            'and next speed only). Publishes its open-loop forecast as the plan.',
+    example='ecms --ros-args -r __ns:=/car1 -p route:=nedc -p case:=2 -p use_sim_time:=true',
+    params=_ecms_params(),
 )

@@ -814,8 +814,9 @@ PLAN_POINT: Schema[PlanPoint] = PlanPoint.SCHEMA
 PLAN_COLUMNS: tuple[str, ...] = PLAN_POINT.field_names
 """Column names of :attr:`PlannedTrajectory.points`, in order."""
 
-PLAN_MODEL_CODES: dict[str, int] = {'exact': 0, 'baseline': 1}
-"""``PlannedTrajectory.model_code``: the powertrain model the planner used, by name."""
+PLAN_MODEL_CODES: dict[str, int] = {'exact': 0, 'baseline': 1, 'ecms': 2}
+"""``PlannedTrajectory.model_code``: the powertrain model the planner used, by name
+('ecms': the ECMS node's open-loop forecast, not a DP plan)."""
 
 PLAN_TERMINAL_HALF_WIDTH = 0.005
 """The terminal window of every plan, |SoC(N) - SoC(0)| <= this (problem (38)); a report
