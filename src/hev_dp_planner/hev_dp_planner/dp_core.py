@@ -207,6 +207,16 @@ class StageTable:
         object.__setattr__(self, 'cost', cost)
         object.__setattr__(self, 'dx', dx)
 
+    @classmethod
+    def _trusted(cls, cost: FloatArray, dx: FloatArray) -> StageTable:
+        """A table from float64 arrays a producer already guarantees valid (finite or
+        ``+inf`` cost, finite ``dx`` where the cost is finite): no checks, no copies (the
+        HEV problem's batch builder, whose tests compare it with the checked path)."""
+        t = object.__new__(cls)
+        object.__setattr__(t, 'cost', cost)
+        object.__setattr__(t, 'dx', dx)
+        return t
+
     @property
     def n_controls(self) -> int:
         """Number of candidate controls ``n_u`` (feasible or not)."""

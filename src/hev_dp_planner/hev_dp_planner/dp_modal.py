@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, Union, runtime_checkable
@@ -65,7 +66,6 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
-@dataclass(frozen=True, eq=False)
 class ModalStage:
     """One step of a problem with a discrete state.
 
@@ -77,13 +77,18 @@ class ModalStage:
         state-dependent). The same object may stand for several ``d``.
     to_state : ndarray of int, shape (n_u,)
         The discrete state each control leads to, in ``0..n_discrete-1``.
+
+    :meth:`switched` builds the compact form of a stage whose from-state tables differ
+    from one base table by a few values per class of controls (switch costs): the solver
+    then prepares a (from-state, to-state) pair once for every from-state whose prices on
+    that to-state's controls are one constant, and adds the constant afterwards.
     """
 
-    tables: tuple[StageTable, ...]
-    to_state: IntArray
+    __slots__ = ('_tables', 'to_state', 'base', 'slot', 'extra_cost', 'extra_dx', 'aliases',
+                 '_n_discrete')
 
-    def __post_init__(self) -> None:
-        tables = tuple(_coerce_table(t, None) for t in self.tables)
+    def __init__(self, tables: Sequence[StageTable], to_state: IntArray) -> None:
+        tables = tuple(_coerce_table(t, None) for t in tables)
         if not tables:
             raise TableError('tables', 'no from-state table; give one per discrete state')
         n_u = tables[0].n_controls
@@ -92,23 +97,104 @@ class ModalStage:
                 raise TableError('tables', f'table {d} has {t.n_controls} controls '
                                  f'({"state-dependent" if t.state_dependent else "1-D"}), table 0 '
                                  f'{n_u}: every from-state table lists the same controls')
-        to = np.asarray(self.to_state)
-        if to.shape != (n_u,) or not np.issubdtype(to.dtype, np.integer):
-            raise TableError('to_state', f'shape {to.shape}, dtype {to.dtype}: expected one '
-                             f'integer discrete state per control ({n_u},)')
-        if n_u and (int(to.min()) < 0 or int(to.max()) >= len(tables)):
-            raise TableError('to_state', f'values in [{int(to.min())}, {int(to.max())}] must lie '
-                             f'in 0..{len(tables) - 1} (one table per discrete state)')
-        object.__setattr__(self, 'tables', tables)
-        object.__setattr__(self, 'to_state', to.astype(np.int64, copy=False))
+        self._tables: tuple[StageTable, ...] | None = tables
+        self._n_discrete = len(tables)
+        self.to_state = _check_to_state(to_state, n_u, len(tables))
+        self.base: StageTable | None = None
+        self.slot: IntArray | None = None
+        self.extra_cost: FloatArray | None = None
+        self.extra_dx: FloatArray | None = None
+        self.aliases: dict[tuple[int, int], tuple[int, float]] = {}
+
+    @classmethod
+    def switched(cls, base: StageTable, to_state: IntArray, slot: IntArray,
+                 extra_cost: FloatArray, extra_dx: FloatArray,
+                 aliases: dict[tuple[int, int], tuple[int, float]] | None = None
+                 ) -> ModalStage:
+        """The compact form: ``tables[d] = base + (extra_cost[d][slot], extra_dx[d][slot])``.
+
+        ``slot`` (n_u,) gives each control's class, ``extra_cost`` and ``extra_dx``
+        (n_discrete, n_slots) the price of each class from each from-state. ``aliases``
+        ``{(d, t): (d0, c)}`` declares that from ``d`` the controls leading to ``t`` cost
+        what they cost from ``d0`` plus the constant ``c`` (with the same ``dx``); the
+        tables are materialised that way too. ``slot`` and ``to_state`` are best shared
+        between steps (the solver caches what it derives from them by identity)."""
+        self = object.__new__(cls)
+        base = _coerce_table(base, None)
+        xc = np.asarray(extra_cost, dtype=np.float64)
+        xd = np.asarray(extra_dx, dtype=np.float64)
+        slot = np.asarray(slot)
+        n_u = base.n_controls
+        if xc.ndim != 2 or xd.shape != xc.shape:
+            raise TableError('extra_cost', f'shapes {xc.shape}, {xd.shape}: expected two '
+                             '(n_discrete, n_slots) arrays')
+        if slot.shape != (n_u,) or (n_u and (int(slot.min()) < 0
+                                            or int(slot.max()) >= xc.shape[1])):
+            raise TableError('slot', f'shape {slot.shape}: expected one class in '
+                             f'0..{xc.shape[1] - 1} per control ({n_u},)')
+        self._tables = None
+        self._n_discrete = int(xc.shape[0])
+        self.to_state = _check_to_state(to_state, n_u, self._n_discrete)
+        self.base, self.slot, self.extra_cost, self.extra_dx = base, slot, xc, xd
+        self.aliases = dict(aliases or {})
+        return self
+
+    @property
+    def compact(self) -> bool:
+        return self.base is not None
+
+    @property
+    def tables(self) -> tuple[StageTable, ...]:
+        """Every from-state's table (materialised on each access for the compact form)."""
+        if self._tables is not None:
+            return self._tables
+        return tuple(self.table(d) for d in range(self._n_discrete))
+
+    def table(self, d: int) -> StageTable:
+        """The table of from-state ``d``."""
+        if self._tables is not None:
+            return self._tables[d]
+        assert self.base is not None and self.slot is not None
+        assert self.extra_cost is not None and self.extra_dx is not None
+        b = self.base
+        cost = b.cost + self.extra_cost[d][self.slot]
+        dx = b.dx + self.extra_dx[d][self.slot]
+        for (dd, t), (d0, c) in self.aliases.items():
+            if dd != d:
+                continue
+            idx = self.to_state == t
+            cost[..., idx] = (b.cost[..., idx] + self.extra_cost[d0][self.slot[idx]]) + c
+            dx[..., idx] = b.dx[..., idx] + self.extra_dx[d0][self.slot[idx]]
+        return StageTable._trusted(cost, dx)
 
     @property
     def n_discrete(self) -> int:
-        return len(self.tables)
+        return self._n_discrete
 
     @property
     def n_controls(self) -> int:
-        return self.tables[0].n_controls
+        return int(self.to_state.size)
+
+    @property
+    def state_dependent(self) -> bool:
+        return (self.base if self.base is not None else self.tables[0]).state_dependent
+
+    def any_finite(self) -> bool:
+        """Whether some control is feasible from some from-state."""
+        if self.base is not None:
+            return bool(np.isfinite(self.base.cost).any())
+        return any(bool(np.isfinite(t.cost).any()) for t in self.tables)
+
+
+def _check_to_state(to_state: IntArray, n_u: int, n_discrete: int) -> IntArray:
+    to = np.asarray(to_state)
+    if to.shape != (n_u,) or not np.issubdtype(to.dtype, np.integer):
+        raise TableError('to_state', f'shape {to.shape}, dtype {to.dtype}: expected one '
+                         f'integer discrete state per control ({n_u},)')
+    if n_u and (int(to.min()) < 0 or int(to.max()) >= n_discrete):
+        raise TableError('to_state', f'values in [{int(to.min())}, {int(to.max())}] must lie '
+                         f'in 0..{n_discrete - 1} (one table per discrete state)')
+    return to.astype(np.int64, copy=False)
 
 
 @runtime_checkable
@@ -204,28 +290,121 @@ class _Pair:
         self.prep = prep
 
 
+#: a pair and the constant its from-state adds to every cost of it
+_Entry = tuple[_Pair, float]
+
+
+class _PrepCache:
+    """Prepared pairs of recent stages, bounded by the numbers they hold (steps that share
+    a stage object share its pairs; a route without repeated steps gains nothing from
+    keeping them all, and they would fill the memory)."""
+
+    def __init__(self, max_elements: int = 24_000_000) -> None:
+        self._d: OrderedDict[tuple[int, int, int], tuple[object, _Pair, int]] = OrderedDict()
+        self._size = 0
+        self._max = max_elements
+
+    def get(self, key: tuple[int, int, int]) -> _Pair | None:
+        hit = self._d.get(key)
+        if hit is None:
+            return None
+        self._d.move_to_end(key)
+        return hit[1]
+
+    def put(self, key: tuple[int, int, int], owner: object, pair: _Pair) -> None:
+        n = int(pair.idx.size) * 6
+        self._d[key] = (owner, pair, n)
+        self._size += n
+        while self._size > self._max and len(self._d) > 1:
+            _, (_, _, m) = self._d.popitem(last=False)
+            self._size -= m
+
+
+_STATIC: dict[tuple[int, ...], tuple[tuple[object, ...], object]] = {}
+
+
+def _static(key_objs: tuple[object, ...], make: Callable[[], object]) -> object:
+    """What is derived from arrays shared by many stages (to-state lists, slots), by id."""
+    key = tuple(id(o) for o in key_objs)
+    hit = _STATIC.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit[0], key_objs)):
+        return hit[1]
+    if len(_STATIC) > 64:
+        _STATIC.clear()
+    val = make()
+    _STATIC[key] = (key_objs, val)
+    return val
+
+
+def _by_to(stage: ModalStage) -> list[IntArray]:
+    to, D = stage.to_state, stage.n_discrete
+    return _static((to,), lambda: [np.flatnonzero(to == t) for t in range(D)])  # type: ignore
+
+
 def _pairs_of(stage: ModalStage, k: int, h: float, n_x: int, groups: bool,
-              cache: dict[tuple[int, int], _Pair]) -> list[list[_Pair | None]]:
-    """``pairs[d][d']``: the prepared sub-table, or None when no control leads to ``d'``."""
-    out: list[list[_Pair | None]] = []
-    by_to = [np.flatnonzero(stage.to_state == t) for t in range(stage.n_discrete)]
-    for table in stage.tables:
-        row: list[_Pair | None] = []
-        for t, idx in enumerate(by_to):
-            if idx.size == 0:
-                row.append(None)
-                continue
-            key = (id(table), t)
-            pair = cache.get(key)
-            if pair is None:
+              cache: _PrepCache, rows: Sequence[int] | None = None
+              ) -> list[list[_Entry | None]]:
+    """``pairs[d][t]``: the prepared sub-table and its constant, or None when no control
+    leads to ``t`` (rows not asked for stay None)."""
+    D = stage.n_discrete
+    want = range(D) if rows is None else rows
+    out: list[list[_Entry | None]] = [[None] * D for _ in range(D)]
+    by_to = _by_to(stage)
+
+    def prepared(key: tuple[int, int, int], idx: IntArray, sub: Callable[[], StageTable]
+                 ) -> _Pair:
+        pair = cache.get(key)
+        if pair is None:
+            pair = _Pair(idx, _prepare(k, sub(), h, n_x, groups))
+            cache.put(key, stage, pair)
+        return pair
+
+    if not stage.compact:
+        tables = stage.tables
+        for d in want:
+            table = tables[d]
+            for t, idx in enumerate(by_to):
+                if idx.size == 0:
+                    continue
                 if table.state_dependent:
-                    sub = StageTable(table.cost[:, idx], table.dx[:, idx])
+                    sub = lambda: StageTable(table.cost[:, idx], table.dx[:, idx])  # noqa: E731
                 else:
-                    sub = StageTable(table.cost[idx], table.dx[idx])
-                pair = _Pair(idx, _prepare(k, sub, h, n_x, groups))
-                cache[key] = pair
-            row.append(pair)
-        out.append(row)
+                    sub = lambda: StageTable(table.cost[idx], table.dx[idx])  # noqa: E731
+                out[d][t] = (prepared((id(table), t, -2), idx, sub), 0.0)
+        return out
+    base, slot = stage.base, stage.slot
+    xc, xd = stage.extra_cost, stage.extra_dx
+    assert base is not None and slot is not None and xc is not None and xd is not None
+    slots = _static((stage.to_state, slot), lambda: [np.unique(slot[i]) for i in by_to])
+    need = set(want)
+    for (d, t), (d0, _c) in stage.aliases.items():
+        if d in need:
+            need.add(d0)
+    for t, idx in enumerate(by_to):
+        if idx.size == 0:
+            continue
+        s_t = slots[t]  # type: ignore[index]
+        for d in sorted(need):
+            if (d, t) in stage.aliases:
+                continue
+            c_t, x_t = xc[d][s_t], xd[d][s_t]
+            if not x_t.any() and bool((c_t == c_t[0]).all()):
+                # the base table's controls plus one constant: prepared once for every d
+                pair = prepared((id(stage), t, -1), idx, lambda: StageTable._trusted(
+                    base.cost[..., idx], base.dx[..., idx]))
+                out[d][t] = (pair, float(c_t[0]))
+            else:
+                pair = prepared((id(stage), t, d), idx, lambda: StageTable._trusted(
+                    base.cost[..., idx] + xc[d][slot[idx]], base.dx[..., idx] + xd[d][slot[idx]]))
+                out[d][t] = (pair, 0.0)
+        for (d, tt), (d0, c) in stage.aliases.items():
+            if tt == t and d in need:
+                e = out[d0][t]
+                out[d][t] = None if e is None else (e[0], e[1] + c)
+    if rows is not None:
+        for d in range(D):
+            if d not in rows:
+                out[d] = [None] * D
     return out
 
 
@@ -305,9 +484,8 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
         V[N] = np.where((pos >= a - SNAP_TOL) & (pos <= b + SNAP_TOL), 0.0, np.inf)
         node_lo[N], node_hi[N], v_lo[N], v_hi[N] = a, b, 0.0, 0.0
 
-    # pairs prepared once per table object (steps with equal route speeds share tables)
-    cache: dict[tuple[int, int], _Pair] = {}
-    keep_alive: dict[int, ModalStage] = {}
+    # pairs prepared once per stage object (steps with equal route speeds share stages)
+    cache = _PrepCache()
     for k in range(N - 1, -1, -1):
         stage = first if k == N - 1 else get(k)
         if not isinstance(stage, ModalStage):
@@ -316,16 +494,15 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
         if stage.n_discrete != D:
             raise TableError('stages', f'{stage.n_discrete} discrete states, step {N - 1} has '
                              f'{D}: every step has the same discrete states', step=k)
-        keep_alive.setdefault(id(stage), stage)      # ids in the cache stay unique
         st.steps += 1
         if infeasible_from is not None:
-            if not any(bool(np.isfinite(t.cost).any()) for t in stage.tables):
+            if not stage.any_finite():
                 no_control.append(k)
             if progress is not None:
                 progress(N - k, N)
             continue
         pairs = _pairs_of(stage, k, h, n_x, True, cache)
-        if all(pr is None or pr.prep.empty for row in pairs for pr in row):
+        if all(e is None or e[0].prep.empty for row in pairs for e in row):
             no_control.append(k)
             infeasible_from = k
             reason = (f'step {k} has no feasible control (all {stage.n_controls} controls have '
@@ -339,8 +516,11 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
             arg = np.full(n_x, -1, dtype=np.int64)
             lo_d, hi_d = math.inf, -math.inf
             for t in range(D):
-                pr = pairs[d][t]
-                if pr is None or pr.prep.empty or nodes_next[t].P.size == 0:
+                e = pairs[d][t]
+                if e is None:
+                    continue
+                pr, shift = e
+                if pr.prep.empty or nodes_next[t].P.size == 0:
                     continue
                 key = (id(pr), t)
                 res = done.get(key)
@@ -349,7 +529,7 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
                     glob = np.where(loc >= 0, pr.idx[np.maximum(loc, 0)], -1)
                     res = (vk, glob)
                     done[key] = res
-                _merge(best, arg, res[0], res[1])
+                _merge(best, arg, res[0] + shift if shift else res[0], res[1])
                 a1, b1 = float(node_lo[k + 1, t]), float(node_hi[k + 1, t])
                 p = pr.prep
                 ab = (_boundaries_2d(p, a1, b1, n_x) if p.two_d else
@@ -391,23 +571,25 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
     return sol
 
 
-def _modal_boundary_value(row: list[_Pair | None], nodes_next: list[_Nodes], a: float,
+def _modal_boundary_value(row: list[_Entry | None], nodes_next: list[_Nodes], a: float,
                           best: FloatArray, n_x: int) -> float:
     if a == math.floor(a) and 0 <= a <= n_x - 1:
         return float(best[int(a)])
     return _bellman_modal(row, nodes_next, a, n_x)[1]
 
 
-def _bellman_modal(row: list[_Pair | None], nodes_next: list[_Nodes], q0: float,
+def _bellman_modal(row: list[_Entry | None], nodes_next: list[_Nodes], q0: float,
                    n_x: int) -> tuple[int, float]:
     """``min`` over every to-state of the Bellman minimum at grid position ``q0``."""
     best_j, best_v = -1, math.inf
-    for t, pr in enumerate(row):
-        if pr is None or pr.prep.empty:
+    for t, e in enumerate(row):
+        if e is None or e[0].prep.empty:
             continue
+        pr, shift = e
         j, v = _bellman_at(pr.prep, nodes_next[t], q0, n_x)
         if j < 0:
             continue
+        v += shift
         jg = int(pr.idx[j])
         if v < best_v or (v == best_v and jg < best_j):
             best_j, best_v = jg, v
@@ -433,7 +615,7 @@ def lookup_modal(solution: ModalSolution, stage: ModalStage, k: int, x: float,
     if not math.isfinite(x):
         raise DPError(f'x = {x!r}: the state must be finite')
     g = solution.grid
-    row = _lookup_pairs(stage, k, g)[d]
+    row = _lookup_pairs(stage, k, g, d)
     nodes_next = [solution.nodes(k + 1, t) for t in range(solution.n_discrete)]
     q0 = (x - g.x_min) / g.dx
     if outside_penalty is None:
@@ -441,9 +623,12 @@ def lookup_modal(solution: ModalSolution, stage: ModalStage, k: int, x: float,
     if not (math.isfinite(outside_penalty) and outside_penalty > 0.0):
         raise DPError(f'outside_penalty = {outside_penalty!r}: must be a positive number')
     best_j, best_v = -1, math.inf
-    for t, pr in enumerate(row):
-        p = pr.prep if pr is not None else None
-        if p is None or p.empty or nodes_next[t].P.size == 0:
+    for t, e in enumerate(row):
+        if e is None:
+            continue
+        pr, shift = e
+        p = pr.prep
+        if p.empty or nodes_next[t].P.size == 0:
             continue
         if p.two_d:
             rt = _row_tables(p, q0, g.n)
@@ -456,7 +641,7 @@ def lookup_modal(solution: ModalSolution, stage: ModalStage, k: int, x: float,
         q = q0 + du
         nd = nodes_next[t]
         qc = np.clip(q, nd.P[0], nd.P[-1])
-        vals = cost + _interp(nd, qc) + outside_penalty * g.dx * np.abs(q - qc)
+        vals = cost + _interp(nd, qc) + outside_penalty * g.dx * np.abs(q - qc) + shift
         a = int(np.argmin(vals))
         v = float(vals[a])
         if v < best_v or (v == best_v and int(glob[a]) < best_j):
@@ -464,19 +649,38 @@ def lookup_modal(solution: ModalSolution, stage: ModalStage, k: int, x: float,
     return (best_j, best_v) if best_v < math.inf else (-1, math.inf)
 
 
-_LOOKUP: dict[int, tuple[ModalStage, tuple[float, int], list[list[_Pair | None]]]] = {}
+_LOOKUP: OrderedDict[tuple[int, int], tuple[ModalStage, tuple[float, int], list[_Entry | None]]] \
+    = OrderedDict()
 _LOOKUP_SIZE = 256
+_LOOKUP_PREPS = _PrepCache(8_000_000)
 
 
-def _lookup_pairs(stage: ModalStage, k: int, g: DPGrid) -> list[list[_Pair | None]]:
-    hit = _LOOKUP.get(id(stage))
+def _lookup_pairs(stage: ModalStage, k: int, g: DPGrid, d: int) -> list[_Entry | None]:
+    key = (id(stage), d)
+    hit = _LOOKUP.get(key)
     if hit is not None and hit[0] is stage and hit[1] == (g.dx, g.n):
         return hit[2]
-    pairs = _pairs_of(stage, k, g.dx, g.n, False, {})
+    row = _pairs_of(stage, k, g.dx, g.n, False, _LOOKUP_PREPS, rows=[d])[d]
     if len(_LOOKUP) >= _LOOKUP_SIZE:
-        _LOOKUP.clear()
-    _LOOKUP[id(stage)] = (stage, (g.dx, g.n), pairs)
-    return pairs
+        _LOOKUP.popitem(last=False)
+    _LOOKUP[key] = (stage, (g.dx, g.n), row)
+    return row
+
+
+def _realised_modal(stage: ModalStage, g: DPGrid, d: int, j: int, x: float
+                    ) -> tuple[float, float]:
+    """Stage cost and change of x of control ``j`` from ``d`` at state ``x``."""
+    if stage.compact and not stage.state_dependent:
+        assert stage.base is not None and stage.slot is not None
+        assert stage.extra_cost is not None and stage.extra_dx is not None
+        s = int(stage.slot[j])
+        dd, c = d, 0.0
+        alias = stage.aliases.get((d, int(stage.to_state[j])))
+        if alias is not None:
+            dd, c = alias
+        cost = (float(stage.base.cost[j]) + float(stage.extra_cost[dd, s])) + c
+        return cost, float(stage.base.dx[j]) + float(stage.extra_dx[dd, s])
+    return _realised(stage.table(d), g, j, x)
 
 
 def forward_modal(solution: ModalSolution, stages: ModalStages, x0: float,
@@ -506,7 +710,7 @@ def forward_modal(solution: ModalSolution, stages: ModalStages, x0: float,
                      else f'discrete state {d} has no feasible x at step {k}')
             raise InfeasibleError(f'forward: at step {k} no control from x = {x!r} reaches a '
                                   f'finite cost-to-go ({where})', step=k)
-        c, dx = _realised(stage.tables[d], g, j, x)
+        c, dx = _realised_modal(stage, g, d, j, x)
         ctrl[k], cost[k], ctg[k] = j, c, v
         x += dx
         d = int(stage.to_state[j])

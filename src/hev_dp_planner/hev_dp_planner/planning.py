@@ -248,7 +248,7 @@ class PlanResult:
         state-dependent table, at the grid state nearest ``soc``)."""
         table = self._stages.stage(k)
         if isinstance(table, ModalStage):
-            table = table.tables[int(mode_before)]
+            table = table.table(int(mode_before))
         dx = table.dx
         if dx.ndim == 1:
             return float(dx[j])
@@ -362,13 +362,9 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
     out = {name: np.zeros(n) for name in ('tau_e_nm', 'omega_e_rad_s', 'tau_m_nm', 'tau_g_nm',
                                           'tau_b_nm', 'p_batt_w', 'fuel_g')}
     mode = np.zeros(n, dtype=np.int8)
-    by_key: dict[tuple[float, float], list[int]] = {}
-    for k in range(n):
-        by_key.setdefault(problem._key(k), []).append(k)
-    for steps in by_key.values():
-        # steps with one key share their candidates: evaluate only those they chose
-        c, j = problem.chosen_controls(steps[0], np.asarray(ctrl)[steps])
-        _decode(c, steps, j, mode, out, problem.dt_s)
+    # what the chosen control of every step does, all steps at once
+    c = problem.decode(np.arange(n), np.asarray(ctrl))
+    _decode(c, list(range(n)), np.arange(n), mode, out, problem.dt_s)
     forward_s = time.perf_counter() - t1
     result = PlanResult(case, cycle.name, model, spec, problem, solution,
                       cycle.time_s[:-1].copy(), problem.cycle.speed_m_s.copy(), mode,

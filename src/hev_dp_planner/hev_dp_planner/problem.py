@@ -18,6 +18,7 @@ The DP core sees only (cost, dSoC) tables; this module keeps what each control m
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 from typing import Literal
 
 import numpy as np
@@ -206,6 +207,7 @@ class HevDpProblem:
         self._tables: dict[tuple[float, float], StageTable] = {}
         self._controls: dict[tuple[float, float], ControlSet] = {}
         self._feasible_steps: dict[tuple[float, float], bool] = {}
+        self._batch = None
 
     @property
     def n_controls_paper(self) -> int:
@@ -411,9 +413,50 @@ class HevDpProblem:
         key = self._key(k)
         table = self._tables.get(key)
         if table is None:
-            table = self._stage(k)
-            self._tables[key] = table
+            if self.table_path == 'step':
+                table = self._stage(k)
+                self._tables[key] = table
+            else:
+                self.build_stages(self._unbuilt_near(k))
+                table = self._tables[key]
         return table
+
+    #: ``'batch'``: tables built for chunks of steps at once (:mod:`.stage_batch`);
+    #: ``'step'``: one step at a time (:meth:`_stage`, the reference path)
+    table_path: Literal['batch', 'step'] = 'batch'
+
+    def build_stages(self, steps: list[int]) -> None:
+        """Build (and memoise) the tables of ``steps`` whose speed pair has none yet, in
+        chunks of steps evaluated together (:class:`~.stage_batch.BatchTables`)."""
+        todo: dict[tuple[float, float], int] = {}
+        for k in steps:
+            key = self._key(k)
+            if key not in self._tables:
+                todo.setdefault(key, k)
+        if not todo:
+            return
+        if self._batch is None:
+            from .stage_batch import BatchTables
+            self._batch = BatchTables(self)
+        for key, table in zip(todo, self._batch.tables(list(todo.values()))):
+            self._tables[key] = table
+
+    def _unbuilt_near(self, k: int) -> list[int]:
+        """Steps from k down (then up) whose tables are not built: one chunk's worth (the
+        backward pass asks for k, k-1, ...)."""
+        from .stage_batch import CHUNK_ELEMENTS
+        want = max(1, CHUNK_ELEMENTS // max(self.n_controls_max, 1))
+        out: list[int] = []
+        seen: set[tuple[float, float]] = set()
+        for j in chain(range(k, -1, -1), range(k + 1, self.n_steps)):
+            key = self._key(j)
+            if key in self._tables or key in seen:
+                continue
+            seen.add(key)
+            out.append(j)
+            if len(out) >= want:
+                break
+        return out
 
     def controls(self, k: int) -> ControlSet:
         """Every candidate control of step k with its torques, power and feasibility."""
@@ -449,6 +492,16 @@ class HevDpProblem:
         where[is_extra] = (1 + i_par.size + i_tau.size * i_w.size
                            + (j[is_extra] - self.n_controls_paper))
         return self._build_controls(k, self._candidates(i_par, i_tau, i_w)), where
+
+    def decode(self, steps: np.ndarray, j: np.ndarray) -> ControlSet:
+        """What control ``j[i]`` of step ``steps[i]`` does, one entry per i: the values
+        :meth:`chosen_controls` gives, for all the steps of a plan at once."""
+        from .stage_batch import decode
+        j = np.asarray(j, dtype=np.int64)
+        if j.size and (j.min() < 0 or j.max() >= self.n_controls_max):
+            raise GridError('j', int(j.min() if j.min() < 0 else j.max()),
+                            f'is not a control index of this grid (0..{self.n_controls_max - 1})')
+        return decode(self, np.asarray(steps, dtype=np.int64), j)
 
     def _stage(self, k: int) -> StageTable | ModalStage:
         c = self._build_controls(k)
