@@ -25,6 +25,11 @@ In the same run:
 
 Results are written as JSON to ``out/bench_dp_cases.json`` (``--out``).
 
+By default (issue 11) it runs instead the speed section of ``dp_speed_routes.py``:
+NEDC, UDDS, HWFET and seeded synthetic routes of 1800-7200 steps, both formulations,
+cases 2 and 4, each in its own process, the whole ``hev-dp`` process, the reference
+speed-up; ``--paper-tables`` gives the Tables 3-4 layout described above.
+
 Usage::
 
     . scripts/env.sh
@@ -294,6 +299,15 @@ def verdict(ok: bool | None) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ['--one']:          # one configuration of the speed section, as JSON
+        import dp_speed_routes as sr
+        name, form, case = argv[1], argv[2], int(argv[3])
+        print(json.dumps(sr.run_one(name, form, case), default=float))
+        return 0
+    if '--paper-tables' not in argv:
+        return speed_main(argv)
+    argv = [a for a in argv if a != '--paper-tables']
     ap = argparse.ArgumentParser(description=(__doc__ or '').split('\n')[0])
     ap.add_argument('--cases', type=int, nargs='+', default=[1, 2, 3, 4],
                     choices=sorted(CASES), help='cases of Table 2 (default 1 2 3 4)')
@@ -498,6 +512,37 @@ def main(argv: list[str] | None = None) -> int:
     args.out.write_text(json.dumps(results, indent=2, default=float) + '\n')
     print(f'\nresults written to {args.out}')
     return 1 if failures else 0
+
+
+def speed_main(argv: list[str]) -> int:
+    """The default section: the DP's speed on routes without repetition (issue 11)."""
+    import dp_speed_routes as sr
+    ap = argparse.ArgumentParser(description='DP speed on routes without repetition; '
+                                 '--paper-tables for the Tables 3-4 layout of the paper')
+    ap.add_argument('--routes', nargs='+', default=['nedc', 'udds', 'hwfet'] + [
+        f'synthetic-{n}' for n in sr.LONG_STEPS])
+    ap.add_argument('--formulations', nargs='+', default=['paper', 'drivable'],
+                    choices=['paper', 'drivable'])
+    ap.add_argument('--cases', type=int, nargs='+', default=[2, 4], choices=sorted(CASES))
+    ap.add_argument('--no-cli', action='store_true', help='skip the hev-dp process timings')
+    ap.add_argument('--ref-steps', type=int, default=30,
+                    help='steps of each route for the reference comparison (0: none)')
+    ap.add_argument('--long-case4-max', type=int, default=1800,
+                    help='longest synthetic route run with case 4 (memory: 272 kB of '
+                    'tables per step)')
+    ap.add_argument('--out', type=Path, default=ROOT / 'out' / 'bench_dp_speed.json')
+    args = ap.parse_args(argv)
+    if hasattr(sys.stdout, 'reconfigure'):
+        sys.stdout.reconfigure(line_buffering=True)
+    print(f'machine: {os.cpu_count()} cores, {platform.processor() or platform.machine()}, '
+          f'Python {platform.python_version()}, numpy {np.__version__}')
+    res = sr.run_section(list(dict.fromkeys(args.routes)), args.formulations,
+                         sorted(set(args.cases)), not args.no_cli, args.ref_steps,
+                         args.out.parent / 'bench_dp_speed_routes', args.long_case4_max)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(res, indent=2, default=float) + '\n')
+    print(f'\nresults written to {args.out}')
+    return 1 if res['failures'] else 0
 
 
 if __name__ == '__main__':

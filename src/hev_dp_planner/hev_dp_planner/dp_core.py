@@ -139,6 +139,7 @@ _BOUNDARY_CANDIDATE_TOL = 16.0 * SNAP_TOL
 _SMALL_HULL = 48  # at most this many points: the hull is built by sorting
 _PY_CHAIN_MAX = 192  # up to this many sorted points a Python monotone chain is fastest
 _SMALL_SUBSET = 8  # boundary values over this few controls are evaluated in Python
+_FLAT_MAX_CONTROLS = 8  # this few feasible controls: one interpolation for every state
 
 
 # ---------------------------------------------------------------------------------------
@@ -889,7 +890,7 @@ def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool) -> _Pr
     p.umax = umax = float(u.max())
     p.top = (u >= umax - _BOUNDARY_CANDIDATE_TOL).nonzero()[0]
     p.bot = (u <= umin + _BOUNDARY_CANDIDATE_TOL).nonzero()[0]
-    if not groups:
+    if not groups or J.size <= _FLAT_MAX_CONTROLS:
         p.flat = True
         return p
     # offset n = floor(u) and fraction f in {0} U (SNAP_TOL, 1 - SNAP_TOL)

@@ -208,6 +208,7 @@ class HevDpProblem:
         self._controls: dict[tuple[float, float], ControlSet] = {}
         self._feasible_steps: dict[tuple[float, float], bool] = {}
         self._batch = None
+        self._route_scanned = False
 
     @property
     def n_controls_paper(self) -> int:
@@ -342,11 +343,45 @@ class HevDpProblem:
         power-split point): most steps pass there, and only the others build all controls."""
         key = (float(v0_m_s), float(v1_m_s))
         known = self._feasible_steps.get(key)
+        if known is None and not self._route_scanned and self.table_path == 'batch' \
+                and not self.state_dependent:
+            self._scan_route()
+            known = self._feasible_steps.get(key)
         if known is None:
             known = bool(self._limits_ok(self._controls_between(*key, self._few)).any()) \
                 or bool(self._limits_ok(self._controls_between(*key)).any())
             self._feasible_steps[key] = known
         return known
+
+    def _scan_route(self) -> None:
+        """:meth:`step_feasible` of every step of the route at once: the few candidates of
+        every distinct speed pair in one batch, then the whole table of the pairs they do not
+        settle (built here and kept for the DP)."""
+        from .stage_batch import BatchTables
+        self._route_scanned = True
+        keys = list(dict.fromkeys(self._key(k) for k in range(self.n_steps)))
+        kv = np.asarray(keys, dtype=float).reshape(-1, 2)
+        n_w = self.omega_e_grid_rad_s.size
+        i_w = min(n_w - 1, int(np.ceil(self.params.engine.idle_speed_rpm
+                                       / self.grid.domega_e_rpm)))
+        few = BatchTables(self, np.zeros(1, dtype=np.int64), np.array([i_w]))
+        ok = few.feasible(kv[:, 0], kv[:, 1])
+        rest = [key for key, o in zip(keys, ok) if not o]
+        for key, o in zip(keys, ok):
+            if o:
+                self._feasible_steps[key] = True
+        if rest:
+            steps = {self._key(k): k for k in range(self.n_steps - 1, -1, -1)}
+            self.build_stages([steps[key] for key in rest])
+            for key in rest:
+                t = self._tables[key]
+                base = t.base if isinstance(t, ModalStage) and t.base is not None else (
+                    t.tables[0] if isinstance(t, ModalStage) else t)
+                if isinstance(t, ModalStage) and t.base is None:
+                    fin = any(bool(np.isfinite(x.cost).any()) for x in t.tables)
+                else:
+                    fin = bool(np.isfinite(base.cost).any())
+                self._feasible_steps[key] = fin
 
     def _limits_ok(self, c: ControlSet) -> np.ndarray:
         bat = self.params.battery

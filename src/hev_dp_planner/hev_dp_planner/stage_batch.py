@@ -188,20 +188,32 @@ class BatchTables:
     SoC-table battery :meth:`tables` falls back to the per-step path.
     """
 
-    def __init__(self, problem: HevDpProblem) -> None:
+    def __init__(self, problem: HevDpProblem, i_tau: np.ndarray | None = None,
+                 i_w: np.ndarray | None = None) -> None:
         self.p = problem
         pr = problem
-        n_tau, n_w = pr.tau_e_grid_nm.size, pr.omega_e_grid_rad_s.size
+        # a sub-grid (i_tau, i_w) of the problem's (the few candidates of a feasibility
+        # pre-scan), else the whole grid
+        i_tau = np.arange(pr.tau_e_grid_nm.size) if i_tau is None else np.asarray(i_tau)
+        i_w = np.arange(pr.omega_e_grid_rad_s.size) if i_w is None else np.asarray(i_w)
+        self.subgrid = not (i_tau.size == pr.tau_e_grid_nm.size
+                            and i_w.size == pr.omega_e_grid_rad_s.size)
+        self.tau_grid = pr.tau_e_grid_nm[i_tau]
+        self.w_grid = pr.omega_e_grid_rad_s[i_w]
+        n_tau, n_w = self.tau_grid.size, self.w_grid.size
+        n_w_all = pr.omega_e_grid_rad_s.size
+        flat = (i_tau[:, None] * n_w_all + i_w[None, :]).ravel()
+        split_fuel = pr._split_fuel[flat]
         self.n_tau, self.n_w = n_tau, n_w
         self.n_par = n_tau
-        self.n_u = pr.n_controls_max
+        self.n_u = 1 + n_tau + n_tau * n_w + (2 if pr.formulation == 'drivable' else 0)
         self.mot = _MachineAtSpeeds(pr.components.motor)
         pe = pr.params.engine
         self.w_e_max = pe.max_speed_rpm * RPM_TO_RAD_S
         self.idle = pe.idle_speed_rpm * RPM_TO_RAD_S
-        self.split_ok_static = (pr._split_engine_ok.reshape(n_tau, n_w)
-                                & (pr.omega_e_grid_rad_s <= self.w_e_max + 1e-9)[None, :])
-        self.fuel_row = np.concatenate([[0.0], np.zeros(n_tau), pr._split_fuel,
+        self.split_ok_static = (pr._split_engine_ok[flat].reshape(n_tau, n_w)
+                                & (self.w_grid <= self.w_e_max + 1e-9)[None, :])
+        self.fuel_row = np.concatenate([[0.0], np.zeros(n_tau), split_fuel,
                                         np.zeros(2 if pr.formulation == 'drivable' else 0)])
         self.drivable = pr.formulation == 'drivable'
         self.rows_charge_limited = 0
@@ -217,7 +229,7 @@ class BatchTables:
         if self.drivable:
             self.sw = _ArraySwitchCosts(pr.exact, pr.components, pe.start_fuel_g)
             # split columns the drivable formulation can run (fuelled, at or above firing)
-            self.w_split = pr.omega_e_grid_rad_s
+            self.w_split = self.w_grid
             self.slot = np.concatenate([
                 [SLOT_EV], np.full(n_tau, SLOT_PAR),
                 SLOT_SPLIT0 + np.tile(np.arange(n_w), n_tau), [SLOT_EV_BRAKE, SLOT_CUT]]
@@ -258,6 +270,16 @@ class BatchTables:
     def chunk_steps(self) -> int:
         return max(1, CHUNK_ELEMENTS // self.n_u)
 
+    def feasible(self, v0: np.ndarray, v1: np.ndarray) -> np.ndarray:
+        """Whether some control of this (sub-)grid meets each step from v0 to v1 (the
+        torque, speed and battery limits of :meth:`HevDpProblem.step_feasible`)."""
+        out = np.zeros(v0.size, dtype=bool)
+        S = self.chunk_steps()
+        for i in range(0, v0.size, S):
+            cost, _ = self._chunk(v0[i:i + S], v1[i:i + S], base_only=True)
+            out[i:i + S] = np.isfinite(cost).any(axis=1)
+        return out
+
     def tables(self, steps: list[int]) -> list[StageTable | ModalStage]:
         """The stage of every step, as ``HevDpProblem._stage`` builds it."""
         pr = self.p
@@ -272,7 +294,7 @@ class BatchTables:
         return out
 
     # ------------------------------------------------------------------ controls
-    def _chunk(self, v0: np.ndarray, v1: np.ndarray) -> list[StageTable | ModalStage]:
+    def _chunk(self, v0: np.ndarray, v1: np.ndarray, base_only: bool = False):
         pr = self.p
         p = pr.params
         d = p.driveline
@@ -290,7 +312,7 @@ class BatchTables:
         ev = model.demand_torques(Mode.EV, v, a, moving=moving, charge_limit_w=charge)
         # parallel: engine speed fixed by the vehicle speed, eq. (24)
         w_par = pr.exact.k * pr.exact.g_rf * v
-        tau_par = pr.tau_e_grid_nm
+        tau_par = self.tau_grid
         vc, ac, mc = v[:, None], a[:, None], moving[:, None]
         par = model.demand_torques(Mode.PARALLEL, vc, ac, tau_e_nm=tau_par[None, :],
                                    moving=mc, charge_limit_w=charge)
@@ -302,13 +324,13 @@ class BatchTables:
                                      tau_par[None, :])
         # power-split, d omega_e/dt = 0: MG1's torque and MG2's without the charge limit
         # are 1-D in tau_e, MG1's speed 1-D in omega_e
-        spl = model.demand_torques(Mode.SPLIT, vc, ac, tau_e_nm=pr.tau_e_grid_nm[None, :],
+        spl = model.demand_torques(Mode.SPLIT, vc, ac, tau_e_nm=self.tau_grid[None, :],
                                    omega_e_rad_s=0.0, domega_ed_rad_s2=0.0, moving=mc,
                                    charge_limit_w=None)
         tau_g = np.broadcast_to(spl.tau_g_nm, (S, self.n_tau))
         tau_m_free = np.broadcast_to(spl.tau_m_nm, (S, self.n_tau))  # max(req, -limit)
         spl_feasible = np.broadcast_to(spl.feasible, (S, self.n_tau))
-        w_e = pr.omega_e_grid_rad_s
+        w_e = self.w_grid
         w_g = (1 + d.eps1) * w_e[None, :] - d.eps1 * pr.exact.g_rf * vc        # eq. (16)
         gen_ok = np.abs(w_g) <= p.generator.max_speed_rad_s                   # (S, n_w)
         # the charge limit: tau_m = max(tau_m_free, min(tau_m_batt, 0)) with
@@ -376,6 +398,8 @@ class BatchTables:
         lap('assembly (EV, parallel, extras; concatenation)')
         cost, dx = self._base(p_b, fuel, ok)
         lap('battery: SoC rate and cost (33)-(37)')
+        if base_only:
+            return cost, dx
         if not self.drivable:
             return [StageTable._trusted(cost[s], dx[s]) for s in range(S)]
         out = self._modal(v0, v, a, cost, dx, tau_cut)
