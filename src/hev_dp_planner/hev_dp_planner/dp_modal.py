@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .dp_core import (
+    _BOUNDARY_CANDIDATE_TOL,
     SNAP_TOL,
     DPGrid,
     SolutionStatus,
@@ -132,6 +133,9 @@ class ModalStage:
                                             or int(slot.max()) >= xc.shape[1])):
             raise TableError('slot', f'shape {slot.shape}: expected one class in '
                              f'0..{xc.shape[1] - 1} per control ({n_u},)')
+        if not (np.isfinite(xc).all() and np.isfinite(xd).all()):
+            raise TableError('extra_cost', 'switch prices must be finite (mark an infeasible '
+                             'control with +inf in the base table)')
         self._tables = None
         self._n_discrete = int(xc.shape[0])
         self.to_state = _check_to_state(to_state, n_u, self._n_discrete)
@@ -515,6 +519,7 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
             best = np.full(n_x, np.inf)
             arg = np.full(n_x, -1, dtype=np.int64)
             lo_d, hi_d = math.inf, -math.inf
+            ends: list[tuple[float, float] | None] = [None] * D
             for t in range(D):
                 e = pairs[d][t]
                 if e is None:
@@ -536,15 +541,19 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
                       (max(a1 - p.umax, 0.0), min(b1 - p.umin, float(n_x - 1))))
                 if ab is not None and ab[0] <= ab[1] + SNAP_TOL:
                     lo_d, hi_d = min(lo_d, ab[0]), max(hi_d, ab[1])
+                    ends[t] = ab
             V[k, d] = best
             pol[k, d] = arg.astype(np.int32)
             if lo_d > hi_d:
                 continue            # (x, d) cannot reach the window from this step
-            if lo_d > hi_d - SNAP_TOL:
+            collapsed = lo_d > hi_d - SNAP_TOL
+            if collapsed:
                 lo_d = hi_d = 0.5 * (lo_d + hi_d)
             node_lo[k, d], node_hi[k, d] = lo_d, hi_d
-            v_lo[k, d] = _modal_boundary_value(pairs[d], nodes_next, lo_d, best, n_x)
-            v_hi[k, d] = _modal_boundary_value(pairs[d], nodes_next, hi_d, best, n_x)
+            v_lo[k, d] = _modal_boundary_value(pairs[d], nodes_next, lo_d, best, n_x,
+                                               None if collapsed else ends, 0)
+            v_hi[k, d] = _modal_boundary_value(pairs[d], nodes_next, hi_d, best, n_x,
+                                               None if collapsed else ends, 1)
         if not (np.isfinite(V[k]).any() or np.isfinite(v_lo[k]).any()
                 or np.isfinite(v_hi[k]).any()):
             infeasible_from = k
@@ -572,10 +581,43 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
 
 
 def _modal_boundary_value(row: list[_Entry | None], nodes_next: list[_Nodes], a: float,
-                          best: FloatArray, n_x: int) -> float:
+                          best: FloatArray, n_x: int,
+                          ends: list[tuple[float, float] | None] | None = None,
+                          side: int = 0) -> float:
+    """The Bellman minimum at a boundary node ``a`` (the grid value on a grid point).
+
+    With ``ends`` (each to-state's reachable interval, whose hull the node is an end of),
+    only the to-states whose interval ends there count, each with its extreme controls
+    (``top`` at the low end, ``bot`` at the high end): from the low end of an interval only
+    the controls of largest dx land inside it (as in :func:`dp_core.solve`); a to-state whose
+    interval starts above the node is out of reach."""
     if a == math.floor(a) and 0 <= a <= n_x - 1:
         return float(best[int(a)])
-    return _bellman_modal(row, nodes_next, a, n_x)[1]
+    if ends is None:
+        return _bellman_modal(row, nodes_next, a, n_x)[1]
+    tol = _BOUNDARY_CANDIDATE_TOL
+    best_j, best_v = -1, math.inf
+    for t, e in enumerate(row):
+        if e is None or e[0].prep.empty or ends[t] is None:
+            continue
+        pr, shift = e
+        p = pr.prep
+        end = ends[t][side]  # type: ignore[index]
+        if p.two_d:
+            j, v = _bellman_at(p, nodes_next[t], a, n_x)
+        elif abs(end - a) <= tol:
+            j, v = _bellman_at(p, nodes_next[t], a, n_x, p.top if side == 0 else p.bot)
+        elif (side == 0 and end > a) or (side == 1 and end < a):
+            continue            # the node lies outside this to-state's interval
+        else:                   # pragma: no cover - the node is the hull's end
+            j, v = _bellman_at(p, nodes_next[t], a, n_x)
+        if j < 0:
+            continue
+        v += shift
+        jg = int(pr.idx[j])
+        if v < best_v or (v == best_v and jg < best_j):
+            best_j, best_v = jg, v
+    return best_v
 
 
 def _bellman_modal(row: list[_Entry | None], nodes_next: list[_Nodes], q0: float,

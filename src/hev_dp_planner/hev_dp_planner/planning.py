@@ -334,7 +334,8 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
     order = _backward_order(problem)
     use_worker = (workers_wanted() if workers is None else int(workers)) > 0 \
         and len(order) >= _MIN_TABLES_FOR_WORKER
-    worker = TableWorker(problem.stage, order) if use_worker else None
+    worker = TableWorker(problem.stage, order, problem.pack_stage, problem.unpack_stage) \
+        if use_worker else None
     stages = _CachedStages(problem, worker)
     modal = formulation == 'drivable'
     solution: DPSolution | ModalSolution

@@ -359,6 +359,7 @@ class HevDpProblem:
         settle (built here and kept for the DP)."""
         from .stage_batch import BatchTables
         self._route_scanned = True
+        self.batch_tables()
         keys = list(dict.fromkeys(self._key(k) for k in range(self.n_steps)))
         kv = np.asarray(keys, dtype=float).reshape(-1, 2)
         n_w = self.omega_e_grid_rad_s.size
@@ -470,11 +471,28 @@ class HevDpProblem:
                 todo.setdefault(key, k)
         if not todo:
             return
+        for key, table in zip(todo, self.batch_tables().tables(list(todo.values()))):
+            self._tables[key] = table
+
+    def batch_tables(self):
+        """The batch builder of this problem (made once, before any worker forks, so that
+        its shared arrays exist in both processes)."""
         if self._batch is None:
             from .stage_batch import BatchTables
             self._batch = BatchTables(self)
-        for key, table in zip(todo, self._batch.tables(list(todo.values()))):
-            self._tables[key] = table
+        return self._batch
+
+    def pack_stage(self, stage):
+        """What a table worker sends of a stage: a compact modal stage without the arrays
+        every stage shares (:meth:`unpack_stage` puts this process's back)."""
+        if isinstance(stage, ModalStage) and stage.compact and self._batch is not None:
+            return self._batch.pack(stage)
+        return stage
+
+    def unpack_stage(self, packed):
+        if isinstance(packed, tuple):
+            return self.batch_tables().unpack(packed)
+        return packed
 
     def _unbuilt_near(self, k: int) -> list[int]:
         """Steps from k down (then up) whose tables are not built: one chunk's worth (the

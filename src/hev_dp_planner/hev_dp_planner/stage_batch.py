@@ -293,6 +293,17 @@ class BatchTables:
             out.extend(self._chunk(v_route[ks].astype(float), v_route[ks + 1].astype(float)))
         return out
 
+    def pack(self, stage: ModalStage) -> tuple:
+        """A compact modal stage without its shared arrays (for a table worker's pipe)."""
+        assert stage.base is not None
+        return ('modal', stage.base.cost, stage.base.dx, stage.to_state is self.to_state[True],
+                stage.extra_cost, stage.extra_dx, stage.aliases)
+
+    def unpack(self, packed: tuple) -> ModalStage:
+        _, cost, dx, cut, xc, xd, aliases = packed
+        return ModalStage.switched(StageTable._trusted(cost, dx), self.to_state[bool(cut)],
+                                   self.slot, xc, xd, aliases)
+
     # ------------------------------------------------------------------ controls
     def _chunk(self, v0: np.ndarray, v1: np.ndarray, base_only: bool = False):
         pr = self.p

@@ -46,7 +46,7 @@ def workers_wanted() -> int:
 
 
 def _work(build: Callable[[int], StageTable], order: list[tuple[Hashable, int]],
-          ends: Any, conn: Any) -> None:
+          ends: Any, conn: Any, pack: Callable[[Any], Any] | None = None) -> None:
     """Worker: claim the last unclaimed entry of ``order``, build it, send it; repeat."""
     try:
         while True:
@@ -60,7 +60,7 @@ def _work(build: Callable[[int], StageTable], order: list[tuple[Hashable, int]],
             except Exception as exc:  # noqa: BLE001 - the parent rebuilds it and raises
                 conn.send((i, None, f'{type(exc).__name__}: {exc}'))
                 continue
-            conn.send((i, table, ''))
+            conn.send((i, table if pack is None else pack(table), ''))
     finally:
         conn.send(None)
         conn.close()
@@ -74,11 +74,17 @@ class TableWorker:
         order: distinct keys with a step each, in the order the backward pass needs them.
 
     Use :meth:`get` in that order; :meth:`close` (or the context manager) ends the worker.
+    ``pack`` (run in the worker) and ``unpack`` (here) turn a table into what goes through
+    the pipe and back, e.g. to leave out arrays both processes already share (a compact
+    modal stage's control classes).
     """
 
     def __init__(self, build: Callable[[int], StageTable],
-                 order: list[tuple[Hashable, int]]) -> None:
+                 order: list[tuple[Hashable, int]],
+                 pack: Callable[[Any], Any] | None = None,
+                 unpack: Callable[[Any], Any] | None = None) -> None:
         self._build = build
+        self._unpack = unpack
         self._order = order
         self._index = {key: i for i, (key, _) in enumerate(order)}
         self._tables: dict[int, StageTable] = {}
@@ -87,7 +93,7 @@ class TableWorker:
         ctx = mp.get_context('fork')
         self._ends = ctx.Array('l', [0, len(order) - 1])
         self._recv, send = ctx.Pipe(duplex=False)
-        self._proc = ctx.Process(target=_work, args=(build, order, self._ends, send),
+        self._proc = ctx.Process(target=_work, args=(build, order, self._ends, send, pack),
                                  name='hev-dp-tables', daemon=True)
         self._proc.start()
         send.close()
@@ -140,7 +146,7 @@ class TableWorker:
             return False
         i, table, _error = item
         if table is not None:
-            self._tables[i] = table
+            self._tables[i] = table if self._unpack is None else self._unpack(table)
             self.built_by_worker += 1
         return True
 
