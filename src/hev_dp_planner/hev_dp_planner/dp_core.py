@@ -92,6 +92,7 @@ state with the stored ``V_{k+1}`` (about a millisecond for 17 000 controls);
 from __future__ import annotations
 
 import copy
+from collections import OrderedDict
 
 import bisect
 import math
@@ -139,6 +140,7 @@ _BOUNDARY_CANDIDATE_TOL = 16.0 * SNAP_TOL
 _SMALL_HULL = 48  # at most this many points: the hull is built by sorting
 _PY_CHAIN_MAX = 192  # up to this many sorted points a Python monotone chain is fastest
 _SMALL_SUBSET = 8  # boundary values over this few controls are evaluated in Python
+_PREPARED_MAX_ELEMENTS = 24_000_000  # prepared tables kept for steps that share one
 _FLAT_MAX_CONTROLS = 8  # this few feasible controls: one interpolation for every state
 
 
@@ -1388,18 +1390,26 @@ def solve(stages: Stages, grid: DPGrid, terminal: TerminalWindow,
 
     # a provider may return the same table object for several steps (the HEV problem does
     # for equal route-speed pairs): its pre-processing, hulls included, is then reused
-    prepared: dict[int, tuple[StageTable, bool, _Prep]] = {}
+    # (bounded by the numbers they hold: on a route without repeated steps they are never
+    # used again, and 1800 preparations of 17 000 controls would fill the memory)
+    prepared: OrderedDict[int, tuple[StageTable, bool, _Prep]] = OrderedDict()
+    held = [0]
 
     def make(k: int) -> _Prep:
         table = get(k)
         groups = not light[0]
         hit = prepared.get(id(table))
         if hit is not None and hit[0] is table and hit[1] == groups:
+            prepared.move_to_end(id(table))
             prep = copy.copy(hit[2])
             prep.k = k
             return prep
         prep = _prepare(k, table, h, n_x, groups)
         prepared[id(table)] = (table, groups, prep)
+        held[0] += 6 * int(prep.J.size) + (table.cost.size if prep.two_d else 0)
+        while held[0] > _PREPARED_MAX_ELEMENTS and len(prepared) > 1:
+            _, (t_old, _, p_old) = prepared.popitem(last=False)
+            held[0] -= 6 * int(p_old.J.size) + (t_old.cost.size if p_old.two_d else 0)
         return prep
 
     source: Iterator[_Prep]

@@ -230,6 +230,7 @@ class BatchTables:
             self.sw = _ArraySwitchCosts(pr.exact, pr.components, pe.start_fuel_g)
             # split columns the drivable formulation can run (fuelled, at or above firing)
             self.w_split = self.w_grid
+            self.split_cols = np.flatnonzero(self.split_ok_static.any(axis=0))
             self.slot = np.concatenate([
                 [SLOT_EV], np.full(n_tau, SLOT_PAR),
                 SLOT_SPLIT0 + np.tile(np.arange(n_w), n_tau), [SLOT_EV_BRAKE, SLOT_CUT]]
@@ -503,8 +504,11 @@ class BatchTables:
         n_slots = SLOT_SPLIT0 + self.n_w
         e_j = np.zeros((S, N_MODES, n_slots))
         fuel = np.zeros((S, N_MODES, n_slots))
-        sp = slice(SLOT_SPLIT0, None)
-        w_to = self.w_split[None, :]
+        # only the columns power-split can run in (fuelled, at or above idle: the others
+        # are infeasible in every step, their prices never used)
+        cols = self.split_cols
+        sp = SLOT_SPLIT0 + cols
+        w_to = self.w_split[cols][None, :]
         # EV -> power-split: impact, spin-up from the speed after it, start fuel
         w_after = np.maximum(self._impact[Mode.SPLIT][0] * v, 0.0)
         e_st, f_st = sw._spin(vc, ac, w_after[:, None], w_to, dt, fuelled=True)
