@@ -345,6 +345,13 @@ def _by_to(stage: ModalStage) -> list[IntArray]:
     return _static((to,), lambda: [np.flatnonzero(to == t) for t in range(D)])  # type: ignore
 
 
+def _slot_mask(slot: IntArray, by_to: list[IntArray], n_slots: int) -> NDArray[np.bool_]:
+    used = np.zeros((len(by_to), n_slots), dtype=bool)
+    for t, idx in enumerate(by_to):
+        used[t, np.unique(slot[idx])] = True
+    return used
+
+
 def _pairs_of(stage: ModalStage, k: int, h: float, n_x: int, groups: bool,
               cache: _PrepCache, rows: Sequence[int] | None = None
               ) -> list[list[_Entry | None]]:
@@ -379,7 +386,14 @@ def _pairs_of(stage: ModalStage, k: int, h: float, n_x: int, groups: bool,
     base, slot = stage.base, stage.slot
     xc, xd = stage.extra_cost, stage.extra_dx
     assert base is not None and slot is not None and xc is not None and xd is not None
-    slots = _static((stage.to_state, slot), lambda: [np.unique(slot[i]) for i in by_to])
+    # which slots each to-state's controls use (shared by every stage with these arrays)
+    used = _static((stage.to_state, slot), lambda: _slot_mask(slot, by_to, xc.shape[1]))
+    # per (from-state, to-state): no dx price and one constant cost price on its controls
+    masked = np.where(used[None, :, :], xc[:, None, :], np.inf)           # (D, T, n_slots)
+    c_lo = masked.min(axis=2)
+    c_hi = np.where(used[None, :, :], xc[:, None, :], -np.inf).max(axis=2)
+    no_dx = ~((xd != 0.0).astype(np.int64) @ used.T.astype(np.int64)).astype(bool)
+    shared = no_dx & (c_lo == c_hi)
     need = set(want)
     for (d, t), (d0, _c) in stage.aliases.items():
         if d in need:
@@ -387,16 +401,14 @@ def _pairs_of(stage: ModalStage, k: int, h: float, n_x: int, groups: bool,
     for t, idx in enumerate(by_to):
         if idx.size == 0:
             continue
-        s_t = slots[t]  # type: ignore[index]
         for d in sorted(need):
             if (d, t) in stage.aliases:
                 continue
-            c_t, x_t = xc[d][s_t], xd[d][s_t]
-            if not x_t.any() and bool((c_t == c_t[0]).all()):
+            if shared[d, t]:
                 # the base table's controls plus one constant: prepared once for every d
                 pair = prepared((id(stage), t, -1), idx, lambda: StageTable._trusted(
                     base.cost[..., idx], base.dx[..., idx]))
-                out[d][t] = (pair, float(c_t[0]))
+                out[d][t] = (pair, float(c_lo[d, t]))
             else:
                 pair = prepared((id(stage), t, d), idx, lambda: StageTable._trusted(
                     base.cost[..., idx] + xc[d][slot[idx]], base.dx[..., idx] + xd[d][slot[idx]]))
@@ -490,6 +502,7 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
 
     # pairs prepared once per stage object (steps with equal route speeds share stages)
     cache = _PrepCache()
+    rows_cache: OrderedDict[int, tuple[ModalStage, list[list[_Entry | None]]]] = OrderedDict()
     for k in range(N - 1, -1, -1):
         stage = first if k == N - 1 else get(k)
         if not isinstance(stage, ModalStage):
@@ -505,7 +518,14 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
             if progress is not None:
                 progress(N - k, N)
             continue
-        pairs = _pairs_of(stage, k, h, n_x, True, cache)
+        hit = rows_cache.get(id(stage))
+        if hit is not None and hit[0] is stage:
+            pairs = hit[1]
+        else:
+            pairs = _pairs_of(stage, k, h, n_x, True, cache)
+            rows_cache[id(stage)] = (stage, pairs)
+            if len(rows_cache) > 256:
+                rows_cache.popitem(last=False)
         if all(e is None or e[0].prep.empty for row in pairs for e in row):
             no_control.append(k)
             infeasible_from = k
