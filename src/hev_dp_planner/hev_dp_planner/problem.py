@@ -499,6 +499,8 @@ class HevDpProblem:
         backward pass asks for k, k-1, ...)."""
         from .stage_batch import CHUNK_ELEMENTS
         want = max(1, CHUNK_ELEMENTS // max(self.n_controls_max, 1))
+        if self.formulation == 'drivable':     # the switch costs gain from more steps
+            want = max(want, 64)
         out: list[int] = []
         seen: set[tuple[float, float]] = set()
         for j in chain(range(k, -1, -1), range(k + 1, self.n_steps)):

@@ -246,6 +246,8 @@ class BatchTables:
             to_cut.setflags(write=False)
             # the cut control leads to the cut state when its drag torque is negative
             self.to_state = {False: mode, True: to_cut}
+            from .problem import STATE_PARALLEL_CUT as _CUT
+            self.aliases = {(_CUT, int(Mode.SPLIT)): (int(Mode.PARALLEL), pe.start_fuel_g)}
             self.slot_mode = np.concatenate([[Mode.EV, Mode.EV, Mode.PARALLEL, Mode.PARALLEL],
                                              np.full(n_w, Mode.SPLIT)]).astype(np.int64)
             # the impact of engaging CL2 from EV: speeds linear in v, energy quadratic
@@ -289,9 +291,24 @@ class BatchTables:
         out: list[StageTable | ModalStage] = []
         S = self.chunk_steps()
         v_route = pr.cycle.speed_m_s
-        for i in range(0, len(steps), S):
-            ks = np.asarray(steps[i:i + S], dtype=np.int64)
-            out.extend(self._chunk(v_route[ks].astype(float), v_route[ks + 1].astype(float)))
+        ks_all = np.asarray(steps, dtype=np.int64)
+        v0_all, v1_all = v_route[ks_all].astype(float), v_route[ks_all + 1].astype(float)
+        prices = None
+        if self.drivable:
+            # the switch costs: small arrays per step, so many steps at once
+            lap = _Laps()
+            prices = self._switch_prices(v0_all, v1_all)
+            lap('switch costs (drivable)')
+        for i in range(0, ks_all.size, S):
+            v0, v1 = v0_all[i:i + S], v1_all[i:i + S]
+            if not self.drivable:
+                out.extend(self._chunk(v0, v1))
+                continue
+            cost, dx = self._chunk(v0, v1, base_only=True)
+            xc, xd, is_cut = (x[i:i + S] for x in prices)        # type: ignore[union-attr]
+            out.extend(ModalStage.switched(
+                StageTable._trusted(cost[s], dx[s]), self.to_state[bool(is_cut[s])],
+                self.slot, xc[s], xd[s], self.aliases) for s in range(v0.size))
         return out
 
     def pack(self, stage: ModalStage) -> tuple:
@@ -414,9 +431,7 @@ class BatchTables:
             return cost, dx
         if not self.drivable:
             return [StageTable._trusted(cost[s], dx[s]) for s in range(S)]
-        out = self._modal(v0, v, a, cost, dx, tau_cut)
-        lap('switch costs (drivable)')
-        return out
+        raise AssertionError('drivable stages are assembled in tables()')  # pragma: no cover
 
     def _gen_loss(self, tau_g: np.ndarray, w_g: np.ndarray, feasible: np.ndarray
                   ) -> np.ndarray:
@@ -486,15 +501,18 @@ class BatchTables:
             e = e_taken + (mot.loss_w(tau_m0 + d_tau, w_m) - mot.loss_w(tau_m0, w_m)) * pr.dt_s
         return np.where((v > 0.0) & (e_taken > 0.0), e, 0.0)
 
-    def _modal(self, v0: np.ndarray, v_mid: np.ndarray, a: np.ndarray, cost: np.ndarray,
-               dx: np.ndarray, tau_cut: np.ndarray) -> list[ModalStage]:
-        """``HevDpProblem._modal_stage`` for every row: the base table and the switch costs
-        per (from-state, slot)."""
+    def _switch_prices(self, v0: np.ndarray, v1: np.ndarray):
+        """``HevDpProblem._modal_stage``'s switch costs for every step: the cost and dx
+        price per (from-state, slot), (S, N_MODES, n_slots) each, and whether the cut
+        control leads to the cut state."""
         from .problem import N_MODES, STATE_PARALLEL_CUT
         pr = self.p
         sw = self.sw
         dt = pr.dt_s
         S = v0.size
+        a = (v1 - v0) / dt
+        w_par_mid = pr.exact.k * pr.exact.g_rf * (0.5 * (v0 + v1))
+        tau_cut = -pr.components.engine.friction_torque_nm(w_par_mid)
         v = v0                          # the switch happens at the step's start
         vc, ac = v[:, None], a[:, None]
         bat = pr.params.battery
@@ -541,15 +559,7 @@ class BatchTables:
         # the cut control's class: the cut state, or parallel when its drag is 0
         xc = fuel + gamma * e_j + penalty[None, :, :]
         xd = e_j * (-1.0 / u_q)
-        aliases = {(STATE_PARALLEL_CUT, int(Mode.SPLIT)): (int(Mode.PARALLEL), start_fuel)}
-        out = []
-        for s in range(S):
-            # the cut control leads to the cut state when its drag torque is negative (else
-            # it is infeasible: w_par = 0, and its to-state and prices do not matter)
-            out.append(ModalStage.switched(
-                StageTable._trusted(cost[s], dx[s]), self.to_state[bool(is_cut[s])],
-                self.slot, xc[s], xd[s], aliases))
-        return out
+        return xc, xd, is_cut
 
 
 def decode(problem: HevDpProblem, steps: np.ndarray, j: np.ndarray):
