@@ -18,9 +18,10 @@ pass of numpy per chunk of some 2^18 numbers instead of one per step:
   MG1's power over omega_e; only those rows are evaluated on the whole grid;
 - MG1's loss on the grid is separable: two stacked matrix products per chunk;
 - the drivable formulation's switch costs (:class:`~hev_sim_node.switching.SwitchCosts`)
-  are integrated for every step of the chunk at once, with the model's own ``_spin``; the
-  clutch impact uses that switching from EV at rest engine is linear in v (its speeds) and
-  its energy quadratic.
+  are integrated for many steps at once with the lead's own ``SwitchCosts._spin``; for the
+  clutch impact from EV (engine at rest) the speeds after it are linear in v, so one
+  impact at 1 m/s gives them for every step, and the energies follow from the model's
+  ``kinetic_energy_j`` on arrays.
 
 The per-step path stays in :mod:`~hev_dp_planner.problem` as the reference; the tests
 compare both on routes whose steps do not repeat (``test_stage_batch.py``): equal
@@ -371,7 +372,6 @@ class BatchTables:
                            tau_g * w_g.max(axis=1, keepdims=True))
         batt_hi = np.where(wm_pos, (-charge - pg_lo) / wm_div, -np.inf)
         rows2d = tau_m_free < np.minimum(batt_hi, 0.0)                       # (S, n_tau)
-        steps2d = np.flatnonzero(rows2d.any(axis=1))
         gen_lim = gen.max_torque_nm(w_g)                                      # (S, n_w)
         spl_ok = (spl_feasible[:, :, None] & self.split_ok_static[None, :, :]
                   & (np.abs(tau_g)[:, :, None] <= gen_lim[:, None, :] + 1e-9)
