@@ -170,7 +170,8 @@ def run_case(params: VehicleParams, route: str, cycle: DriveCycle, case: int,
     gc.collect()
     t0 = time.perf_counter()
     r = plan_route(params, cycle, case, model, SOC0,  # type: ignore[arg-type]
-                   progress=progress(f'{route} case {case} {model}'), workers=workers)
+                   progress=progress(f'{route} case {case} {model}'), workers=workers,
+                   formulation='paper')      # Tables 3-4 are the paper's problem (38)
     wall = time.perf_counter() - t0
     s = r.summary()
     s.update({
@@ -277,7 +278,7 @@ def bench_memory(params: VehicleParams, route: str, cycle: DriveCycle, case: int
     gc.collect()
     tracemalloc.start()
     try:
-        r = plan_route(params, cycle, case, 'exact', SOC0,
+        r = plan_route(params, cycle, case, 'exact', SOC0, formulation='paper',
                        progress=progress(f'{route} case {case} under tracemalloc'))
         _, peak = tracemalloc.get_traced_memory()
     finally:
