@@ -18,6 +18,7 @@ The DP core sees only (cost, dSoC) tables; this module keeps what each control m
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 from typing import Literal
 
 import numpy as np
@@ -206,6 +207,8 @@ class HevDpProblem:
         self._tables: dict[tuple[float, float], StageTable] = {}
         self._controls: dict[tuple[float, float], ControlSet] = {}
         self._feasible_steps: dict[tuple[float, float], bool] = {}
+        self._batch = None
+        self._route_scanned = False
 
     @property
     def n_controls_paper(self) -> int:
@@ -339,11 +342,46 @@ class HevDpProblem:
         power-split point): most steps pass there, and only the others build all controls."""
         key = (float(v0_m_s), float(v1_m_s))
         known = self._feasible_steps.get(key)
+        if known is None and not self._route_scanned and self.table_path == 'batch' \
+                and not self.state_dependent:
+            self._scan_route()
+            known = self._feasible_steps.get(key)
         if known is None:
             known = bool(self._limits_ok(self._controls_between(*key, self._few)).any()) \
                 or bool(self._limits_ok(self._controls_between(*key)).any())
             self._feasible_steps[key] = known
         return known
+
+    def _scan_route(self) -> None:
+        """:meth:`step_feasible` of every step of the route at once: the few candidates of
+        every distinct speed pair in one batch, then the whole table of the pairs they do not
+        settle (built here and kept for the DP)."""
+        from .stage_batch import BatchTables
+        self._route_scanned = True
+        self.batch_tables()
+        keys = list(dict.fromkeys(self._key(k) for k in range(self.n_steps)))
+        kv = np.asarray(keys, dtype=float).reshape(-1, 2)
+        n_w = self.omega_e_grid_rad_s.size
+        i_w = min(n_w - 1, int(np.ceil(self.params.engine.idle_speed_rpm
+                                       / self.grid.domega_e_rpm)))
+        few = BatchTables(self, np.zeros(1, dtype=np.int64), np.array([i_w]))
+        ok = few.feasible(kv[:, 0], kv[:, 1])
+        rest = [key for key, o in zip(keys, ok) if not o]
+        for key, o in zip(keys, ok):
+            if o:
+                self._feasible_steps[key] = True
+        if rest:
+            steps = {self._key(k): k for k in range(self.n_steps - 1, -1, -1)}
+            self.build_stages([steps[key] for key in rest])
+            for key in rest:
+                t = self._tables[key]
+                base = t.base if isinstance(t, ModalStage) and t.base is not None else (
+                    t.tables[0] if isinstance(t, ModalStage) else t)
+                if isinstance(t, ModalStage) and t.base is None:
+                    fin = any(bool(np.isfinite(x.cost).any()) for x in t.tables)
+                else:
+                    fin = bool(np.isfinite(base.cost).any())
+                self._feasible_steps[key] = fin
 
     def _limits_ok(self, c: ControlSet) -> np.ndarray:
         bat = self.params.battery
@@ -410,9 +448,69 @@ class HevDpProblem:
         key = self._key(k)
         table = self._tables.get(key)
         if table is None:
-            table = self._stage(k)
-            self._tables[key] = table
+            if self.table_path == 'step':
+                table = self._stage(k)
+                self._tables[key] = table
+            else:
+                self.build_stages(self._unbuilt_near(k))
+                table = self._tables[key]
         return table
+
+    #: ``'batch'``: tables built for chunks of steps at once (:mod:`.stage_batch`);
+    #: ``'step'``: one step at a time (:meth:`_stage`, the reference path)
+    table_path: Literal['batch', 'step'] = 'batch'
+
+    def build_stages(self, steps: list[int]) -> None:
+        """Build (and memoise) the tables of ``steps`` whose speed pair has none yet, in
+        chunks of steps evaluated together (:class:`~.stage_batch.BatchTables`)."""
+        todo: dict[tuple[float, float], int] = {}
+        for k in steps:
+            key = self._key(k)
+            if key not in self._tables:
+                todo.setdefault(key, k)
+        if not todo:
+            return
+        for key, table in zip(todo, self.batch_tables().tables(list(todo.values()))):
+            self._tables[key] = table
+
+    def batch_tables(self):
+        """The batch builder of this problem (made once, before any worker forks, so that
+        its shared arrays exist in both processes)."""
+        if self._batch is None:
+            from .stage_batch import BatchTables
+            self._batch = BatchTables(self)
+        return self._batch
+
+    def pack_stage(self, stage):
+        """What a table worker sends of a stage: a compact modal stage without the arrays
+        every stage shares (:meth:`unpack_stage` puts this process's back)."""
+        if isinstance(stage, ModalStage) and stage.compact and self._batch is not None:
+            return self._batch.pack(stage)
+        return stage
+
+    def unpack_stage(self, packed):
+        if isinstance(packed, tuple):
+            return self.batch_tables().unpack(packed)
+        return packed
+
+    def _unbuilt_near(self, k: int) -> list[int]:
+        """Steps from k down (then up) whose tables are not built: one chunk's worth (the
+        backward pass asks for k, k-1, ...)."""
+        from .stage_batch import CHUNK_ELEMENTS
+        want = max(1, CHUNK_ELEMENTS // max(self.n_controls_max, 1))
+        if self.formulation == 'drivable':     # the switch costs gain from more steps
+            want = max(want, 64)
+        out: list[int] = []
+        seen: set[tuple[float, float]] = set()
+        for j in chain(range(k, -1, -1), range(k + 1, self.n_steps)):
+            key = self._key(j)
+            if key in self._tables or key in seen:
+                continue
+            seen.add(key)
+            out.append(j)
+            if len(out) >= want:
+                break
+        return out
 
     def controls(self, k: int) -> ControlSet:
         """Every candidate control of step k with its torques, power and feasibility."""
@@ -448,6 +546,16 @@ class HevDpProblem:
         where[is_extra] = (1 + i_par.size + i_tau.size * i_w.size
                            + (j[is_extra] - self.n_controls_paper))
         return self._build_controls(k, self._candidates(i_par, i_tau, i_w)), where
+
+    def decode(self, steps: np.ndarray, j: np.ndarray) -> ControlSet:
+        """What control ``j[i]`` of step ``steps[i]`` does, one entry per i: the values
+        :meth:`chosen_controls` gives, for all the steps of a plan at once."""
+        from .stage_batch import decode
+        j = np.asarray(j, dtype=np.int64)
+        if j.size and (j.min() < 0 or j.max() >= self.n_controls_max):
+            raise GridError('j', int(j.min() if j.min() < 0 else j.max()),
+                            f'is not a control index of this grid (0..{self.n_controls_max - 1})')
+        return decode(self, np.asarray(steps, dtype=np.int64), j)
 
     def _stage(self, k: int) -> StageTable | ModalStage:
         c = self._build_controls(k)
