@@ -31,7 +31,7 @@ __all__ = ['GraphSpec', 'executable', 'start_graph', 'start_node', 'stop_process
 
 STATE_FIELDS = 25
 """PlantState@1 field count; the indices below follow the README's table."""
-I_TIME, I_V, I_MODE, I_STEP = 0, 1, 13, 17
+I_TIME, I_V, I_MODE, I_STEP, I_MISSED = 0, 1, 13, 17, 19
 
 
 def env_for(domain: int, **extra: str) -> dict[str, str]:
@@ -92,6 +92,8 @@ class Watch:
         self.namespace = namespace
         self.time_s = -1.0
         self.step = -1
+        self.missed = 0                                 # the plant's missed_commands
+        self.missed_seen_at: list[int] = []             # steps where the count went up
         self.count = 0
         self._stop = threading.Event()
 
@@ -120,6 +122,9 @@ class Watch:
         d = msg.data
         if len(d) == STATE_FIELDS:
             self.time_s, self.step = float(d[I_TIME]), int(d[I_STEP])
+            if int(d[I_MISSED]) > self.missed:
+                self.missed_seen_at.append(self.step)
+            self.missed = int(d[I_MISSED])
             self.count += 1
 
     def _spin(self) -> None:

@@ -61,17 +61,25 @@ def _distinct_commands(commands, select=slice(None)) -> np.ndarray:
     return np.array(sorted(first), dtype=int)
 
 
-def _kill_and_restart(spec, env, domain, node, at_step, dead_s):
+def _kill_and_restart(spec, env, domain, node, at_step, dead_s, stall_first=False):
     """Run the graph of ``spec``; once the plant is at ``at_step``, SIGKILL ``node``, leave it
     dead for ``dead_s``, start it again and wait for the route's end. Returns the plant's
-    step at the kill and every process's exit code."""
+    step at the kill and every process's exit code.
+
+    ``stall_first`` (a controller): stop it (SIGSTOP) first and kill it once the plant has
+    counted a miss, so the step of the gap is known from the watch (a process
+    of its own, can lag a plant at lockstep speed by many steps, not one that waits)."""
     with Watch(domain, spec.namespace) as watch:
         procs = start_graph(spec, env)
         try:
             wait_for(lambda: watch.step >= at_step, f'step {at_step}', 120, procs)
+            seen = len(watch.missed_seen_at)
+            if stall_first:
+                pause(procs[node])
+                wait_for(lambda: len(watch.missed_seen_at) > seen, 'a miss', 60, procs)
             procs[node].kill()
             assert procs[node].wait(timeout=10) == -9
-            killed_at = watch.step
+            killed_at = watch.missed_seen_at[seen] if stall_first else watch.step
             time.sleep(dead_s)
             procs[node] = start_node(spec, node, env)
             assert procs['plant'].wait(timeout=240) == 0, (spec.out_dir / 'plant.log').read_text()
@@ -97,33 +105,55 @@ def test_planner_killed_mid_route_and_restarted(tmp_path):
     # command lost to discovery, JOIN_RESEND_S), so the gap is the planner's absence only
     spec = _spec(tmp_path, route, '/f_planner',
                  plant=['-p', 'lockstep_timeout_s:=1.0', '-p', 'min_subscribers:=3'])
-    killed_at, codes = _kill_and_restart(spec, env, 80, 'planner', at_step=60, dead_s=3.0)
+    killed_at, codes = _kill_and_restart(spec, env, 80, 'planner', at_step=60, dead_s=3.0,
+                                         stall_first=True)
     assert codes['recorder'] == 0
     summary = read_json(spec.out_dir / 'plant_summary.json')
     bag = read_bag(spec.bag)
 
     # the plant neither stopped nor published more or less than its states
     assert bag.counts['/f_planner/state'] == n * SUBSTEPS + 1 == summary['published']['state']
-    # the bag shows the gap: one command per step except a contiguous run of steps (the
-    # joining command may be there twice, re-sent when no state followed it at once)
+    # which steps the plant missed, from its own counters: a step's miss is counted as it
+    # begins, so it shows in the boundary state that ends it
+    t = bag['state'].column('time_s')
+    boundary = np.isclose(t, np.round(t))
+    k_b = np.round(t[boundary]).astype(int)
+    assert k_b.tolist() == list(range(n + 1))
+    missed_per_step = np.diff(bag['state'].column('missed_commands')[boundary])
+    assert set(missed_per_step.tolist()) <= {0.0, 1.0}
+    plant_missed = np.flatnonzero(missed_per_step).tolist()
+    # the bag holds one command per step (a copy counted once) except a contiguous run of
+    # steps: the gap, steps the plant missed, and before it possibly the last commands the
+    # planner sent that the plant applied but the recorder had not yet received when the
+    # planner was killed: a SIGKILLed writer cannot repair, so a recorder held up by load
+    # loses them with it (measured: up to 10 steps). Nowhere else may a command be lacking.
     steps = _distinct_commands(bag['command'])
     missing = sorted(set(range(n)) - set(steps.tolist()))
     joins = log_lines(spec.out_dir / 'planner.log',
                       r'joining at step (\d+) \(t = [^)]*\), measured SoC ([0-9.]+)')
-    context = (f'missing {missing}, killed at {killed_at}, joins '
-               f'{[m.group(0) for m in joins]}, summary {summary}')
-    a, b = missing[0], missing[-1] + 1
-    assert missing == list(range(a, b)), context
-    assert killed_at - 2 <= a <= killed_at + 5, context
+    gap_steps = sorted(set(missing) & set(plant_missed))
+    lost = sorted(set(missing) - set(plant_missed))        # applied, died with the planner
+    context = (f'missing {missing}, plant missed {plant_missed}, lost with the planner '
+               f'{lost}, killed at {killed_at}, joins {[m.group(0) for m in joins]}, '
+               f'summary {summary}')
+    assert missing == list(range(missing[0], missing[-1] + 1)), context
+    a, b = gap_steps[0], gap_steps[-1] + 1
+    assert gap_steps == list(range(a, b)), context
+    assert lost == list(range(a - len(lost), a)), context   # only right before the gap
+    assert len(lost) <= 20, context
+    # the plant's first miss is the step the watch first saw it in, or a step before (the
+    # watch keeps the latest state only: it may see the next boundary first, or later)
+    assert killed_at - 3 <= a <= killed_at, context
     gap = b - a
     assert gap >= 4, context                        # 3 s dead + the restart, 1 s per step
     # every step of the gap counted as missed (and a step whose command arrived only after
-    # the plant had left it, late by discovery: it is rejected as stale and missed too);
-    # after hold_timeout_s the safe command
+    # the plant had left it, late by discovery: it is rejected as stale, missed and in the
+    # bag); after hold_timeout_s the safe command
     last = bag['state'].records[-1]
     late = summary['rejected']['rejected_stale_step']
     assert summary['rejected_commands'] == late <= 2, context
     assert last.missed_commands == summary['missed_commands'] == gap + late, context
+    assert len(plant_missed) == gap + late and plant_missed[:gap] == gap_steps, context
     held = int(HOLD_TIMEOUT_S) - 1                 # steps a, a+1 hold the command of a-1
     assert summary['safe_steps'] == gap + late - held, context
     t = bag['state'].column('time_s')
@@ -267,7 +297,8 @@ def test_silent_controller_plant_completes_with_the_safe_command(tmp_path):
     n = 40
     route = write_route(tmp_path / 'route.csv', n, start_kmh=36.0)
     spec, sent, _ = _plant_with_controller(tmp_path, 84, '/f_silent', 'silent', route, 60,
-                                           ['-p', 'lockstep_timeout_s:=0.1'])
+                                           ['-p', 'lockstep_timeout_s:=0.1',
+                                            '-p', 'lockstep_start_timeout_s:=0.1'])
     assert sent['total'] == 0
     summary = read_json(spec.out_dir / 'plant_summary.json')
     assert summary['missed_commands'] == n and summary['safe_steps'] == n

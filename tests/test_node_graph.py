@@ -160,7 +160,8 @@ def test_bad_commands_do_not_stop_the_plant(tmp_path):
     os.environ['ROS_DOMAIN_ID'] = '33'
     plant = subprocess.Popen(
         [str(executable('hev_sim_node', 'plant')), '--ros-args', '-p', 'namespace:=/bad',
-         '-p', 'route:=japan_10_15', '-p', 'min_subscribers:=1', '-p', 'lockstep_timeout_s:=0.2'],
+         '-p', 'route:=japan_10_15', '-p', 'min_subscribers:=1', '-p', 'lockstep_timeout_s:=0.2',
+         '-p', 'lockstep_start_timeout_s:=0.2'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
     rclpy.init()
     node = rclpy.create_node('bad_commander')

@@ -15,7 +15,7 @@ Parameters (settable with ``--ros-args -p`` or a YAML params file):
 * ``pacing``: 'lockstep' (as fast as possible: each control step waits for its command, at
   most ``lockstep_timeout_s``, then holds the last one and counts a miss) or 'realtime'
   (``real_time_factor`` x real time, the latest command held; the schedule starts when the
-  command for step 0 is there, or after ``lockstep_timeout_s``);
+  command for step 0 is there, or after ``lockstep_start_timeout_s``);
 * ``lockstep_timeout_s`` (10.0, wall time): how long a lockstep step waits for its command.
   Only time the plant itself spends waiting counts: a gap of more than ``STALL_S`` between
   two looks at its subscription (the plant descheduled on a busy machine) counts as
@@ -24,6 +24,11 @@ Parameters (settable with ``--ros-args -p`` or a YAML params file):
   DDS repairs only at its next heartbeat (every 3 s: a message sent while discovery is still
   matching), so a slow machine makes a lockstep run slower, never different; a short value
   (0.1-1 s) suits a controller you expect to die (the fault tests);
+* ``lockstep_start_timeout_s`` (10.0, wall time): the same for the route's first step (step
+  0, and the start of the real-time schedule), whose command comes while discovery is still
+  matching the controller's endpoints (a repair at the next heartbeat, 3 s): a short
+  ``lockstep_timeout_s`` for a controller expected to die does not turn a slow start into a
+  miss;
 * ``late_grace_s`` (1.0, wall time; real-time pacing only): a command for the step just left
   that arrives within this long after the step ended is accepted as late (counted in
   ``late_commands``, acting from the next sub-step) instead of being rejected as stale; its
@@ -126,6 +131,8 @@ class PlantNode(Node):
         self.declare_parameter('real_time_factor', 1.0, desc(description='realtime pacing'))
         self.declare_parameter('lockstep_timeout_s', 10.0,
                                desc(description='wall wait for the command of a step'))
+        self.declare_parameter('lockstep_start_timeout_s', 10.0,
+                               desc(description='wall wait for the command of step 0'))
         self.declare_parameter('late_grace_s', 1.0,
                                desc(description='realtime: wall grace for a late command'))
         self.declare_parameter('hold_timeout_s', 3.0, desc(description='sim s before safe cmd'))
@@ -169,6 +176,11 @@ class PlantNode(Node):
         if not (self.lockstep_timeout_s >= 0 and math.isfinite(self.lockstep_timeout_s)):
             raise HevModelError(f'lockstep_timeout_s = {self.lockstep_timeout_s!r}: must be a '
                                 'finite number of seconds >= 0')
+        self.lockstep_start_timeout_s = float(g('lockstep_start_timeout_s').value)
+        if not (self.lockstep_start_timeout_s >= 0
+                and math.isfinite(self.lockstep_start_timeout_s)):
+            raise HevModelError(f'lockstep_start_timeout_s = {self.lockstep_start_timeout_s!r}: '
+                                'must be a finite number of seconds >= 0')
         self.late_grace_s = float(g('late_grace_s').value)
         if not (self.late_grace_s >= 0 and math.isfinite(self.late_grace_s)):
             raise HevModelError(f'late_grace_s = {self.late_grace_s!r}: must be a finite '
@@ -290,11 +302,11 @@ class PlantNode(Node):
         else:
             if not self._schedule_started:
                 # the schedule starts once the controller answered the initial state (at
-                # most lockstep_timeout_s): a command that discovery still holds back would
+                # most lockstep_start_timeout_s): a command that discovery still holds back would
                 # otherwise come after its step, at 50x for the first 25 steps
                 if not self.core.has_command_for(0) and \
                         time.monotonic() - self._boundary_wall.get(0, 0.0) \
-                        < self.lockstep_timeout_s:
+                        < self.lockstep_start_timeout_s:
                     return
                 self._schedule_started = True
                 self._t_run0 = time.monotonic()
@@ -319,7 +331,8 @@ class PlantNode(Node):
             if not self._waiting:
                 self._waiting = True
                 self.steps_waited += 1
-            if self._waited_s < self.lockstep_timeout_s:
+            limit_s = self.lockstep_start_timeout_s if k == 0 else self.lockstep_timeout_s
+            if self._waited_s < limit_s:
                 return
             self._drain(k)                           # what the middleware already holds
         waited_s = self._waited_s
@@ -446,6 +459,7 @@ class PlantNode(Node):
                        'pacing': self.pacing, 'realtime_given_up_s': round(self.behind_s, 3),
                        'realtime_max_lag_s': round(self.max_lag_s, 4),
                        'lockstep_timeout_s': self.lockstep_timeout_s,
+                       'lockstep_start_timeout_s': self.lockstep_start_timeout_s,
                        'late_grace_s': self.late_grace_s,
                        'lockstep_stalls': {'count': self.stalls['count'],
                                            'wall_s': round(self.stalls['wall_s'], 3)},
