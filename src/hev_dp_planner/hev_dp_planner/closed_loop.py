@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from hev_msgs_py.schemas import PlantState, records_from_rows, schema_of
+from hev_msgs_py.schemas import PlantState, check_rows, records_from_rows, schema_of
 from hev_sim_node.battery import Battery
 from hev_sim_node.cycles import DriveCycle
 from hev_sim_node.dynamics import Mode
@@ -78,6 +78,10 @@ class ClosedLoopResult:
         return out
 
 
+def _check_state_rows(rows: np.ndarray) -> np.ndarray:
+    return check_rows(PlantState, rows)
+
+
 def run_closed_loop(plan: PlanResult, soc0: float | None = None, substeps: int = 10,
                     params: VehicleParams | None = None, cycle: DriveCycle | None = None,
                     planner: PlannerCore | None = None) -> ClosedLoopResult:
@@ -107,8 +111,10 @@ def run_closed_loop(plan: PlanResult, soc0: float | None = None, substeps: int =
         if cmd is not None:
             core.offer(cmd)
         core.begin_step()
-        rows, _, _, _ = core.run_or_safe(core.advance_step)   # as the plant node does
-        state = records_from_rows(PlantState, rows)[-1]
+        # as the plant node does: every row checked (a NaN abandons the step for the safe
+        # command); the planner needs the record of the last one only
+        rows, _, _, _ = core.run_or_safe(core.advance_step, _check_state_rows)
+        state = records_from_rows(PlantState, rows[-1:])[0]
         blocks.append(rows)
     wall = time.perf_counter() - t0
     cols = np.vstack([first] + [b[:, _COLUMNS] for b in blocks])
