@@ -3,6 +3,7 @@
 
     python benchmarks/bench_graph.py [--route nedc] [--case 2] [--out out/bench_graph]
                                      [--realtime 50,10] [--realtime-route-s 60] [--late]
+                                     [--loaded-realtime 5] [--loaded-route-s 120] [--hogs N]
 
 Prints each figure of issue 12 with its goal beside it:
 
@@ -16,7 +17,10 @@ Prints each figure of issue 12 with its goal beside it:
   plant's tolerances (time per step);
 - real-time pacing on a trapezoid route of ``--realtime-route-s`` at each factor of
   ``--realtime`` (``''`` to skip): achieved factor (goal within 2 %), misses (goal 0),
-  commands taken after their step had begun, the lag the plant gave up.
+  commands taken after their step had begun, the lag the plant gave up;
+- real-time pacing at ``--loaded-realtime`` (5x; ``0`` to skip) with a busy process per
+  core (``--hogs``; started here, stopped by PID): stale commands of the project's planner
+  (goal 0), late ones, misses, the worst lag and command latency.
 
 ``--late`` runs the lockstep graph a second time with the planner's ``early_steps`` 0
 (the command for k sent only when the state at k arrives), for comparison. The machine's
@@ -29,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -118,6 +123,42 @@ def realtime_pacing(factors: list[float], route_s: int, case: int, out: Path,
     return rows
 
 
+def loaded_realtime(factor: float, hogs: int, route_s: int, case: int, out: Path,
+                    env: dict[str, str]) -> dict:
+    """Real-time pacing at ``factor`` with ``hogs`` busy processes competing for the cores
+    (plain shell loops at normal priority, as scripts/with_load.sh starts them)."""
+    out.mkdir(parents=True, exist_ok=True)
+    route = write_route(out / 'loaded_route.csv', route_s)
+    busy = [subprocess.Popen(['bash', '-c', 'while :; do :; done'],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            for _ in range(hogs)]
+    try:
+        r = run_graph(route=str(route), case=case, pacing='realtime', real_time_factor=factor,
+                      out=out / f'loaded_realtime_{factor:g}x', namespace='/bench',
+                      overwrite=True, env=env, quiet=True)
+    finally:
+        for proc in busy:
+            proc.kill()
+        for proc in busy:
+            proc.wait()
+    plant = r.summary.get('plant', {})
+    stale = plant.get('rejected', {}).get('rejected_stale_step')
+    achieved = plant.get('real_time_factor', 0.0)
+    lat = plant.get('command_latency_s', {})
+    ok = 'PASS' if stale == 0 and r.completed else 'FAIL'
+    print(f'  loaded real time      {factor:g}x, {route_s} s route, {hogs} busy process(es): '
+          f'{achieved:.3f}x; stale {stale} (goal 0): {ok}; late {plant.get("late_commands")}, '
+          f'misses {plant.get("missed_commands")}, worst lag '
+          f'{plant.get("realtime_max_lag_s", float("nan")):.3f} s, given up '
+          f'{plant.get("realtime_given_up_s", float("nan")):.2f} s, command latency mean '
+          f'{1e3 * lat.get("mean", float("nan")):.1f} ms, max '
+          f'{1e3 * lat.get("max", float("nan")):.0f} ms; {_load()}', flush=True)
+    return {'asked': factor, 'hogs': hogs, 'achieved': achieved, 'stale': stale,
+            'late': plant.get('late_commands'), 'missed_commands': plant.get('missed_commands'),
+            'max_lag_s': plant.get('realtime_max_lag_s'), 'command_latency_s': lat,
+            'completed': r.completed, 'load': os.getloadavg()[0]}
+
+
 def lockstep(route: str, case: int, out: Path, env: dict[str, str], early: bool
              ) -> dict:
     """The lockstep graph once; prints its figures and returns them."""
@@ -166,6 +207,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--realtime', default='50,10',
                    help="real-time factors to check, comma separated ('' to skip)")
     p.add_argument('--realtime-route-s', type=int, default=60)
+    p.add_argument('--loaded-realtime', type=float, default=5.0,
+                   help='real-time factor to check with a busy process per core (0: skip)')
+    p.add_argument('--loaded-route-s', type=int, default=120)
+    p.add_argument('--hogs', type=int, default=os.cpu_count() or 1,
+                   help='busy processes for --loaded-realtime (default: one per core)')
     p.add_argument('--late', action='store_true',
                    help='also run the lockstep graph without the early command')
     args = p.parse_args(argv)
@@ -173,6 +219,11 @@ def main(argv: list[str] | None = None) -> int:
         factors = [float(x) for x in args.realtime.split(',') if x.strip()]
     except ValueError:
         p.error(f'--realtime {args.realtime!r}: give factors like 50,10')
+    if args.hogs < 0 or args.hogs > 64:
+        p.error(f'--hogs {args.hogs}: must be 0-64')
+    if args.loaded_realtime < 0 or args.loaded_route_s < 31:
+        p.error(f'--loaded-realtime {args.loaded_realtime:g} / --loaded-route-s '
+                f'{args.loaded_route_s}: the factor must be >= 0, the route >= 31 s')
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     print(f'bench_graph: {args.route}, case {args.case}, lockstep, 10 Hz state; {_load()}',
@@ -183,10 +234,12 @@ def main(argv: list[str] | None = None) -> int:
     ref = in_process_reference(args.route, args.case)
     plant = graph['summary'].get('plant', {})
     same = plant.get('fuel_g') == ref['fuel_g'] and plant.get('soc') == ref['soc']
+    cpu_rtf = plant.get('route_s', 0.0) / max(ref['cpu_s'], 1e-9)
     print(f'  in one process        the same loop without ROS: {ref["wall_s"]:.2f} s wall '
           f'({ref["cpu_s"]:.2f} s CPU, {ref["integrate_s"]:.2f} s integrating) -> '
           f'{ref["real_time_factor"]:.0f}x real time (goal 1000x: '
-          f'{"PASS" if ref["real_time_factor"] >= 1000 else "FAIL"}); {_load()}')
+          f'{"PASS" if ref["real_time_factor"] >= 1000 else "FAIL"}; {cpu_rtf:.0f}x of its '
+          f'CPU time, what an idle core would give); {_load()}')
     print(f'    fuel / SoC          {ref["fuel_g"]:.6f} g, {ref["soc"]:.8f}: '
           f'{"equal to" if same else "NOT equal to"} the graph\'s (goal: equal)')
     print(f'    graph / in-process  the graph takes {graph["wall_s"] / ref["wall_s"]:.2f}x the '
@@ -196,9 +249,12 @@ def main(argv: list[str] | None = None) -> int:
           f'solve_ivp {i["s"]:.2f} s ({i["rhs_per_step"]:.1f} rhs/step) at the plant\'s '
           f'tolerances: {i["s"] / max(d["s"], 1e-9):.2f}x')
     pacing = realtime_pacing(factors, args.realtime_route_s, args.case, args.out, env)
+    loaded = loaded_realtime(args.loaded_realtime, args.hogs, args.loaded_route_s, args.case,
+                             args.out, env) if args.loaded_realtime > 0 else None
     out = args.out / 'bench_graph.json'
     out.write_text(json.dumps({'graph': graph, 'graph_late': late, 'in_process': ref,
-                               'realtime_pacing': pacing}, indent=2, default=str) + '\n')
+                               'realtime_pacing': pacing, 'loaded_realtime': loaded},
+                              indent=2, default=str) + '\n')
     print(f'  written {out}')
     return 0 if graph['completed'] else 1
 
