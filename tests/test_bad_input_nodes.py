@@ -67,6 +67,8 @@ PLANT_ONLY = {
     'lookahead-zero': (lambda t: ['-p', 'max_lookahead_steps:=0'],
                        ['max_lookahead_steps = 0', 'integer >= 1']),
     'pacing-unknown': (lambda t: ['-p', 'pacing:=fast'], ["pacing = 'fast'", 'lockstep']),
+    'start-timeout-negative': (lambda t: ['-p', 'lockstep_start_timeout_s:=-1.0'],
+                               ['lockstep_start_timeout_s = -1.0', '>= 0']),
 }
 PLANNER_ONLY = {
     'soc0-outside': (lambda t: ['-p', 'soc0:=1.5'], ['soc0 = 1.5', 'outside the SoC bounds']),
