@@ -282,6 +282,9 @@ PLANT = NodeSpec(
         ParamSpec('lockstep_timeout_s', 10.0, 'wall time a lockstep step waits for its '
                   'command (the plant\'s own waiting)', 0.0, 86400.0,
                   rule='must be a finite number of seconds >= 0'),
+        ParamSpec('lockstep_start_timeout_s', 10.0, 'wall time step 0 (and the start of the '
+                  'real-time schedule) waits for its command, while the nodes discover each '
+                  'other', 0.0, 86400.0, rule='must be a finite number of seconds >= 0'),
         ParamSpec('late_grace_s', 1.0, 'realtime: wall time a late command is still accepted',
                   0.0, 3600.0, rule='must be a finite number of seconds >= 0'),
         ParamSpec('hold_timeout_s', 3.0, 'simulated s without a command before the safe '

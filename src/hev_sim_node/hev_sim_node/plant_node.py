@@ -18,7 +18,7 @@ The node and its topics sit in ``/hev``; ``--ros-args -r __ns:=/car1`` moves bot
 * ``pacing``: 'lockstep' (as fast as possible: each control step waits for its command, at
   most ``lockstep_timeout_s``, then holds the last one and counts a miss) or 'realtime'
   (``real_time_factor`` x real time, the latest command held; the schedule starts when the
-  command for step 0 is there, or after ``lockstep_timeout_s``);
+  command for step 0 is there, or after ``lockstep_start_timeout_s``);
 * ``lockstep_timeout_s`` (10.0, wall time): how long a lockstep step waits for its command.
   Only time the plant itself spends waiting counts: a gap of more than ``STALL_S`` between
   two looks at its subscription (the plant descheduled on a busy machine) counts as
@@ -27,6 +27,11 @@ The node and its topics sit in ``/hev``; ``--ros-args -r __ns:=/car1`` moves bot
   DDS repairs only at its next heartbeat (every 3 s: a message sent while discovery is still
   matching), so a slow machine makes a lockstep run slower, never different; a short value
   (0.1-1 s) suits a controller you expect to die (the fault tests);
+* ``lockstep_start_timeout_s`` (10.0, wall time): the same for the route's first step (step
+  0, and the start of the real-time schedule), whose command comes while discovery is still
+  matching the controller's endpoints (a repair at the next heartbeat, 3 s): a short
+  ``lockstep_timeout_s`` for a controller expected to die does not turn a slow start into a
+  miss;
 * ``late_grace_s`` (1.0, wall time; real-time pacing only): a command for the step just left
   that arrives within this long after the step ended is accepted as late (counted in
   ``late_commands``, acting from the next sub-step) instead of being rejected as stale; its
@@ -139,6 +144,7 @@ class PlantNode(Node):
         # the name after remapping (-r /clock:=/ns/clock), for the log
         self.clock_topic = self.resolve_topic_name(self.topics.clock)
         self.lockstep_timeout_s = cfg['lockstep_timeout_s']
+        self.lockstep_start_timeout_s = cfg['lockstep_start_timeout_s']
         self.late_grace_s = cfg['late_grace_s']
         self.min_subscribers = cfg['min_subscribers']
         self.min_clock_subscribers = cfg['min_clock_subscribers']
@@ -257,11 +263,11 @@ class PlantNode(Node):
         else:
             if not self._schedule_started:
                 # the schedule starts once the controller answered the initial state (at
-                # most lockstep_timeout_s): a command that discovery still holds back would
+                # most lockstep_start_timeout_s): a command that discovery still holds back would
                 # otherwise come after its step, at 50x for the first 25 steps
                 if not self.core.has_command_for(0) and \
                         time.monotonic() - self._boundary_wall.get(0, 0.0) \
-                        < self.lockstep_timeout_s:
+                        < self.lockstep_start_timeout_s:
                     return
                 self._schedule_started = True
                 self._t_run0 = time.monotonic()
@@ -286,7 +292,8 @@ class PlantNode(Node):
             if not self._waiting:
                 self._waiting = True
                 self.steps_waited += 1
-            if self._waited_s < self.lockstep_timeout_s:
+            limit_s = self.lockstep_start_timeout_s if k == 0 else self.lockstep_timeout_s
+            if self._waited_s < limit_s:
                 return
             self._drain(k)                           # what the middleware already holds
         waited_s = self._waited_s
@@ -413,6 +420,7 @@ class PlantNode(Node):
                        'pacing': self.pacing, 'realtime_given_up_s': round(self.behind_s, 3),
                        'realtime_max_lag_s': round(self.max_lag_s, 4),
                        'lockstep_timeout_s': self.lockstep_timeout_s,
+                       'lockstep_start_timeout_s': self.lockstep_start_timeout_s,
                        'late_grace_s': self.late_grace_s,
                        'lockstep_stalls': {'count': self.stalls['count'],
                                            'wall_s': round(self.stalls['wall_s'], 3)},
