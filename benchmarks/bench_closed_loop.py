@@ -30,13 +30,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _route(name: str) -> str:
-    if name in ('udds', 'hwfet'):
-        data = Path(os.environ.get('HEV_SHARED_DATA', ROOT.parent / 'shared' / 'data'))
-        return str(data / 'cycles' / f'cycle_{name}.csv')
-    return name
+sys.path.insert(0, str(ROOT / 'benchmarks'))
+from shared_data import route_arg  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     ok_all = True
     graph_runs = 0
     for name in [r.strip() for r in args.routes.split(',') if r.strip()]:
-        cycle = get_cycle(_route(name), dt_s=1.0)
+        cycle = get_cycle(route_arg(name), dt_s=1.0)
         km = cycle.distance_m / 1000.0
         rows: dict[str, dict[str, float]] = {}
         for formulation in ('paper', 'drivable'):
@@ -91,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
                 if args.graph and formulation == 'drivable':
                     # a ROS domain of each run's own: nothing left of an earlier run answers
                     graph_runs += 1
-                    row.update(_graph_row(name, _route(name), args, model, plan, battery,
+                    row.update(_graph_row(name, route_arg(name), args, model, plan, battery,
                                           gamma, args.domain_id + graph_runs))
                 rows[f'{formulation}/{model}'] = row
                 if args.breakdown and formulation == 'drivable' and model == 'exact':

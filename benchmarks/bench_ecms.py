@@ -35,13 +35,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _route(name: str) -> str:
-    if name in ('udds', 'hwfet'):
-        data = Path(os.environ.get('HEV_SHARED_DATA', ROOT.parent / 'shared' / 'data'))
-        return str(data / 'cycles' / f'cycle_{name}.csv')
-    return name
+sys.path.insert(0, str(ROOT / 'benchmarks'))
+from shared_data import route_arg  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f'bench_ecms: case {args.case}, defaults {DEFAULT_ECMS}; load average '
           f'{os.getloadavg()[0]:.1f}', flush=True)
     for name in [r.strip() for r in args.routes.split(',') if r.strip()]:
-        cycle = get_cycle(_route(name), dt_s=1.0)
+        cycle = get_cycle(route_arg(name), dt_s=1.0)
         km = cycle.distance_m / 1000.0
         plan = plan_route(params, cycle, args.case, 'exact', formulation='drivable')
         dp = run_closed_loop(plan)

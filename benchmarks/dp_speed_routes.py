@@ -27,6 +27,9 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / 'benchmarks'))
+from shared_data import route_arg  # noqa: E402
+
 SOC0 = 0.6
 SYNTHETIC_SEED = 11
 LONG_STEPS = (1800, 3600, 7200)
@@ -40,8 +43,7 @@ GOAL_MODAL_RATIO = 3.0
 
 def shared_cycle(name: str):
     from hev_sim_node.cycles import get_cycle
-    data = Path(os.environ.get('HEV_SHARED_DATA', ROOT.parent / 'shared' / 'data'))
-    return get_cycle(data / 'cycles' / f'cycle_{name}.csv')
+    return get_cycle(route_arg(name))
 
 
 def route(name: str):
@@ -64,8 +66,7 @@ def route_csv(name: str, folder: Path) -> str:
     if name == 'nedc':
         return 'nedc'
     if name in ('udds', 'hwfet'):
-        return str(Path(os.environ.get('HEV_SHARED_DATA', ROOT.parent / 'shared' / 'data'))
-                   / 'cycles' / f'cycle_{name}.csv')
+        return route_arg(name)
     c = route(name)
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f'{name}.csv'

@@ -27,10 +27,8 @@ SoC bounds) stops the node with one line naming it, exit code 2.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 from rclpy.exceptions import ParameterException
@@ -45,7 +43,7 @@ from hev_sim_node.ros_executor import run_node
 from .ecms_core import EcmsCore, EcmsParams, EcmsPolicy, ecms_forecast, \
     forecast_message, make_ecms_core
 from .errors import DPError, GridError
-from .planner_node import PlannerNode, _spin
+from .planner_node import PlannerNode, _spin, write_summary
 from .planner_params import ECMS
 from .problem import CASES
 
@@ -95,10 +93,7 @@ class EcmsNode(PlannerNode):
                  f"{ecms.ki_g_per_kj_s:g}, target SoC {ecms.soc_target:g}; forecast on the "
                  f"tables in {summary['solve_seconds']:.2f} s: cost {fc.total_cost_g:.2f} g, "
                  f"SoC {soc0:.4f} -> {fc.soc[-1]:.4f}")
-        summary_file = cfg['summary_file']
-        if summary_file:
-            Path(summary_file).parent.mkdir(parents=True, exist_ok=True)
-            Path(summary_file).write_text(json.dumps(summary, indent=2) + '\n')
+        write_summary(cfg['summary_file'], summary)
         return policy, core, forecast_message(policy, fc, soc0)
 
 

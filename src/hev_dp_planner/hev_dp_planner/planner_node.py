@@ -188,10 +188,7 @@ class PlannerNode(Node):
         log.info(f'planner: solved in {time.perf_counter() - t0:.2f} s: total cost '
                  f"{s['total_cost_g']:.2f} g, fuel {s['fuel_g']:.2f} g, {s['km_per_l']:.2f} km/L, "
                  f"SoC {s['soc_initial']:.4f} -> {s['soc_final']:.4f}")
-        summary_file = cfg['summary_file']
-        if summary_file:
-            Path(summary_file).parent.mkdir(parents=True, exist_ok=True)
-            Path(summary_file).write_text(json.dumps(s, indent=2) + '\n')
+        write_summary(cfg['summary_file'], s)
         core = PlannerCore(self.plan, drift_correction=cfg['drift_correction'])
         return self.plan, core, plan_message(self.plan)
 
@@ -381,6 +378,13 @@ class PlannerNode(Node):
                                f'missed {self.early_misses}; commands '
                                + ('acknowledged' if acked else
                                   f'NOT all acknowledged after {ACK_TIMEOUT_S:g} s'))
+
+
+def write_summary(path: str, summary: dict[str, Any]) -> None:
+    """The controller's totals as JSON at ``path`` (nothing when it is '')."""
+    if path:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps(summary, indent=2) + '\n')
 
 
 def _spin(node: PlannerNode, executor: Executor) -> None:

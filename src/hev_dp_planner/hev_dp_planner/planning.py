@@ -244,30 +244,29 @@ class PlanResult:
         return (self.soc_change(k, j, soc, Mode.EV)
                 - self.soc_change(k, j, soc, Mode.SPLIT))
 
-    def stage_cost(self, k: int, j: int, soc: float, mode_before: Mode | int = Mode.EV) -> float:
-        """Stage cost (g) of control j at step k as the DP's table has it (switch costs from
-        ``mode_before`` included; for a state-dependent table, at the grid state nearest
-        ``soc``); +inf where the control is infeasible."""
-        table = self._stages.stage(k)
-        if isinstance(table, ModalStage):
-            table = table.table(int(mode_before))
-        cost = table.cost
-        if cost.ndim == 1:
-            return float(cost[j])
-        i = int(np.argmin(np.abs(self.problem.soc_grid - soc)))
-        return float(cost[i, j])
-
-    def soc_change(self, k: int, j: int, soc: float, mode_before: Mode | int = Mode.EV) -> float:
-        """SoC change over step k under control j as the DP's table has it (for a
+    def _table_entry(self, k: int, j: int, soc: float, mode_before: Mode | int,
+                     field: str) -> float:
+        """``cost`` or ``dx`` of control j at step k in the table of ``mode_before`` (for a
         state-dependent table, at the grid state nearest ``soc``)."""
         table = self._stages.stage(k)
         if isinstance(table, ModalStage):
             table = table.table(int(mode_before))
-        dx = table.dx
-        if dx.ndim == 1:
-            return float(dx[j])
+        values = getattr(table, field)
+        if values.ndim == 1:
+            return float(values[j])
         i = int(np.argmin(np.abs(self.problem.soc_grid - soc)))
-        return float(dx[i, j])
+        return float(values[i, j])
+
+    def stage_cost(self, k: int, j: int, soc: float, mode_before: Mode | int = Mode.EV) -> float:
+        """Stage cost (g) of control j at step k as the DP's table has it (switch costs from
+        ``mode_before`` included; for a state-dependent table, at the grid state nearest
+        ``soc``); +inf where the control is infeasible."""
+        return self._table_entry(k, j, soc, mode_before, 'cost')
+
+    def soc_change(self, k: int, j: int, soc: float, mode_before: Mode | int = Mode.EV) -> float:
+        """SoC change over step k under control j as the DP's table has it (for a
+        state-dependent table, at the grid state nearest ``soc``)."""
+        return self._table_entry(k, j, soc, mode_before, 'dx')
 
 
 def _decode(c: ControlSet, steps: list[int], j: np.ndarray, mode: np.ndarray,
