@@ -327,7 +327,6 @@ class BatchTables:
     def _chunk(self, v0: np.ndarray, v1: np.ndarray, base_only: bool = False):
         pr = self.p
         p = pr.params
-        d = p.driveline
         model = pr.model
         eng = pr.components.engine
         gen = pr.components.generator
@@ -337,11 +336,11 @@ class BatchTables:
         v = 0.5 * (v0 + v1)
         a = (v1 - v0) / pr.dt_s
         moving = (v0 > 0) | (v1 > 0)
-        w_m = d.eps2 * pr.exact.g_rf * v                                     # eq. (15)
+        w_m = pr.exact.motor_speed_rad_s(v)                                   # eq. (15)
         motor_speed_ok = np.abs(w_m) <= p.motor.max_speed_rad_s
         ev = model.demand_torques(Mode.EV, v, a, moving=moving, charge_limit_w=charge)
         # parallel: engine speed fixed by the vehicle speed, eq. (24)
-        w_par = pr.exact.k * pr.exact.g_rf * v
+        w_par = pr.exact.parallel_engine_speed_rad_s(v)
         tau_par = self.tau_grid
         vc, ac, mc = v[:, None], a[:, None], moving[:, None]
         par = model.demand_torques(Mode.PARALLEL, vc, ac, tau_e_nm=tau_par[None, :],
@@ -361,7 +360,7 @@ class BatchTables:
         tau_m_free = np.broadcast_to(spl.tau_m_nm, (S, self.n_tau))  # max(req, -limit)
         spl_feasible = np.broadcast_to(spl.feasible, (S, self.n_tau))
         w_e = self.w_grid
-        w_g = (1 + d.eps1) * w_e[None, :] - d.eps1 * pr.exact.g_rf * vc        # eq. (16)
+        w_g = pr.exact.generator_speed_rad_s(w_e[None, :], vc)            # eq. (16)
         gen_ok = np.abs(w_g) <= p.generator.max_speed_rad_s                   # (S, n_w)
         # the charge limit: tau_m = max(tau_m_free, min(tau_m_batt, 0)) with
         # tau_m_batt = (-P_chg - tau_g w_g) / w_m; it can bind in a row only where
@@ -511,7 +510,7 @@ class BatchTables:
         dt = pr.dt_s
         S = v0.size
         a = (v1 - v0) / dt
-        w_par_mid = pr.exact.k * pr.exact.g_rf * (0.5 * (v0 + v1))
+        w_par_mid = pr.exact.parallel_engine_speed_rad_s(0.5 * (v0 + v1))
         tau_cut = -pr.components.engine.friction_torque_nm(w_par_mid)
         v = v0                          # the switch happens at the step's start
         vc, ac = v[:, None], a[:, None]
@@ -534,7 +533,7 @@ class BatchTables:
         e_j[:, Mode.EV, sp] = e_st
         fuel[:, Mode.EV, sp] = f_st + start_fuel
         # parallel -> power-split: MG1 takes the engine from k G_rf v to the new speed
-        w_par0 = pr.exact.k * pr.exact.g_rf * v
+        w_par0 = pr.exact.parallel_engine_speed_rad_s(v)
         e_ps, f_ps = sw._spin(vc, ac, w_par0[:, None], w_to, dt, fuelled=True)
         e_j[:, Mode.PARALLEL, sp] = e_ps
         fuel[:, Mode.PARALLEL, sp] = f_ps
@@ -570,7 +569,6 @@ def decode(problem: HevDpProblem, steps: np.ndarray, j: np.ndarray):
     from .problem import ControlSet
     pr = problem
     p = pr.params
-    d = p.driveline
     model = pr.model
     eng = pr.components.engine
     mot = pr.components.motor
@@ -584,8 +582,8 @@ def decode(problem: HevDpProblem, steps: np.ndarray, j: np.ndarray):
     v = 0.5 * (v0 + v1)
     a = (v1 - v0) / pr.dt_s
     moving = (v0 > 0) | (v1 > 0)
-    w_m = d.eps2 * pr.exact.g_rf * v
-    w_par = pr.exact.k * pr.exact.g_rf * v
+    w_m = pr.exact.motor_speed_rad_s(v)
+    w_par = pr.exact.parallel_engine_speed_rad_s(v)
     n_par = pr.tau_e_grid_nm.size
     out = {name: np.zeros(n) for name in ('tau_e_nm', 'omega_e_rad_s', 'tau_m_nm',
                                           'tau_g_nm', 'tau_b_nm', 'p_batt_w', 'fuel_rate_g_s')}
@@ -633,7 +631,7 @@ def decode(problem: HevDpProblem, steps: np.ndarray, j: np.ndarray):
                                    domega_ed_rad_s2=0.0, moving=moving[s], charge_limit_w=charge)
         tm = np.asarray(dem.tau_m_nm, dtype=float)
         tg = np.asarray(dem.tau_g_nm, dtype=float)
-        w_g = (1 + d.eps1) * w_e - d.eps1 * pr.exact.g_rf * v[s]
+        w_g = pr.exact.generator_speed_rad_s(w_e, v[s])
         mode[s] = Mode.SPLIT
         out['tau_e_nm'][s] = tau_e
         out['omega_e_rad_s'][s] = w_e
