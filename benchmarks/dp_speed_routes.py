@@ -153,9 +153,10 @@ def cli_wall(name: str, formulation: str, case: int, folder: Path) -> dict[str, 
 # ---------------------------------------------------------------------------------------
 
 
-def reference_speedup(name: str, n_steps: int, case: int) -> dict[str, Any]:
-    from hev_dp_planner.dp_core import DPGrid, TerminalWindow, solve
-    from hev_dp_planner.dp_reference import reference_solve
+def _sliced_problem(name: str, n_steps: int, case: int, formulation: str):
+    """The first ``n_steps`` of route ``name`` as a DP problem, with its grid and the
+    terminal window around :data:`SOC0`."""
+    from hev_dp_planner.dp_core import DPGrid, TerminalWindow
     from hev_dp_planner.problem import CASES, HevDpProblem
     from hev_sim_node.cycles import DriveCycle
     from hev_sim_node.params import load_vehicle_params
@@ -163,10 +164,25 @@ def reference_speedup(name: str, n_steps: int, case: int) -> dict[str, Any]:
     cyc = DriveCycle(f'{name}[:{n_steps}]', c.time_s[:n_steps + 1].copy(),
                      c.speed_m_s[:n_steps + 1].copy())
     spec = CASES[case]
-    problem = HevDpProblem(load_vehicle_params(), cyc, spec, 'exact', formulation='paper')
-    tables = [problem.stage(k) for k in range(problem.n_steps)]
+    problem = HevDpProblem(load_vehicle_params(), cyc, spec, 'exact', formulation=formulation)
     grid = DPGrid(spec.soc_min, spec.soc_max, spec.dx_soc)
-    window = TerminalWindow(SOC0 - 0.005, SOC0 + 0.005)
+    return problem, grid, TerminalWindow(SOC0 - 0.005, SOC0 + 0.005)
+
+
+def _value_agreement(fast: np.ndarray, ref: np.ndarray) -> tuple[float, bool]:
+    """Largest relative difference of two value arrays where ``ref`` is finite, and whether
+    both are finite at the same states."""
+    fin = np.isfinite(ref)
+    rel = float(np.max(np.abs(fast[fin] - ref[fin])
+                       / np.maximum(1.0, np.abs(ref[fin])))) if fin.any() else 0.0
+    return rel, bool(np.array_equal(np.isfinite(fast), fin))
+
+
+def reference_speedup(name: str, n_steps: int, case: int) -> dict[str, Any]:
+    from hev_dp_planner.dp_core import solve
+    from hev_dp_planner.dp_reference import reference_solve
+    problem, grid, window = _sliced_problem(name, n_steps, case, 'paper')
+    tables = [problem.stage(k) for k in range(problem.n_steps)]
     fast_t = []
     for _ in range(3):
         t0 = time.perf_counter()
@@ -175,44 +191,29 @@ def reference_speedup(name: str, n_steps: int, case: int) -> dict[str, Any]:
     t0 = time.perf_counter()
     ref = reference_solve(tables, grid, window)
     t_ref = time.perf_counter() - t0
-    fin = np.isfinite(ref.value)
-    rel = float(np.max(np.abs(fast.value[fin] - ref.value[fin])
-                       / np.maximum(1.0, np.abs(ref.value[fin])))) if fin.any() else 0.0
-    return {'route': cyc.name, 'case': case, 'n_steps': problem.n_steps,
+    rel, same = _value_agreement(fast.value, ref.value)
+    return {'route': problem.cycle.name, 'case': case, 'n_steps': problem.n_steps,
             'n_controls': int(problem.n_controls_max), 'fast_s': min(fast_t),
             'reference_s': t_ref, 'speedup': t_ref / min(fast_t), 'max_rel_value_diff': rel,
-            'same_feasible_states': bool(np.array_equal(np.isfinite(fast.value), fin)),
+            'same_feasible_states': same,
             'same_infeasible_from': fast.infeasible_from == ref.infeasible_from}
 
 
 def modal_sharing_speedup(name: str, n_steps: int, case: int) -> dict[str, Any]:
     """solve_modal on the compact stages against the same stages as four full tables."""
-    from hev_dp_planner.dp_core import DPGrid, TerminalWindow
     from hev_dp_planner.dp_modal import ModalStage, solve_modal
-    from hev_dp_planner.problem import CASES, HevDpProblem
-    from hev_sim_node.cycles import DriveCycle
-    from hev_sim_node.params import load_vehicle_params
-    c = route(name)
-    cyc = DriveCycle(f'{name}[:{n_steps}]', c.time_s[:n_steps + 1].copy(),
-                     c.speed_m_s[:n_steps + 1].copy())
-    spec = CASES[case]
-    problem = HevDpProblem(load_vehicle_params(), cyc, spec, 'exact', formulation='drivable')
+    problem, grid, window = _sliced_problem(name, n_steps, case, 'drivable')
     compact = [problem.stage(k) for k in range(problem.n_steps)]
     full = [ModalStage(s.tables, s.to_state) for s in compact]
-    grid = DPGrid(spec.soc_min, spec.soc_max, spec.dx_soc)
-    window = TerminalWindow(SOC0 - 0.005, SOC0 + 0.005)
     t0 = time.perf_counter()
     a = solve_modal(compact, grid, window)
     t_a = time.perf_counter() - t0
     t0 = time.perf_counter()
     b = solve_modal(full, grid, window)
     t_b = time.perf_counter() - t0
-    fin = np.isfinite(b.value)
-    rel = float(np.max(np.abs(a.value[fin] - b.value[fin])
-                       / np.maximum(1.0, np.abs(b.value[fin])))) if fin.any() else 0.0
-    return {'route': cyc.name, 'case': case, 'compact_s': t_a, 'full_tables_s': t_b,
-            'speedup': t_b / t_a, 'max_rel_value_diff': rel,
-            'same_feasible_states': bool(np.array_equal(np.isfinite(a.value), fin))}
+    rel, same = _value_agreement(a.value, b.value)
+    return {'route': problem.cycle.name, 'case': case, 'compact_s': t_a, 'full_tables_s': t_b,
+            'speedup': t_b / t_a, 'max_rel_value_diff': rel, 'same_feasible_states': same}
 
 
 # ---------------------------------------------------------------------------------------
