@@ -3,8 +3,7 @@ through :class:`hev_sim_node.node_params.NodeSpec`, like those of the other thre
 
 from __future__ import annotations
 
-from hev_msgs_py.topics import validate_namespace
-from hev_sim_node.node_params import NAMESPACE_ALIAS, NodeSpec, ParamSpec
+from hev_sim_node.node_params import NAMESPACE, ROUTE, VEHICLE_FILE, NodeSpec, ParamSpec
 
 from .feasibility import INFEASIBLE_POLICIES
 from .problem import FORMULATIONS
@@ -16,25 +15,19 @@ EARLY_STEPS = 3
 to two steps of wall time then costs no command)."""
 
 
-def _check_namespace(value: str) -> None:
-    if value:
-        validate_namespace(value)
-
-
 PLANNER = NodeSpec(
     prog='planner',
     summary='Solves the DP for the route, publishes the plan once (latched) and answers '
             'every step-boundary state of the plant with the command of that step.',
     example='planner --ros-args -r __ns:=/car1 -p route:=nedc -p case:=2 -p use_sim_time:=true',
     params=(
-        ParamSpec('vehicle_file', '', "vehicle YAML ('' = the built-in paper prototype)"),
-        ParamSpec('route', 'nedc', "'nedc', 'japan_10_15' or a route CSV"),
+        VEHICLE_FILE,
+        ROUTE,
         ParamSpec('case', 2, 'DP grid of Table 2 (1-4)', 1, 4, rule='Table 2 has cases 1-4'),
         ParamSpec('model', 'exact', "the planner's model", choices=('exact', 'baseline')),
         ParamSpec('soc0', 0.6, 'initial SoC of the plan', 0.0, 1.0,
                   rule='outside the SoC bounds [0, 1]'),
-        ParamSpec('namespace', '', NAMESPACE_ALIAS,
-                  check=_check_namespace),
+        NAMESPACE,
         ParamSpec('summary_file', '', "JSON file for the plan's totals ('' = none)"),
         ParamSpec('exit_when_done', False, 'exit after the route'),
         ParamSpec('min_subscribers', 1, 'matched command subscriptions to wait for before the '

@@ -36,6 +36,9 @@ __all__ = [
     'RECORDER',
     'REPLAY',
     'NAMESPACE_ALIAS',
+    'VEHICLE_FILE',
+    'ROUTE',
+    'NAMESPACE',
 ]
 
 INT_MAX = 2**63 - 1
@@ -168,6 +171,12 @@ NAMESPACE_ALIAS = (
     'deprecated alias of the standard remap --ros-args -r __ns:=/NS; '
     "'' = the node's namespace")
 
+VEHICLE_FILE = ParamSpec('vehicle_file', '', "vehicle YAML ('' = the built-in paper prototype)")
+ROUTE = ParamSpec('route', 'nedc', "'nedc', 'japan_10_15' or a route CSV")
+NAMESPACE = ParamSpec('namespace', '', NAMESPACE_ALIAS, check=_namespace_or_empty)
+"""The parameters the plant and the controllers share (the deprecated ``namespace`` alias of
+``-r __ns:=``)."""
+
 
 @dataclass(frozen=True)
 class NodeSpec:
@@ -265,12 +274,12 @@ PLANT = NodeSpec(
             'real time) and publishes the state, SoC, speed and /clock.',
     example='plant --ros-args -r __ns:=/car1 -p route:=nedc -p pacing:=lockstep',
     params=(
-        ParamSpec('vehicle_file', '', "vehicle YAML ('' = the built-in paper prototype)"),
-        ParamSpec('route', 'nedc', "'nedc', 'japan_10_15' or a route CSV"),
+        VEHICLE_FILE,
+        ROUTE,
         ParamSpec('soc0', 0.6, 'initial state of charge', 0.0, 1.0),
         ParamSpec('coefficients', 'consistent', 'model coefficients',
                   choices=('consistent', 'paper')),
-        ParamSpec('namespace', '', NAMESPACE_ALIAS, check=_namespace_or_empty),
+        NAMESPACE,
         ParamSpec('control_dt_s', 1.0, 'control step, s', 0.0, 60.0, low_open=True),
         ParamSpec('state_rate_hz', 10.0, 'state rate, Hz of simulated time (a multiple of '
                   '1/control_dt_s)', 0.0, 1000.0, low_open=True),
