@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field
+from typing import Callable, Optional
 
 import numpy as np
 
-from hev_msgs_py.schemas import PlantState, check_rows, records_from_rows, schema_of
+from hev_msgs_py.schemas import (PlantState, PowertrainCommand, check_rows, records_from_rows,
+                                 schema_of)
 from hev_sim_node.battery import Battery
 from hev_sim_node.cycles import DriveCycle
 from hev_sim_node.dynamics import Mode
@@ -27,7 +29,7 @@ from hev_sim_node.plant_core import PlantCore
 from .planner_core import PlannerCore
 from .planning import PlanResult
 
-__all__ = ['ClosedLoopResult', 'run_closed_loop', 'DEFICIT_TOLERANCE_M_S']
+__all__ = ['ClosedLoopResult', 'run_closed_loop', 'StepObserver', 'DEFICIT_TOLERANCE_M_S']
 
 DEFICIT_TOLERANCE_M_S = 2.0 / 3.6
 """A step whose end speed is below the route's by more than this is a deficit step: the
@@ -78,13 +80,18 @@ class ClosedLoopResult:
         return out
 
 
+StepObserver = Callable[[PlantState, Optional[PowertrainCommand], PlantState], None]
+"""What :func:`run_closed_loop` calls after each step: state before, command, state after."""
+
+
 def _check_state_rows(rows: np.ndarray) -> np.ndarray:
     return check_rows(PlantState, rows)
 
 
 def run_closed_loop(plan: PlanResult, soc0: float | None = None, substeps: int = 10,
                     params: VehicleParams | None = None, cycle: DriveCycle | None = None,
-                    planner: PlannerCore | None = None) -> ClosedLoopResult:
+                    planner: PlannerCore | None = None,
+                    on_step: StepObserver | None = None) -> ClosedLoopResult:
     """Drive the plan's route with the plant in lockstep, in this process.
 
     Args:
@@ -95,6 +102,8 @@ def run_closed_loop(plan: PlanResult, soc0: float | None = None, substeps: int =
         cycle: the plant's route; default the plan's (the achievable route of a best-effort
             plan: the route as asked is ``plan.route``).
         planner: the planner core (default ``PlannerCore(plan)``).
+        on_step: called after every step as ``on_step(state_before, command, state_after)``
+            (the command None when the planner had none); its time counts in the loop's.
     """
     params = plan.problem.params if params is None else params
     cycle = plan.problem.cycle if cycle is None else cycle
@@ -114,7 +123,10 @@ def run_closed_loop(plan: PlanResult, soc0: float | None = None, substeps: int =
         # as the plant node does: every row checked (a NaN abandons the step for the safe
         # command); the planner needs the record of the last one only
         rows, _, _, _ = core.run_or_safe(core.advance_step, _check_state_rows)
-        state = records_from_rows(PlantState, rows[-1:])[0]
+        after = records_from_rows(PlantState, rows[-1:])[0]
+        if on_step is not None:
+            on_step(state, cmd, after)
+        state = after
         blocks.append(rows)
     wall = time.perf_counter() - t0
     cols = np.vstack([first] + [b[:, _COLUMNS] for b in blocks])

@@ -6,7 +6,7 @@ what that control costs (eq. 33 with the switch costs of the discrete state) and
 changes the SoC. The plant then does it. When the table is right, the closed loop costs what
 the DP's value promised; where it is not, the plant's SoC drifts from what the table said and
 the policy pays later to bring it back into the terminal window. This module drives the
-closed loop (as :func:`~hev_dp_planner.closed_loop.run_closed_loop` does) and books each
+closed loop (:func:`~hev_dp_planner.closed_loop.run_closed_loop`) and books each
 step's plant cost (fuel plus Gamma_e times the battery energy) and SoC change against the
 table's, by category:
 
@@ -28,11 +28,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hev_msgs_py.schemas import PlantState, records_from_rows
+from hev_msgs_py.schemas import PlantState, PowertrainCommand
 from hev_sim_node.battery import Battery
 from hev_sim_node.dynamics import Mode
-from hev_sim_node.plant_core import PlantCore
 
+from .closed_loop import run_closed_loop
 from .planner_core import PlannerCore
 from .planning import PlanResult
 from .problem import STATE_PARALLEL_CUT
@@ -104,49 +104,40 @@ def _category(d_before: int, planned: Mode, commanded: int, w_meas: float,
 
 def gap_breakdown(plan: PlanResult, substeps: int = 10,
                   planner: PlannerCore | None = None) -> GapBreakdown:
-    """Drive the plan's route in lockstep in this process and book every step against the
-    DP's table. Only for the drivable formulation (its tables carry the discrete state)."""
+    """Drive the plan's route in lockstep in this process (:func:`run_closed_loop`) and book
+    every step against the DP's table. Only for the drivable formulation (its tables carry
+    the discrete state)."""
     if plan.formulation != 'drivable':
         raise ValueError(f"formulation = {plan.formulation!r}: the breakdown needs the "
                          "drivable formulation's tables (plan with formulation='drivable')")
     params = plan.problem.params
     planner = PlannerCore(plan) if planner is None else planner
-    core = PlantCore(params, plan.problem.cycle, float(plan.soc[0]), plan.problem.dt_s,
-                     substeps)
     battery = Battery.from_vehicle(params)
     gamma = params.cost.gamma_e_g_per_kj * 1e-3
-    state = core.state_message()
     sums: dict[str, list[float]] = {}
-    boundaries = [float(state.soc)]
-    while not core.done:
-        cmd = planner.command(state)
-        if cmd is not None:
-            core.offer(cmd)
-        core.begin_step()
-        rows, _, _, _ = core.run_or_safe(core.advance_step)
-        after = records_from_rows(PlantState, rows)[-1]
+
+    def book(state: PlantState, cmd: PowertrainCommand | None, after: PlantState) -> None:
         pc = planner.last_lookup
-        if cmd is not None and pc is not None and pc.control_index >= 0:
-            k, d = int(state.step_index), planner.last_state_index
-            soc0, soc1 = float(state.soc), float(after.soc)
-            plant = (float(after.fuel_g) - float(state.fuel_g)
-                     + gamma * battery.electric_energy_j([soc0, soc1]))
-            table_cost = plan.stage_cost(k, pc.control_index, soc0, d)
-            booked = planner.booked
-            if booked is not None and booked[0] == k:
-                table_dx = booked[2]
-            else:
-                table_dx = plan.soc_change(k, pc.control_index, soc0, d)
-            cat = _category(d, pc.mode, int(cmd.mode), float(state.omega_e_rad_s),
-                            float(cmd.omega_e_ref_rad_s))
-            acc = sums.setdefault(cat, [0, 0.0, 0.0, 0.0])
-            acc[0] += 1
-            acc[1] += plant
-            acc[2] += table_cost if np.isfinite(table_cost) else 0.0
-            acc[3] += (soc1 - soc0) - table_dx
-        state = after
-        boundaries.append(float(state.soc))
-    final_soc = float(state.soc)
-    plant_total = float(state.fuel_g) + gamma * battery.electric_energy_j(boundaries)
+        if cmd is None or pc is None or pc.control_index < 0:
+            return
+        k, d = int(state.step_index), planner.last_state_index
+        soc0, soc1 = float(state.soc), float(after.soc)
+        plant = (float(after.fuel_g) - float(state.fuel_g)
+                 + gamma * battery.electric_energy_j([soc0, soc1]))
+        table_cost = plan.stage_cost(k, pc.control_index, soc0, d)
+        booked = planner.booked
+        if booked is not None and booked[0] == k:
+            table_dx = booked[2]
+        else:
+            table_dx = plan.soc_change(k, pc.control_index, soc0, d)
+        cat = _category(d, pc.mode, int(cmd.mode), float(state.omega_e_rad_s),
+                        float(cmd.omega_e_ref_rad_s))
+        acc = sums.setdefault(cat, [0, 0.0, 0.0, 0.0])
+        acc[0] += 1
+        acc[1] += plant
+        acc[2] += table_cost if np.isfinite(table_cost) else 0.0
+        acc[3] += (soc1 - soc0) - table_dx
+
+    cl = run_closed_loop(plan, substeps=substeps, planner=planner, on_step=book)
     return GapBreakdown(tuple(GapRow(c, int(a[0]), a[1], a[2], a[3]) for c, a in sums.items()),
-                        plan.total_cost_g, plant_total, final_soc)
+                        plan.total_cost_g, cl.equivalent_cost_g, cl.soc_final)
