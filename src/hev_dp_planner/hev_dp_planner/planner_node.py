@@ -81,9 +81,9 @@ from hev_msgs_py.topics import DEFAULT_NAMESPACE, Topics
 from hev_sim_node.components import load_components
 from hev_sim_node.cycles import DriveCycle, get_cycle
 from hev_sim_node.errors import HevModelError
-from hev_sim_node.node_params import NodeSpec, topic_namespace
+from hev_sim_node.node_params import NodeSpec
 from hev_sim_node.params import VehicleParams, load_vehicle_params
-from hev_sim_node.ros_executor import declare_parameters, run_node
+from hev_sim_node.ros_executor import declare_parameters, node_topic_namespace, run_node
 from hev_sim_node.vehicle_check import check_components
 
 from .errors import DPError
@@ -116,10 +116,7 @@ class PlannerNode(Node):
     def __init__(self) -> None:
         super().__init__(self.NODE_NAME, namespace=DEFAULT_NAMESPACE)  # -r __ns:=/NS moves it
         cfg = declare_parameters(self, self.SPEC)    # read-only, validated (planner_params.py)
-        if cfg['namespace']:
-            self.get_logger().warning("parameter 'namespace' is deprecated: use the standard "
-                                      f"remap --ros-args -r __ns:={cfg['namespace']}")
-        self.topics = Topics(topic_namespace(cfg['namespace'], self.get_namespace()))
+        self.topics = Topics(node_topic_namespace(self, cfg['namespace']))
         self.min_subscribers = cfg['min_subscribers']
         self.match_timeout_s = cfg['match_timeout_s']
         params = load_vehicle_params(cfg['vehicle_file'] or None)

@@ -89,10 +89,10 @@ from hev_msgs_py.topics import DEFAULT_NAMESPACE, Topics
 
 from .cycles import get_cycle
 from .errors import HevModelError
-from .node_params import PLANT, substeps_of, topic_namespace
+from .node_params import PLANT, substeps_of
 from .params import load_vehicle_params
 from .plant_core import PlantCore
-from .ros_executor import declare_parameters, run_node
+from .ros_executor import declare_parameters, node_topic_namespace, run_node
 from .vehicle_check import check_components
 
 __all__ = ['PlantNode', 'main']
@@ -137,10 +137,7 @@ class PlantNode(Node):
         except ValueError as exc:
             raise HevModelError(str(exc)) from None
         check_components(self.core.powertrain.components)
-        if cfg['namespace']:
-            self.get_logger().warning("parameter 'namespace' is deprecated: use the standard "
-                                      f"remap --ros-args -r __ns:={cfg['namespace']}")
-        self.topics = Topics(topic_namespace(cfg['namespace'], self.get_namespace()))
+        self.topics = Topics(node_topic_namespace(self, cfg['namespace']))
         # the name after remapping (-r /clock:=/ns/clock), for the log
         self.clock_topic = self.resolve_topic_name(self.topics.clock)
         self.lockstep_timeout_s = cfg['lockstep_timeout_s']

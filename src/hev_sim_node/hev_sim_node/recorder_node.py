@@ -75,8 +75,8 @@ from hev_msgs_py.topics import DEFAULT_NAMESPACE, TABLE, Topics
 
 from .bagio import NAMESPACE_KEY, BagWriteError, BagWriterSession, Storage, jazzy_typestore
 from .node_signals import StopRequest
-from .node_params import RECORDER, topic_namespace
-from .ros_executor import declare_parameters, run_node
+from .node_params import RECORDER
+from .ros_executor import declare_parameters, node_topic_namespace, run_node
 
 __all__ = [
     'RECORD_DEPTH',
@@ -270,12 +270,9 @@ class RecorderNode(Node):
     # parameters ------------------------------------------------------------------------
 
     def _read_config(self, cfg: dict[str, Any]) -> RecorderConfig:
-        if cfg['namespace']:
-            self.get_logger().warning("parameter 'namespace' is deprecated: use the standard "
-                                      f"remap --ros-args -r __ns:={cfg['namespace']}")
         output = cfg['output'] or str(default_output())
         return RecorderConfig(
-            namespace=topic_namespace(cfg['namespace'], self.get_namespace()),
+            namespace=node_topic_namespace(self, cfg['namespace']),
             output=Path(output).expanduser(),
             storage=Storage.parse(cfg['storage']),
             overwrite=cfg['overwrite'],

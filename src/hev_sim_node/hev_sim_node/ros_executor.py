@@ -28,7 +28,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from .node_params import FLOAT_MAX, INT_MAX, NodeSpec, ParamSpec, wants_help
+from .node_params import FLOAT_MAX, INT_MAX, NodeSpec, ParamSpec, topic_namespace, wants_help
 from .node_signals import StopRequest
 
 __all__ = ['EXECUTOR_ENV', 'EXECUTOR_KINDS', 'make_executor', 'run_node', 'shut_down',
@@ -104,6 +104,16 @@ def declare_parameters(node: Node, spec: NodeSpec) -> dict[str, Any]:
             value = ()
         values[p.name] = () if value is None and p.kind == 'str[]' else value
     return spec.validate(values)
+
+
+def node_topic_namespace(node: Node, alias: str) -> str:
+    """The namespace of ``node``'s topics (:func:`~.node_params.topic_namespace`), with a
+    warning when the deprecated ``namespace`` parameter ``alias`` is what sets it."""
+    if alias:
+        node.get_logger().warning(  # type: ignore[no-untyped-call]  # rclpy: unannotated
+            "parameter 'namespace' is deprecated: use the standard remap "
+            f'--ros-args -r __ns:={alias}')
+    return topic_namespace(alias, node.get_namespace())
 
 
 def run_node(prog: str, make_node: Callable[[], N], spin: Callable[[N, Executor], object],
