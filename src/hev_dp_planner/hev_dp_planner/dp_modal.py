@@ -58,6 +58,7 @@ from .dp_core import (
     _realised,
     _Stats,
 )
+from .dp_shifted import _Groups, group_preps, lookup_shifted, shifted_groups, step_shifted
 from .errors import DPError, InfeasibleError, TableError
 
 __all__ = ['ModalStage', 'ModalStageProvider', 'ModalSolution', 'ModalTrajectory',
@@ -86,7 +87,7 @@ class ModalStage:
     """
 
     __slots__ = ('_tables', 'to_state', 'base', 'slot', 'extra_cost', 'extra_dx', 'aliases',
-                 '_n_discrete')
+                 '_n_discrete', 'shifted')
 
     def __init__(self, tables: Sequence[StageTable], to_state: IntArray) -> None:
         tables = tuple(_coerce_table(t, None) for t in tables)
@@ -106,12 +107,13 @@ class ModalStage:
         self.extra_cost: FloatArray | None = None
         self.extra_dx: FloatArray | None = None
         self.aliases: dict[tuple[int, int], tuple[int, float]] = {}
+        self.shifted = False
 
     @classmethod
     def switched(cls, base: StageTable, to_state: IntArray, slot: IntArray,
                  extra_cost: FloatArray, extra_dx: FloatArray,
-                 aliases: dict[tuple[int, int], tuple[int, float]] | None = None
-                 ) -> ModalStage:
+                 aliases: dict[tuple[int, int], tuple[int, float]] | None = None,
+                 shifted: bool = False) -> ModalStage:
         """The compact form: ``tables[d] = base + (extra_cost[d][slot], extra_dx[d][slot])``.
 
         ``slot`` (n_u,) gives each control's class, ``extra_cost`` and ``extra_dx``
@@ -119,7 +121,12 @@ class ModalStage:
         ``{(d, t): (d0, c)}`` declares that from ``d`` the controls leading to ``t`` cost
         what they cost from ``d0`` plus the constant ``c`` (with the same ``dx``); the
         tables are materialised that way too. ``slot`` and ``to_state`` are best shared
-        between steps (the solver caches what it derives from them by identity)."""
+        between steps (the solver caches what it derives from them by identity).
+
+        ``shifted`` (a 1-D base table, no aliases): the solver evaluates the prices as a
+        jump of the state before the step (:mod:`hev_dp_planner.dp_shifted`), so that many
+        discrete states cost one 1-D update per class of controls; a price of ``+inf``
+        then marks a switch that is impossible from that state."""
         self = object.__new__(cls)
         base = _coerce_table(base, None)
         xc = np.asarray(extra_cost, dtype=np.float64)
@@ -133,7 +140,16 @@ class ModalStage:
                                             or int(slot.max()) >= xc.shape[1])):
             raise TableError('slot', f'shape {slot.shape}: expected one class in '
                              f'0..{xc.shape[1] - 1} per control ({n_u},)')
-        if not (np.isfinite(xc).all() and np.isfinite(xd).all()):
+        if shifted:
+            if base.state_dependent or aliases:
+                raise TableError('shifted', 'a shifted stage needs a 1-D base table and no '
+                                 'aliases')
+            if np.isnan(xc).any() or (xc == -np.inf).any() or not np.isfinite(
+                    xd[np.isfinite(xc)]).all():
+                raise TableError('extra_cost', 'shifted prices: cost finite or +inf (an '
+                                 'impossible switch), dx finite where the cost is')
+            xd = np.where(np.isfinite(xc), xd, 0.0)
+        elif not (np.isfinite(xc).all() and np.isfinite(xd).all()):
             raise TableError('extra_cost', 'switch prices must be finite (mark an infeasible '
                              'control with +inf in the base table)')
         self._tables = None
@@ -141,6 +157,7 @@ class ModalStage:
         self.to_state = _check_to_state(to_state, n_u, self._n_discrete)
         self.base, self.slot, self.extra_cost, self.extra_dx = base, slot, xc, xd
         self.aliases = dict(aliases or {})
+        self.shifted = bool(shifted)
         return self
 
     @property
@@ -504,6 +521,7 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
     # pairs prepared once per stage object (steps with equal route speeds share stages)
     cache = _PrepCache()
     rows_cache: OrderedDict[int, tuple[ModalStage, list[list[_Entry | None]]]] = OrderedDict()
+    shifted_cache: OrderedDict[int, tuple[ModalStage, list[_Prep], object]] = OrderedDict()
     for k in range(N - 1, -1, -1):
         stage = first if k == N - 1 else get(k)
         if not isinstance(stage, ModalStage):
@@ -516,6 +534,30 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
         if infeasible_from is not None:
             if not stage.any_finite():
                 no_control.append(k)
+            if progress is not None:
+                progress(N - k, N)
+            continue
+        if stage.shifted:
+            preps, groups = _shifted_preps(stage, k, h, n_x, cache, shifted_cache)
+            if all(p.empty for p in preps):
+                no_control.append(k)
+                infeasible_from = k
+                reason = (f'step {k} has no feasible control (all {stage.n_controls} controls '
+                          'have cost +inf in every discrete state): no trajectory can pass it')
+                continue
+            nodes_next = [_Nodes(node_lo[k + 1, t], v_lo[k + 1, t], node_hi[k + 1, t],
+                                 v_hi[k + 1, t], V[k + 1, t]) for t in range(D)]
+            assert stage.extra_cost is not None and stage.extra_dx is not None
+            (V[k], pk, node_lo[k], node_hi[k], v_lo[k], v_hi[k]) = step_shifted(
+                preps, groups, stage.extra_cost, stage.extra_dx, h, n_x, nodes_next,
+                node_lo[k + 1], node_hi[k + 1], lambda p, nd: _apply(p, nd, n_x, st))
+            pol[k] = pk.astype(np.int32)
+            if not (np.isfinite(V[k]).any() or np.isfinite(v_lo[k]).any()
+                    or np.isfinite(v_hi[k]).any()):
+                infeasible_from = k
+                reason = (f'at step {k} no state in any discrete state reaches the terminal '
+                          'window (the route needs more than the controls can give, or the '
+                          'window is too narrow)')
             if progress is not None:
                 progress(N - k, N)
             continue
@@ -601,6 +643,29 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
     return sol
 
 
+def _shifted_preps(stage: ModalStage, k: int, h: float, n_x: int, cache: _PrepCache,
+                   memo: OrderedDict[int, tuple[ModalStage, list[_Prep], object]]
+                   ) -> tuple[list[_Prep], _Groups]:
+    """The prepared groups of a shifted stage (once per stage object)."""
+    hit = memo.get(id(stage))
+    if hit is not None and hit[0] is stage:
+        return hit[1], hit[2]  # type: ignore[return-value]
+    assert stage.base is not None and stage.slot is not None
+    groups = shifted_groups(stage.slot, stage.to_state, _static)
+
+    def get(key: tuple[int, int, int]) -> _Prep | None:
+        pair = cache.get(key)
+        return None if pair is None else pair.prep
+
+    def put(key: tuple[int, int, int], p: _Prep) -> None:
+        cache.put(key, stage, _Pair(groups.idx[key[1]], p))
+    preps = group_preps(id(stage), stage.base, groups, k, h, n_x, get, put)
+    memo[id(stage)] = (stage, preps, groups)
+    if len(memo) > 256:
+        memo.popitem(last=False)
+    return preps, groups
+
+
 def _modal_boundary_value(row: list[_Entry | None], nodes_next: list[_Nodes], a: float,
                           best: FloatArray, n_x: int,
                           ends: list[tuple[float, float] | None] | None = None,
@@ -678,6 +743,17 @@ def lookup_modal(solution: ModalSolution, stage: ModalStage, k: int, x: float,
     if not math.isfinite(x):
         raise DPError(f'x = {x!r}: the state must be finite')
     g = solution.grid
+    if stage.compact and stage.shifted:
+        assert stage.base is not None and stage.slot is not None
+        assert stage.extra_cost is not None and stage.extra_dx is not None
+        if outside_penalty is not None and not (math.isfinite(outside_penalty)
+                                                and outside_penalty > 0.0):
+            raise DPError(f'outside_penalty = {outside_penalty!r}: must be a positive number')
+        return lookup_shifted(
+            stage.base, stage.slot, stage.to_state, stage.extra_cost, stage.extra_dx, d,
+            (x - g.x_min) / g.dx, g.dx, solution.node_low[k + 1], solution.value_low[k + 1],
+            solution.node_high[k + 1], solution.value_high[k + 1], solution.value[k + 1],
+            None if outside_penalty is None else outside_penalty * g.dx)
     row = _lookup_pairs(stage, k, g, d)
     nodes_next = [solution.nodes(k + 1, t) for t in range(solution.n_discrete)]
     q0 = (x - g.x_min) / g.dx

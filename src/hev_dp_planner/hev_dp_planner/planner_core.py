@@ -21,7 +21,6 @@ from hev_sim_node.dynamics import Mode
 from hev_sim_node.params import RPM_TO_RAD_S
 
 from .planning import PlannedControl, PlanResult
-from .problem import discrete_state
 
 __all__ = ['PlannerCore', 'MODEL_CODES', 'plan_message']
 
@@ -118,8 +117,8 @@ class PlannerCore:
         p = self.params
         dt = self.problem.dt_s
         eng = self.components.engine
-        d_now = discrete_state(int(state.mode), float(state.tau_e_nm),
-                               float(state.omega_e_rad_s), eng.firing_speed_rad_s)
+        d_now = self.problem.discrete_state_of(int(state.mode), float(state.tau_e_nm),
+                                               float(state.omega_e_rad_s))
         self._observe(k, float(state.soc))
         soc_eff = self._clip_soc(self.effective_soc(k, float(state.soc)))
         pc = self.plan.lookup(k, soc_eff, d_now, soft=True)

@@ -241,8 +241,11 @@ class PlanResult:
         control j of step k from EV (0 for the paper's formulation)."""
         if self.formulation != 'drivable':
             return 0.0
+        table = self._stages.stage(k)
+        # against the state that holds the control's engine speed (no price)
+        held = int(table.to_state[j]) if isinstance(table, ModalStage) else int(Mode.SPLIT)
         return (self.soc_change(k, j, soc, Mode.EV)
-                - self.soc_change(k, j, soc, Mode.SPLIT))
+                - self.soc_change(k, j, soc, held))
 
     def _table_entry(self, k: int, j: int, soc: float, mode_before: Mode | int,
                      field: str) -> float:
@@ -289,7 +292,8 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
                progress: Callable[[int, int], None] | None = None,
                workers: int | None = None, formulation: Formulation = 'drivable',
                switch_penalty_g: float = 0.0,
-               infeasible: InfeasiblePolicy = 'error') -> PlanResult:
+               infeasible: InfeasiblePolicy = 'error',
+               speed_band_rpm: float = 0.0) -> PlanResult:
     """Solve the DP for a route and simulate the optimal policy from ``soc0``.
 
     Args:
@@ -310,6 +314,9 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
             the steps; ``'best-effort'``: plan the closest achievable route instead
             (:func:`~hev_dp_planner.feasibility.achievable_route`) and list its
             :attr:`PlanResult.deficits`.
+        speed_band_rpm: drivable only: the width of the engine-speed bands of the discrete
+            state in power-split (0: no engine-speed state), so that the DP prices every
+            change of engine speed (docs/drivable.md).
 
     Raises:
         GridError: a grid that makes no sense, or soc0 outside the bounds.
@@ -328,7 +335,7 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
     if infeasible not in INFEASIBLE_POLICIES:
         raise GridError('infeasible', infeasible, f'use one of {list(INFEASIBLE_POLICIES)}')
     problem = HevDpProblem(params, cycle, spec, model, formulation=formulation,
-                           switch_penalty_g=switch_penalty_g)
+                           switch_penalty_g=switch_penalty_g, speed_band_rpm=speed_band_rpm)
     bad = infeasible_steps(problem)
     deficits: list[SpeedDeficit] = []
     if bad and infeasible == 'error':
@@ -340,7 +347,8 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
     if bad:
         achievable, deficits = achievable_route(problem)
         problem = HevDpProblem(params, achievable, spec, model, formulation=formulation,
-                               switch_penalty_g=switch_penalty_g)
+                               switch_penalty_g=switch_penalty_g,
+                               speed_band_rpm=speed_band_rpm)
     dp_grid = DPGrid(spec.soc_min, spec.soc_max, spec.dx_soc)
     window = TerminalWindow(soc0 - terminal_half_width, soc0 + terminal_half_width)
     t0 = time.perf_counter()

@@ -148,7 +148,7 @@ class HevDpProblem:
     def __init__(self, params: VehicleParams, cycle: DriveCycle, grid: GridSpec,
                  model: ModelKind = 'exact', components: Components | None = None,
                  battery: Battery | None = None, formulation: Formulation = 'paper',
-                 switch_penalty_g: float = 0.0) -> None:
+                 switch_penalty_g: float = 0.0, speed_band_rpm: float = 0.0) -> None:
         if model not in ('exact', 'baseline'):
             raise GridError('model', model, "use 'exact' or 'baseline'")
         if formulation not in FORMULATIONS:
@@ -156,6 +156,16 @@ class HevDpProblem:
         if not (np.isfinite(switch_penalty_g) and switch_penalty_g >= 0.0):
             raise GridError('switch_penalty_g', switch_penalty_g,
                             'must be a finite number >= 0 (g of fuel per mode switch)')
+        if not (np.isfinite(speed_band_rpm) and speed_band_rpm >= 0.0):
+            raise GridError('speed_band_rpm', speed_band_rpm,
+                            'must be a finite number >= 0 (rpm; 0: no engine-speed state)')
+        if speed_band_rpm > 0.0 and formulation != 'drivable':
+            raise GridError('speed_band_rpm', speed_band_rpm,
+                            "the engine-speed state belongs to formulation 'drivable'")
+        if speed_band_rpm > 0.0 and params.battery.model != 'constant':
+            raise GridError('speed_band_rpm', speed_band_rpm,
+                            "the engine-speed state needs battery.model 'constant' (1-D "
+                            'tables); set speed_band_rpm 0 for the SoC-table battery')
         self.formulation: Formulation = formulation
         self.switch_penalty_g = float(switch_penalty_g)
         e = params.engine
@@ -209,6 +219,59 @@ class HevDpProblem:
         self._feasible_steps: dict[tuple[float, float], bool] = {}
         self._batch = None
         self._route_scanned = False
+        self._init_speed_bands(float(speed_band_rpm))
+
+    def _init_speed_bands(self, band_rpm: float) -> None:
+        """The discrete states. Without the engine-speed state (``band_rpm`` 0): EV,
+        parallel, power-split, parallel unfuelled (:data:`N_MODES`). With it, power-split is
+        split into bands of engine speed, each centred on a column of the engine-speed grid
+        (``band_rpm`` rounded to a whole number of the grid's steps), and power-split runs at
+        the centres only, so that the state is the engine's speed itself and every change of
+        it is priced from where the engine is (a band quantised around its centre would let
+        the DP gain kinetic energy from round trips between the edges of two bands): state 2
+        is the lowest band, states 4, 5, ... the next ones, so that the mode codes keep their
+        meaning."""
+        self.speed_band_rpm = band_rpm
+        w = self.omega_e_grid_rad_s
+        if band_rpm <= 0.0 or self.formulation != 'drivable':
+            self.n_discrete = N_MODES if self.formulation == 'drivable' else 1
+            self.state_mode = np.array([Mode.EV, Mode.PARALLEL, Mode.SPLIT, Mode.PARALLEL],
+                                       dtype=np.int64)[:self.n_discrete]
+            self.band_of_column = np.zeros(w.size, dtype=np.int64)
+            self.band_speed_rad_s = np.zeros(1)
+            self.band_column = np.zeros(0, dtype=np.int64)
+            self.band_state = np.array([int(Mode.SPLIT)], dtype=np.int64)
+            return
+        idle = self.params.engine.idle_speed_rpm * RPM_TO_RAD_S
+        cols = np.flatnonzero(w >= idle * (1 - 1e-9))
+        m = max(1, int(round(band_rpm / self.grid.domega_e_rpm)))
+        first = int(cols[0])
+        centres = np.arange(first, int(cols[-1]) + 1, m)
+        self.band_speed_rad_s = w[centres]
+        self.band_column = centres
+        B = centres.size
+        band = np.clip(np.rint((np.arange(w.size) - first) / m).astype(np.int64), 0, B - 1)
+        self.band_of_column = band
+        self.band_state = np.concatenate([[int(Mode.SPLIT)],
+                                          N_MODES + np.arange(B - 1)]).astype(np.int64)
+        self.n_discrete = N_MODES + B - 1
+        self.state_mode = np.concatenate([[Mode.EV, Mode.PARALLEL, Mode.SPLIT, Mode.PARALLEL],
+                                          np.full(B - 1, Mode.SPLIT)]).astype(np.int64)
+
+    @property
+    def speed_state(self) -> bool:
+        """Whether the discrete state carries the engine speed in power-split."""
+        return self.speed_band_rpm > 0.0 and self.formulation == 'drivable'
+
+    def discrete_state_of(self, mode: int, tau_e_nm: float, omega_e_rad_s: float) -> int:
+        """The discrete state of a measured plant state (:func:`discrete_state`, and in
+        power-split the band nearest the engine speed)."""
+        d = discrete_state(mode, tau_e_nm, omega_e_rad_s,
+                           self.components.engine.firing_speed_rad_s)
+        if d != Mode.SPLIT or not self.speed_state:
+            return d
+        b = int(np.argmin(np.abs(self.band_speed_rad_s - float(omega_e_rad_s))))
+        return int(self.band_state[b])
 
     @property
     def n_controls_paper(self) -> int:
@@ -558,6 +621,9 @@ class HevDpProblem:
         return decode(self, np.asarray(steps, dtype=np.int64), j)
 
     def _stage(self, k: int) -> StageTable | ModalStage:
+        if self.speed_state:
+            # the engine-speed state has one table builder (1-D tables, batched)
+            return self.batch_tables().tables([k])[0]
         c = self._build_controls(k)
         base = self._base_table(c)
         if self.formulation != 'drivable':

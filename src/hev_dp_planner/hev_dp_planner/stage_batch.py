@@ -201,6 +201,7 @@ class BatchTables:
                             and i_w.size == pr.omega_e_grid_rad_s.size)
         self.tau_grid = pr.tau_e_grid_nm[i_tau]
         self.w_grid = pr.omega_e_grid_rad_s[i_w]
+        self.i_w = i_w
         n_tau, n_w = self.tau_grid.size, self.w_grid.size
         n_w_all = pr.omega_e_grid_rad_s.size
         flat = (i_tau[:, None] * n_w_all + i_w[None, :]).ravel()
@@ -241,6 +242,15 @@ class BatchTables:
                                    np.full(n_tau * n_w, Mode.SPLIT),
                                    [Mode.EV, Mode.PARALLEL]]).astype(np.int64)
             from .problem import STATE_PARALLEL_CUT
+            self.speed_state = pr.speed_state
+            if self.speed_state:
+                # a power-split control leads to the band of its engine speed column
+                col = np.tile(i_w, n_tau)
+                mode[1 + n_tau:1 + n_tau + n_tau * n_w] = pr.band_state[pr.band_of_column[col]]
+                centre = np.isin(col, pr.band_column)
+                self.off_centre = np.flatnonzero(np.concatenate([
+                    np.zeros(1 + n_tau, dtype=bool), ~centre, np.zeros(2, dtype=bool)]))
+                self._init_prices_per_band()
             to_cut = mode.copy()
             to_cut[-1] = STATE_PARALLEL_CUT
             mode.setflags(write=False)
@@ -248,7 +258,8 @@ class BatchTables:
             # the cut control leads to the cut state when its drag torque is negative
             self.to_state = {False: mode, True: to_cut}
             from .problem import STATE_PARALLEL_CUT as _CUT
-            self.aliases = {(_CUT, int(Mode.SPLIT)): (int(Mode.PARALLEL), pe.start_fuel_g)}
+            self.aliases = {} if self.speed_state else {
+                (_CUT, int(Mode.SPLIT)): (int(Mode.PARALLEL), pe.start_fuel_g)}
             self.slot_mode = np.concatenate([[Mode.EV, Mode.EV, Mode.PARALLEL, Mode.PARALLEL],
                                              np.full(n_w, Mode.SPLIT)]).astype(np.int64)
             # the impact of engaging CL2 from EV: speeds linear in v, energy quadratic
@@ -306,10 +317,15 @@ class BatchTables:
                 out.extend(self._chunk(v0, v1))
                 continue
             cost, dx = self._chunk(v0, v1, base_only=True)
+            if self.speed_state:
+                # power-split runs at the bands' centre speeds only
+                cost[:, self.off_centre] = np.inf
+                dx[:, self.off_centre] = 0.0
             xc, xd, is_cut = (x[i:i + S] for x in prices)        # type: ignore[union-attr]
             out.extend(ModalStage.switched(
                 StageTable._trusted(cost[s], dx[s]), self.to_state[bool(is_cut[s])],
-                self.slot, xc[s], xd[s], self.aliases) for s in range(v0.size))
+                self.slot, xc[s], xd[s], self.aliases, shifted=self.speed_state)
+                for s in range(v0.size))
         return out
 
     def pack(self, stage: ModalStage) -> tuple:
@@ -321,7 +337,7 @@ class BatchTables:
     def unpack(self, packed: tuple) -> ModalStage:
         _, cost, dx, cut, xc, xd, aliases = packed
         return ModalStage.switched(StageTable._trusted(cost, dx), self.to_state[bool(cut)],
-                                   self.slot, xc, xd, aliases)
+                                   self.slot, xc, xd, aliases, shifted=self.speed_state)
 
     # ------------------------------------------------------------------ controls
     def _chunk(self, v0: np.ndarray, v1: np.ndarray, base_only: bool = False):
@@ -500,6 +516,65 @@ class BatchTables:
             e = e_taken + (mot.loss_w(tau_m0 + d_tau, w_m) - mot.loss_w(tau_m0, w_m)) * pr.dt_s
         return np.where((v > 0.0) & (e_taken > 0.0), e, 0.0)
 
+    def _init_prices_per_band(self) -> None:
+        """What the engine-speed state's prices need once: each column's band, and the
+        torque each speed change is priced at (the engine's lowest-BSFC torque of the grid
+        at the column it changes to)."""
+        pr = self.p
+        n_tau_all = pr.tau_e_grid_nm.size
+        n_w_all = pr.omega_e_grid_rad_s.size
+        fuel = pr._split_fuel.reshape(n_tau_all, n_w_all)
+        ok = pr._split_engine_ok.reshape(n_tau_all, n_w_all)
+        tau = pr.tau_e_grid_nm[:, None]
+        w = pr.omega_e_grid_rad_s[None, :]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            bsfc = np.where(ok & (tau > 0.0), fuel / (tau * w), np.inf)
+        best = np.argmin(bsfc, axis=0)
+        self.tau_ref = np.where(np.isfinite(bsfc.min(axis=0)), pr.tau_e_grid_nm[best], 0.0)
+
+    def _band_prices(self, v0: np.ndarray, v1: np.ndarray, e_j: np.ndarray,
+                     fuel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The engine-speed state's rows: from a band of power-split (the engine at the
+        band's centre speed) into every power-split column of another band the speed change
+        (:meth:`SwitchCosts.split_speed_change`, +inf where MG1 cannot hold it), within the
+        band nothing, into EV the stop from the band's speed, into parallel nothing (the
+        planner synchronises the engine first)."""
+        from .problem import N_MODES
+        pr = self.p
+        sw = self.sw
+        dt = pr.dt_s
+        S = v0.size
+        a = (v1 - v0) / dt
+        v_mid = 0.5 * (v0 + v1)
+        D = pr.n_discrete
+        n_slots = e_j.shape[2]
+        E = np.zeros((S, D, n_slots))
+        F = np.zeros((S, D, n_slots))
+        E[:, :N_MODES] = e_j
+        F[:, :N_MODES] = fuel
+        cols = self.split_cols
+        sp = SLOT_SPLIT0 + cols
+        w_b = pr.band_speed_rad_s                                 # (B,)
+        w_c = self.w_split[cols]
+        band_c = pr.band_of_column[self.i_w[cols]]
+        e, f, ok = sw.split_speed_change(
+            v_mid[:, None, None], a[:, None, None], w_b[None, :, None], w_c[None, None, :],
+            self.tau_ref[self.i_w[cols]][None, None, :], dt)
+        same = band_c[None, None, :] == np.arange(w_b.size)[None, :, None]
+        e = np.where(same, 0.0, e)
+        f = np.where(same, 0.0, np.where(ok, f, np.inf))
+        rows = pr.band_state
+        E[:, rows[:, None], sp[None, :]] = e
+        F[:, rows[:, None], sp[None, :]] = f
+        # into EV: MG1 stops the engine from the band's speed
+        e_stop, _ = sw._spin(v0[:, None], a[:, None], np.broadcast_to(w_b, (S, w_b.size)),
+                             0.0, dt)
+        for slot in (SLOT_EV, SLOT_EV_BRAKE):
+            E[:, rows, slot] = e_stop
+        E[:, rows, SLOT_PAR] = 0.0
+        E[:, rows, SLOT_CUT] = 0.0
+        return E, F
+
     def _switch_prices(self, v0: np.ndarray, v1: np.ndarray):
         """``HevDpProblem._modal_stage``'s switch costs for every step: the cost and dx
         price per (from-state, slot), (S, N_MODES, n_slots) each, and whether the cut
@@ -552,8 +627,10 @@ class BatchTables:
         e_stop, _ = sw._spin(vc, ac, np.full((S, 1), self.idle), 0.0, dt)
         e_j[:, Mode.SPLIT, SLOT_EV] = e_stop[:, 0]
         e_j[:, Mode.SPLIT, SLOT_EV_BRAKE] = e_stop[:, 0]
+        if self.speed_state:
+            e_j, fuel = self._band_prices(v0, v1, e_j, fuel)
         pen = pr.switch_penalty_g
-        d_mode = np.array([0, 1, 2, int(Mode.PARALLEL)])
+        d_mode = pr.state_mode
         penalty = np.where(self.slot_mode[None, :] != d_mode[:, None], pen, 0.0)
         # the cut control's class: the cut state, or parallel when its drag is 0
         xc = fuel + gamma * e_j + penalty[None, :, :]

@@ -201,6 +201,63 @@ class SwitchCosts:
         e, _fuel = self._spin(v_m_s, a_m_s2, w_from, 0.0, dt_s)
         return SwitchEnergy(e, np.zeros(w_from.shape))
 
+    def split_speed_change(self, v_m_s: npt.ArrayLike, a_m_s2: npt.ArrayLike,
+                           omega_from_rad_s: npt.ArrayLike, omega_to_rad_s: npt.ArrayLike,
+                           tau_e_nm: npt.ArrayLike, dt_s: float
+                           ) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
+        """A power-split step that takes the engine from ``omega_from`` to ``omega_to`` at
+        engine torque ``tau_e``, beyond the same step held at ``omega_to`` (what a stage
+        table assumes), as the planner commands it: MG1's and MG2's torques held for the
+        step from the demand torques (32) with d omega_e/dt = (omega_to - omega_from)/dt, so
+        the engine speed ramps linearly (eq. 29, first row).
+
+        The ramp's extra torques are Delta tau_g = a11 alpha / (1+eps1) and Delta tau_m =
+        k I_e alpha / eps2 (eqs. 32, 18a). Their mechanical power is linear in the ramping
+        speed, so it is integrated exactly; the machines' losses are taken at the ramp's
+        midpoint and the fuel rate at two Gauss points of the ramp. Braking and the
+        battery's limits are left out (the table's step has them). All arguments broadcast.
+
+        Returns:
+            ``(battery_j, fuel_g, feasible)``: the battery energy (J, > 0 drawn) and the fuel
+            (g) beyond the held step, and whether MG1 can hold the ramp's torque at both ends
+            of the ramp and the battery its mean power.
+        """
+        v, a, w0, w1, tau = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (
+            v_m_s, a_m_s2, omega_from_rad_s, omega_to_rad_s, tau_e_nm)))
+        alpha = (w1 - w0) / dt_s
+        c = self.model.split_matrix()
+        e1, e2 = self._eps1, self._eps2
+        g = self.model.g_rf
+        tau_g_h = (c[0, 1] * a - tau) / (1 + e1)                               # eq. (32)
+        tau_g_r = tau_g_h + c[0, 0] * alpha / (1 + e1)
+        tau_cl_h = self.model.k * tau - self._i_r1 * g * a
+        tau_m_h = self._ev_motor_torque_array(v, a) - tau_cl_h / e2
+        tau_m_r = tau_m_h + self.model.k * self._i_e * alpha / e2
+        w_m = e2 * g * v                                                       # eq. (15)
+        w_g_mid = (1 + e1) * 0.5 * (w0 + w1) - e1 * g * v                      # eq. (16)
+        w_g_to = (1 + e1) * w1 - e1 * g * v
+        w_g_from = (1 + e1) * w0 - e1 * g * v
+        gen, mot, eng = self.components.generator, self.components.motor, self.components.engine
+        e_ramp = (tau_g_r * w_g_mid + gen.loss_w(tau_g_r, w_g_mid)
+                  + tau_m_r * w_m + mot.loss_w(tau_m_r, w_m)) * dt_s
+        e_held = (tau_g_h * w_g_to + gen.loss_w(tau_g_h, w_g_to)
+                  + tau_m_h * w_m + mot.loss_w(tau_m_h, w_m)) * dt_s
+        off = 0.5 / np.sqrt(3.0)
+        fuel = 0.5 * (eng.fuel_rate_g_s(w0 + (0.5 - off) * (w1 - w0), tau)
+                      + eng.fuel_rate_g_s(w0 + (0.5 + off) * (w1 - w0), tau)) * dt_s
+        fuel = fuel - eng.fuel_rate_g_s(w1, tau) * dt_s
+        lim = np.minimum(gen.max_torque_nm(np.abs(w_g_from)), gen.max_torque_nm(np.abs(w_g_to)))
+        # the battery carries the ramp's mean power (the machines' electric power) within its
+        # limits
+        bat = self.model.params.battery
+        p_ramp = e_ramp / dt_s
+        carried = (p_ramp <= bat.max_discharge_power_w) & (p_ramp >= -bat.max_charge_power_w)
+        return e_ramp - e_held, fuel, (np.abs(tau_g_r) <= lim + 1e-9) & carried
+
+    def _ev_motor_torque_array(self, v: FloatArray, a: FloatArray) -> FloatArray:
+        dem = self.model.demand_torques(Mode.EV, v, a, moving=(v > 0.0) | (a > 0.0))
+        return np.broadcast_to(np.asarray(dem.tau_m_nm, dtype=float), v.shape)
+
     def parallel_engagement(self, v_m_s: float, a_m_s2: float, dt_s: float,
                             fuelled: bool) -> SwitchEnergy:
         """EV -> parallel: the engine jerked to k G_rf v; start fuel if it fires there."""
