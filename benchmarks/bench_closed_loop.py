@@ -6,7 +6,9 @@
 
 For every route, formulation ('paper': problem 38-39 as printed; 'drivable': SoC and the
 previous mode as state with switch costs, engine drag, brake blending) and planner model
-(exact, baseline): the DP's plan, then the plant following the planner in lockstep. By
+(exact, baseline), and the drivable formulation without its engine-speed state
+('drivable-mode', the mode alone): the DP's plan, then the plant following the planner in
+lockstep. By
 default the closed loop runs in one process (hev_dp_planner.closed_loop, the graph's lockstep
 loop without ROS, which gives the graph's fuel and SoC to the last digit); ``--graph`` runs
 the drivable closed loops through the three ROS processes as well and prints both.
@@ -42,6 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--breakdown', action='store_true',
                    help="per route, where the drivable exact plan's closed loop leaves it: "
                         "each kind of step's plant cost and SoC against the DP's tables")
+    p.add_argument('--speed-band-rpm', type=float, default=None,
+                   help='the drivable DP\'s engine-speed bands, rpm (default: the planner\'s, '
+                   '200); the mode-only state (0) is run beside it as "drivable-mode/exact"')
     p.add_argument('--domain-id', type=int, default=58,
                    help='the first of the ROS domains the graph runs use (one each)')
     p.add_argument('--out', type=Path, default=Path('out/bench_closed_loop'))
@@ -65,36 +70,40 @@ def main(argv: list[str] | None = None) -> int:
         cycle = get_cycle(route_arg(name), dt_s=1.0)
         km = cycle.distance_m / 1000.0
         rows: dict[str, dict[str, float]] = {}
-        for formulation in ('paper', 'drivable'):
-            for model in ('exact', 'baseline'):
-                t0 = time.perf_counter()
-                plan = plan_route(params, cycle, args.case, model, formulation=formulation)
-                t_plan = time.perf_counter() - t0
-                cl = run_closed_loop(plan)
-                row = {
-                    'plan_cost_g': plan.total_cost_g, 'plan_fuel_g': plan.total_fuel_g,
-                    'plan_soc_final': float(plan.soc[-1]), 'solve_s': plan.solve_seconds,
-                    'plan_wall_s': t_plan, 'plan_starts_per_km': plan.engine_starts / km,
-                    'plan_switches_per_km': plan.mode_switches / km,
-                    'plant_fuel_g': cl.fuel_g, 'plant_equivalent_g': cl.equivalent_cost_g,
-                    'plant_soc_final': cl.soc_final,
-                    'plant_starts_per_km': cl.engine_starts / km,
-                    'plant_switches_per_km': cl.mode_switches / km,
-                    'missed_commands': cl.missed_commands, 'drive_wall_s': cl.drive_seconds}
-                row['gap_pct'] = 100.0 * (cl.equivalent_cost_g / plan.total_cost_g - 1.0)
-                row['in_window'] = abs(cl.soc_final - float(plan.soc[0])) <= 0.005 + 1e-9
-                if args.graph and formulation == 'drivable':
-                    # a ROS domain of each run's own: nothing left of an earlier run answers
-                    graph_runs += 1
-                    row.update(_graph_row(name, route_arg(name), args, model, plan, battery,
-                                          gamma, args.domain_id + graph_runs))
-                rows[f'{formulation}/{model}'] = row
-                if args.breakdown and formulation == 'drivable' and model == 'exact':
-                    print(f'\n{name}, drivable exact: where the closed loop leaves the plan')
-                    print(gap_breakdown(plan).table() + '\n', flush=True)
-                print(f'  {name:12s} {formulation:8s} {model:8s} plan {plan.total_cost_g:7.2f} g'
-                      f' -> plant {cl.equivalent_cost_g:7.2f} g ({row["gap_pct"]:+5.1f} %), '
-                      f'SoC {cl.soc_final:.4f}, solve {plan.solve_seconds:.2f} s', flush=True)
+        for formulation, model in (('paper', 'exact'), ('paper', 'baseline'),
+                                   ('drivable', 'exact'), ('drivable', 'baseline'),
+                                   ('drivable-mode', 'exact')):
+            t0 = time.perf_counter()
+            band = 0.0 if formulation == 'drivable-mode' else args.speed_band_rpm
+            plan = plan_route(params, cycle, args.case, model,
+                              formulation='paper' if formulation == 'paper' else 'drivable',
+                              speed_band_rpm=None if formulation == 'paper' else band)
+            t_plan = time.perf_counter() - t0
+            cl = run_closed_loop(plan)
+            row = {
+                'plan_cost_g': plan.total_cost_g, 'plan_fuel_g': plan.total_fuel_g,
+                'plan_soc_final': float(plan.soc[-1]), 'solve_s': plan.solve_seconds,
+                'plan_wall_s': t_plan, 'plan_starts_per_km': plan.engine_starts / km,
+                'plan_switches_per_km': plan.mode_switches / km,
+                'plant_fuel_g': cl.fuel_g, 'plant_equivalent_g': cl.equivalent_cost_g,
+                'plant_soc_final': cl.soc_final,
+                'plant_starts_per_km': cl.engine_starts / km,
+                'plant_switches_per_km': cl.mode_switches / km,
+                'missed_commands': cl.missed_commands, 'drive_wall_s': cl.drive_seconds}
+            row['gap_pct'] = 100.0 * (cl.equivalent_cost_g / plan.total_cost_g - 1.0)
+            row['in_window'] = abs(cl.soc_final - float(plan.soc[0])) <= 0.005 + 1e-9
+            if args.graph and formulation == 'drivable':
+                # a ROS domain of each run's own: nothing left of an earlier run answers
+                graph_runs += 1
+                row.update(_graph_row(name, route_arg(name), args, model, plan, battery,
+                                      gamma, args.domain_id + graph_runs))
+            rows[f'{formulation}/{model}'] = row
+            if args.breakdown and formulation == 'drivable' and model == 'exact':
+                print(f'\n{name}, drivable exact: where the closed loop leaves the plan')
+                print(gap_breakdown(plan).table() + '\n', flush=True)
+            print(f'  {name:12s} {formulation:8s} {model:8s} plan {plan.total_cost_g:7.2f} g'
+                  f' -> plant {cl.equivalent_cost_g:7.2f} g ({row["gap_pct"]:+5.1f} %), '
+                  f'SoC {cl.soc_final:.4f}, solve {plan.solve_seconds:.2f} s', flush=True)
         results[name] = rows
         ok_all &= _print_table(name, rows)
     out = args.out / 'bench_closed_loop.json'
@@ -122,7 +131,8 @@ def _graph_row(name: str, route: str, args: argparse.Namespace, model: str, plan
 
 def _print_table(name: str, rows: dict[str, dict[str, float]]) -> bool:
     """The route's table; True when every target of the drivable formulation is met."""
-    cols = ['paper/exact', 'paper/baseline', 'drivable/exact', 'drivable/baseline']
+    cols = ['paper/exact', 'paper/baseline', 'drivable/exact', 'drivable/baseline',
+            'drivable-mode/exact']
     print(f'\n{name}: {" | ".join(f"{c:>18s}" for c in cols)}')
 
     def line(label: str, fmt: str, key: str) -> None:
@@ -138,7 +148,7 @@ def _print_table(name: str, rows: dict[str, dict[str, float]]) -> bool:
     line('mode switches per km: plant', '{:.2f}', 'plant_switches_per_km')
     line('DP solve time, s', '{:.2f}', 'solve_s')
     if 'graph_equivalent_g' in rows['drivable/exact']:
-        for c in cols[2:]:
+        for c in cols[2:4]:
             r = rows[c]
             print(f'  {c}: through ROS fuel {r["graph_fuel_g"]:.2f} g, SoC '
                   f'{r["graph_soc_final"]:.4f} (in process {r["plant_fuel_g"]:.2f} g, '
@@ -154,6 +164,11 @@ def _print_table(name: str, rows: dict[str, dict[str, float]]) -> bool:
     ratio = rows['drivable/exact']['solve_s'] / rows['paper/exact']['solve_s']
     print(f'  solve time drivable / paper (exact): {ratio:.2f}x (target <= 3x on NEDC case 2)')
     d = rows['drivable/exact']
+    m = rows['drivable-mode/exact']
+    print(f"  engine-speed state against the mode alone (exact, closed loop): "
+          f"{d['plant_equivalent_g']:.2f} g against {m['plant_equivalent_g']:.2f} g, gap "
+          f"{d['gap_pct']:+.1f} % against {m['gap_pct']:+.1f} %, solve {d['solve_s']:.2f} s "
+          f"against {m['solve_s']:.2f} s")
     ok &= d['gap_pct'] <= 2.0 and bool(d['in_window'])
     print(f'  drivable exact: gap {d["gap_pct"]:+.1f} % '
           f'({"PASS" if d["gap_pct"] <= 2.0 else "FAIL"} <= 2 %), final SoC '

@@ -25,7 +25,7 @@ from hev_sim_node.params import load_vehicle_params
 from .errors import DPError
 from .planning import PlanResult, plan_route
 from .feasibility import INFEASIBLE_POLICIES
-from .problem import CASES, FORMULATIONS
+from .problem import CASES, DEFAULT_SPEED_BAND_RPM, FORMULATIONS
 
 __all__ = ['main', 'build_parser']
 
@@ -44,6 +44,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "costs, engine drag, brake blending; 'paper': problem (38)-(39) as printed")
     p.add_argument('--switch-penalty-g', type=float, default=0.0,
                    help='drivability penalty per mode switch, g of fuel (drivable only)')
+    p.add_argument('--speed-band-rpm', type=float, default=DEFAULT_SPEED_BAND_RPM,
+                   help='drivable only: width of the engine-speed bands of the discrete state '
+                   f'in power-split (default {DEFAULT_SPEED_BAND_RPM:g}; 0: no engine-speed '
+                   'state, the mode alone)')
     p.add_argument('--infeasible', choices=INFEASIBLE_POLICIES, default='error',
                    help='a step beyond the vehicle: exit 2 naming the steps (error), or plan '
                    'the closest achievable route and list the deficits (best-effort)')
@@ -124,7 +128,9 @@ def main(argv: list[str] | None = None) -> int:
         result = plan_route(params, cycle, grid, args.model, args.soc0,
                             progress=_progress(args.quiet), formulation=args.formulation,
                             switch_penalty_g=args.switch_penalty_g,
-                            infeasible=args.infeasible)
+                            infeasible=args.infeasible,
+                            speed_band_rpm=(args.speed_band_rpm
+                                            if args.formulation == 'drivable' else 0.0))
         result.case = args.case if not overrides else None
     except (HevModelError, DPError, ValueError, OSError) as exc:
         print(f'hev-dp: error: {exc}'.splitlines()[0], file=sys.stderr)

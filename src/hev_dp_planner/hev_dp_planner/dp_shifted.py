@@ -158,6 +158,10 @@ def step_shifted(preps: list[_Prep], groups: _Groups, extra_cost: FloatArray,
     live = np.flatnonzero(np.isfinite(glo))
     W, J, glo, ghi, gvlo, gvhi = W[live], J[live], glo[live], ghi[live], gvlo[live], gvhi[live]
     G = live.size
+    if G == 0:              # no control reaches the next step's feasible states
+        nan = np.full(D, np.nan)
+        return (np.full((D, n_x), np.inf), np.full((D, n_x), -1, dtype=np.int64), nan,
+                nan.copy(), nan.copy(), nan.copy())
     c = extra_cost[:, groups.slot[live]]                            # (D, G)
     sh = extra_dx[:, groups.slot[live]] / h
     c = np.where(np.isfinite(c) & np.isfinite(sh), c, np.inf)

@@ -121,6 +121,9 @@ def gap_breakdown(plan: PlanResult, substeps: int = 10,
         if cmd is None or pc is None or pc.control_index < 0:
             return
         k, d = int(state.step_index), planner.last_state_index
+        # an engine-speed band of power-split counts as power-split
+        d_kind = STATE_PARALLEL_CUT if d == STATE_PARALLEL_CUT else int(
+            plan.problem.state_mode[d])
         soc0, soc1 = float(state.soc), float(after.soc)
         plant = (float(after.fuel_g) - float(state.fuel_g)
                  + gamma * battery.electric_energy_j([soc0, soc1]))
@@ -130,7 +133,7 @@ def gap_breakdown(plan: PlanResult, substeps: int = 10,
             table_dx = booked[2]
         else:
             table_dx = plan.soc_change(k, pc.control_index, soc0, d)
-        cat = _category(d, pc.mode, int(cmd.mode), float(state.omega_e_rad_s),
+        cat = _category(d_kind, pc.mode, int(cmd.mode), float(state.omega_e_rad_s),
                         float(cmd.omega_e_ref_rad_s))
         acc = sums.setdefault(cat, [0, 0.0, 0.0, 0.0])
         acc[0] += 1

@@ -51,7 +51,8 @@ declared read-only with ranges in :data:`hev_dp_planner.planner_params.PLANNER`:
 ('exact' | 'baseline'), ``soc0`` (0.6), ``summary_file`` ('': a JSON
 file for the plan's totals), ``exit_when_done`` (False), ``min_subscribers`` (1: matched
 command subscriptions to wait for), ``match_timeout_s`` (10.0), ``early_steps`` (3),
-``formulation`` ('drivable' | 'paper'), ``switch_penalty_g`` (0.0), ``infeasible``
+``formulation`` ('drivable' | 'paper'), ``switch_penalty_g`` (0.0), ``speed_band_rpm``
+(150: the engine-speed state of the drivable DP; 0: the mode alone), ``infeasible``
 ('error' | 'best-effort'), ``drift_correction`` (True: hold the terminal window in
 closed loop).
 """
@@ -177,7 +178,9 @@ class PlannerNode(Node):
         self.plan = plan_route(params, cycle, case, model, cfg['soc0'],
                                progress=progress, formulation=formulation,
                                switch_penalty_g=cfg['switch_penalty_g'],
-                               infeasible=infeasible)
+                               infeasible=infeasible,
+                               speed_band_rpm=(cfg['speed_band_rpm']
+                                               if formulation == 'drivable' else 0.0))
         for d in self.plan.deficits[:20]:
             log.warning(f'planner: step {d.step} is beyond the vehicle: route '
                         f'{d.route_speed_m_s:.2f} m/s, achievable {d.achievable_speed_m_s:.2f} m/s')

@@ -6,7 +6,7 @@ from __future__ import annotations
 from hev_sim_node.node_params import NAMESPACE, ROUTE, VEHICLE_FILE, NodeSpec, ParamSpec
 
 from .feasibility import INFEASIBLE_POLICIES
-from .problem import FORMULATIONS
+from .problem import DEFAULT_SPEED_BAND_RPM, FORMULATIONS
 
 __all__ = ['EARLY_STEPS', 'PLANNER', 'ECMS']
 
@@ -37,6 +37,9 @@ PLANNER = NodeSpec(
         ParamSpec('formulation', 'drivable', "'drivable' (SoC and mode as state, switch costs, "
                   "engine drag) or 'paper' (problem 38-39)", choices=tuple(FORMULATIONS)),
         ParamSpec('switch_penalty_g', 0.0, 'drivability penalty per mode switch, g', 0.0, 1e6),
+        ParamSpec('speed_band_rpm', DEFAULT_SPEED_BAND_RPM, 'drivable: width of the '
+                  "engine-speed bands of the DP's state in power-split, rpm (0: mode only)",
+                  0.0, 5000.0, rule='must be 0 (no engine-speed state) or a width in rpm'),
         ParamSpec('infeasible', 'error', "'error' or 'best-effort' for steps beyond the "
                   'vehicle', choices=tuple(INFEASIBLE_POLICIES)),
         ParamSpec('drift_correction', True, 'hold the terminal window in closed loop'),
@@ -55,7 +58,8 @@ def _check_soc_target(value: float) -> None:
 
 def _ecms_params() -> tuple[ParamSpec, ...]:
     from .ecms_core import DEFAULT_ECMS
-    shared = tuple(p for p in PLANNER.params if p.name not in ('infeasible', 'drift_correction'))
+    shared = tuple(p for p in PLANNER.params
+                   if p.name not in ('infeasible', 'drift_correction', 'speed_band_rpm'))
     gains = (
         ('s0_g_per_kj', 's at the target SoC, g of fuel per kJ of electrochemical energy'),
         ('kp_g_per_kj', 'proportional gain, g/kJ per unit of SoC below the target'),

@@ -25,7 +25,8 @@ from .dp_modal import ModalSolution, ModalStage, forward_modal, lookup_modal, so
 from .errors import GridError, InfeasibleError
 from .feasibility import (INFEASIBLE_POLICIES, InfeasiblePolicy, SpeedDeficit,
                           achievable_route, infeasible_steps)
-from .problem import CASES, ControlSet, Formulation, GridSpec, HevDpProblem, ModelKind
+from .problem import (CASES, DEFAULT_SPEED_BAND_RPM, ControlSet, Formulation, GridSpec,
+                      HevDpProblem, ModelKind)
 from .table_worker import TableWorker, workers_wanted
 
 __all__ = ['PlanResult', 'PlannedControl', 'plan_route', 'TERMINAL_HALF_WIDTH']
@@ -196,6 +197,8 @@ class PlanResult:
             'soc_final': float(self.soc[-1]), 'mode_counts': self.mode_counts,
             'infeasible_steps': [int(k) for k in self.solution.infeasible_steps],
             'formulation': self.formulation, 'engine_starts': self.engine_starts,
+            'speed_band_rpm': self.problem.speed_band_rpm,
+            'n_discrete_states': int(self.problem.n_discrete),
             'mode_switches': self.mode_switches,
             'deficit_steps': [d.as_dict() for d in self.deficits],
             'grid': {'dx_soc': self.grid.dx_soc, 'dtau_e_nm': self.grid.dtau_e_nm,
@@ -293,7 +296,7 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
                workers: int | None = None, formulation: Formulation = 'drivable',
                switch_penalty_g: float = 0.0,
                infeasible: InfeasiblePolicy = 'error',
-               speed_band_rpm: float = 0.0) -> PlanResult:
+               speed_band_rpm: float | None = None) -> PlanResult:
     """Solve the DP for a route and simulate the optimal policy from ``soc0``.
 
     Args:
@@ -315,8 +318,9 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
             (:func:`~hev_dp_planner.feasibility.achievable_route`) and list its
             :attr:`PlanResult.deficits`.
         speed_band_rpm: drivable only: the width of the engine-speed bands of the discrete
-            state in power-split (0: no engine-speed state), so that the DP prices every
-            change of engine speed (docs/drivable.md).
+            state in power-split, so that the DP prices every change of engine speed
+            (docs/drivable.md); 0: no engine-speed state; default
+            :data:`~hev_dp_planner.problem.DEFAULT_SPEED_BAND_RPM` (drivable), 0 (paper).
 
     Raises:
         GridError: a grid that makes no sense, or soc0 outside the bounds.
@@ -334,6 +338,8 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
                         f'{spec.soc_max}]')
     if infeasible not in INFEASIBLE_POLICIES:
         raise GridError('infeasible', infeasible, f'use one of {list(INFEASIBLE_POLICIES)}')
+    if speed_band_rpm is None:
+        speed_band_rpm = DEFAULT_SPEED_BAND_RPM if formulation == 'drivable' else 0.0
     problem = HevDpProblem(params, cycle, spec, model, formulation=formulation,
                            switch_penalty_g=switch_penalty_g, speed_band_rpm=speed_band_rpm)
     bad = infeasible_steps(problem)

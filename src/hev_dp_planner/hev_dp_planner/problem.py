@@ -35,7 +35,8 @@ from .dp_modal import ModalStage
 from .errors import GridError
 
 __all__ = ['GridSpec', 'CASES', 'HevDpProblem', 'ControlSet', 'ModelKind', 'Formulation',
-           'FORMULATIONS', 'N_MODES', 'STATE_PARALLEL_CUT', 'discrete_state']
+           'FORMULATIONS', 'N_MODES', 'STATE_PARALLEL_CUT', 'DEFAULT_SPEED_BAND_RPM',
+           'discrete_state']
 
 ModelKind = Literal['exact', 'baseline']
 Formulation = Literal['paper', 'drivable']
@@ -48,6 +49,12 @@ FORMULATIONS: tuple[str, ...] = ('paper', 'drivable')
 #: unfuelled (fuel cut, or below its firing speed)
 STATE_PARALLEL_CUT = 3
 N_MODES = 4
+#: the width of the engine-speed bands of the drivable formulation's discrete state in
+#: power-split that ``plan_route``, ``hev-dp`` and the planner node use unless told otherwise
+#: (docs/drivable.md: 100, 150 and 200 rpm close the plan-to-plant gap alike, 200 rpm beats
+#: the mode-only state in closed loop on all four routes measured and is the fastest: 23
+#: bands between idle and 5500 rpm)
+DEFAULT_SPEED_BAND_RPM = 200.0
 
 
 def discrete_state(mode: int, tau_e_nm: float, omega_e_rad_s: float,
@@ -410,8 +417,8 @@ class HevDpProblem:
             self._scan_route()
             known = self._feasible_steps.get(key)
         if known is None:
-            known = bool(self._limits_ok(self._controls_between(*key, self._few)).any()) \
-                or bool(self._limits_ok(self._controls_between(*key)).any())
+            known = bool(self._usable(self._controls_between(*key, self._few)).any()) \
+                or bool(self._usable(self._controls_between(*key)).any())
             self._feasible_steps[key] = known
         return known
 
@@ -445,6 +452,16 @@ class HevDpProblem:
                 else:
                     fin = bool(np.isfinite(base.cost).any())
                 self._feasible_steps[key] = fin
+
+    def _usable(self, c: ControlSet) -> np.ndarray:
+        """:meth:`_limits_ok`, and with the engine-speed state power-split only at the
+        bands' centre speeds (what the stage tables offer)."""
+        ok = self._limits_ok(c)
+        if self.speed_state:
+            centre = np.isin(np.rint(c.omega_e_rad_s / (self.grid.domega_e_rpm * RPM_TO_RAD_S)),
+                             self.band_column)
+            ok = ok & ((c.mode != Mode.SPLIT) | centre)
+        return ok
 
     def _limits_ok(self, c: ControlSet) -> np.ndarray:
         bat = self.params.battery

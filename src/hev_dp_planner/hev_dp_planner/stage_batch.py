@@ -69,6 +69,11 @@ CHUNK_ELEMENTS = 1 << 18
 #: slots of the drivable formulation's switch costs (per control class; split per omega_e)
 SLOT_EV, SLOT_EV_BRAKE, SLOT_PAR, SLOT_CUT, SLOT_SPLIT0 = 0, 1, 2, 3, 4
 
+#: what the engine-speed state adds to a change of engine speed that MG1 or the battery
+#: cannot carry within one step at the priced torque (g): the plant then falls behind the
+#: plan; a finite price keeps routes at the vehicle's limits feasible
+SPEED_CHANGE_PENALTY_G = 2.0
+
 
 class _ArraySwitchCosts(SwitchCosts):
     """:class:`SwitchCosts` whose EV motor torque broadcasts over arrays of steps, so that
@@ -562,7 +567,7 @@ class BatchTables:
             self.tau_ref[self.i_w[cols]][None, None, :], dt)
         same = band_c[None, None, :] == np.arange(w_b.size)[None, :, None]
         e = np.where(same, 0.0, e)
-        f = np.where(same, 0.0, np.where(ok, f, np.inf))
+        f = np.where(same, 0.0, np.where(ok, f, f + SPEED_CHANGE_PENALTY_G))
         rows = pr.band_state
         E[:, rows[:, None], sp[None, :]] = e
         F[:, rows[:, None], sp[None, :]] = f

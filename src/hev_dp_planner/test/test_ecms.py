@@ -62,8 +62,9 @@ def test_ecms_reproduces_the_dp_where_its_costate_is_constant(formulation, gamma
     cycle = route()
     dp_params = PARAMS if gamma_g_per_kj is None else replace(
         PARAMS, cost=replace(PARAMS.cost, gamma_e_g_per_kj=gamma_g_per_kj))
+    # the ECMS runs on the mode-only discrete state: the DP it is compared with too
     plan = plan_route(dp_params, cycle, 2, formulation=formulation, soc0=0.6,
-                      terminal_half_width=0.35, workers=0)
+                      terminal_half_width=0.35, workers=0, speed_band_rpm=0.0)
     # the construction holds: nothing binds
     assert 0.25 + 0.02 < plan.soc.min() and plan.soc.max() < 0.95 - 0.02, plan.soc
     sol = plan.solution

@@ -46,7 +46,15 @@ def test_drivable_is_the_default_and_has_the_mode_state(drivable):
     # the discrete state of step k + 1 follows the control of step k
     stage_mode = drivable.mode[:-1]
     nxt = drivable.mode_before[1:]
-    assert np.all((nxt == stage_mode) | ((stage_mode == Mode.PARALLEL) & (nxt == 3)))
+    pr = drivable.problem
+    # (power-split leads to the band of its engine speed: the engine-speed state)
+    nxt_mode = pr.state_mode[nxt]
+    assert np.all((nxt_mode == stage_mode) | ((stage_mode == Mode.PARALLEL) & (nxt == 3)))
+    split = stage_mode == Mode.SPLIT
+    assert split.any()
+    band = [
+        int(np.flatnonzero(pr.band_state == d)[0]) for d in nxt[split]]
+    np.testing.assert_allclose(pr.band_speed_rad_s[band], drivable.omega_e_rad_s[:-1][split])
 
 
 def test_drivable_engine_never_turns_for_free(drivable, params):

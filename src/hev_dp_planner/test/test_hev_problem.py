@@ -190,8 +190,11 @@ def test_battery_power_limits_respected(params, nedc_coarse):
     assert cut > 0   # the limits do remove some mechanically feasible controls
 
 
-def test_electric_term_telescopes(params, short_plan):
-    r = short_plan
+def test_electric_term_telescopes(params, nedc):
+    # the mode-only state: with the engine-speed state, cost_g also holds the fuel of the
+    # engine-speed changes, which fuel_g (the controls' fuel and the start fuel) does not
+    r = plan_route(params, nedc_slice(nedc, *SECOND_HILL), COARSE, 'exact', SOC0,
+                   speed_band_rpm=0.0)
     bat = params.battery
     assert bat.model == 'constant'
     gamma_g_per_j = params.cost.gamma_e_g_per_kj * 1e-3

@@ -1,0 +1,159 @@
+"""The modal update whose switch prices jump the state (dp_shifted) against the exact
+update of dp_modal, and its interpolation against dp_core's."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hev_dp_planner.dp_core import DPGrid, StageTable, TerminalWindow, _interp, _Nodes
+from hev_dp_planner.dp_modal import ModalStage, forward_modal, lookup_modal, solve_modal
+from hev_dp_planner.dp_shifted import _shifted_values, interp_rows
+from hev_dp_planner.errors import TableError
+
+
+def _random_rows(rng: np.random.Generator, G: int, n: int, integer_ends: bool):
+    lo = rng.uniform(0.0, 10.0, G)
+    hi = np.minimum(lo + rng.uniform(0.0, 18.0, G), n - 1.0)
+    if integer_ends:
+        lo, hi = np.round(lo), np.round(hi)
+    lo[0] = np.nan                      # an empty row
+    hi = np.where(np.isnan(lo), np.nan, np.maximum(hi, lo))
+    pos = np.arange(n)
+    W = rng.uniform(0.0, 5.0, (G, n))
+    W[rng.random((G, n)) < 0.05] = np.inf
+    vlo, vhi = rng.uniform(0.0, 5.0, G), rng.uniform(0.0, 5.0, G)
+    for g in range(G):
+        W[g][(pos < lo[g]) | (pos > hi[g]) | np.isnan(lo[g])] = np.inf
+        # a boundary node on a grid point has that point's value (as the solver makes it)
+        for e, v in ((lo[g], vlo), (hi[g], vhi)):
+            if np.isfinite(e) and e == np.floor(e):
+                W[g, int(e)] = v[g]
+    return lo, vlo, hi, vhi, W
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_interp_rows_is_dp_core_interp_row_by_row(seed):
+    rng = np.random.default_rng(seed)
+    n, G = 30, 6
+    lo, vlo, hi, vhi, W = _random_rows(rng, G, n, seed % 2 == 0)
+    q = np.concatenate([rng.uniform(-2.0, n + 1.0, 200), np.arange(-1.0, n + 1.0),
+                        lo[1:], hi[1:], lo[1:] - 1e-12, hi[1:] + 1e-12])
+    for g in range(G):
+        ref = _interp(_Nodes(lo[g], vlo[g], hi[g], vhi[g], W[g]), q)
+        got = interp_rows(lo, vlo, hi, vhi, W, np.full(q.shape, g), q)
+        np.testing.assert_array_equal(np.isinf(got), np.isinf(ref))
+        fin = np.isfinite(ref)
+        np.testing.assert_allclose(got[fin], ref[fin], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_shifted_windows_equal_interp_rows(seed):
+    rng = np.random.default_rng(100 + seed)
+    n, G, D = 30, 6, 5
+    lo, vlo, hi, vhi, W = _random_rows(rng, G, n, seed % 2 == 0)
+    sh = rng.uniform(-6.0, 6.0, (D, G))
+    whole = rng.random((D, G)) < 0.3
+    sh[whole] = np.round(sh[whole])
+    sh[0, 1], sh[1, 2] = 2.0 - 1e-12, -1.0 + 1e-12       # within the snap tolerance
+    got = _shifted_values(lo, vlo, hi, vhi, W, sh, n)
+    ref = interp_rows(lo, vlo, hi, vhi, W, np.arange(G)[None, :, None],
+                      np.arange(n)[None, None, :] + sh[:, :, None])
+    np.testing.assert_array_equal(np.isinf(got), np.isinf(ref))
+    fin = np.isfinite(ref)
+    np.testing.assert_allclose(got[fin], ref[fin], rtol=0, atol=1e-12)
+
+
+def _stages(rng: np.random.Generator, n_steps: int, h: float, aligned: bool,
+            shifted: bool, n_u: int = 30, D: int = 5, n_slots: int = 6) -> list[ModalStage]:
+    slot = rng.integers(0, n_slots, n_u)
+    to = (slot % D).astype(np.int64)            # every class leads to one state
+    out = []
+    for _ in range(n_steps):
+        cost = rng.uniform(0.0, 3.0, n_u)
+        cost[rng.random(n_u) < 0.1] = np.inf
+        dx = rng.integers(-3, 4, n_u) * h if aligned else rng.uniform(-0.03, 0.03, n_u)
+        xc = rng.uniform(0.0, 1.0, (D, n_slots))
+        xd = rng.integers(-2, 3, (D, n_slots)) * h if aligned else rng.uniform(
+            -0.02, 0.02, (D, n_slots))
+        out.append(ModalStage.switched(StageTable(cost, dx), to, slot, xc, xd,
+                                       shifted=shifted))
+    return out
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_whole_grid_shifts_give_the_exact_update(seed):
+    """With every dx and every jump a whole number of grid steps the interpolation of W is
+    exact: the shifted update equals the exact one (the tube stays inside the grid)."""
+    grid = DPGrid(0.0, 1.0, 0.01)
+    window = TerminalWindow(0.45, 0.55)
+    exact = solve_modal(_stages(np.random.default_rng(seed), 6, grid.dx, True, False),
+                        grid, window)
+    stages = _stages(np.random.default_rng(seed), 6, grid.dx, True, True)
+    fast = solve_modal(stages, grid, window)
+    np.testing.assert_array_equal(np.isfinite(fast.value), np.isfinite(exact.value))
+    fin = np.isfinite(exact.value)
+    np.testing.assert_allclose(fast.value[fin], exact.value[fin], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast.node_low, exact.node_low, atol=1e-12)
+    np.testing.assert_allclose(fast.node_high, exact.node_high, atol=1e-12)
+    np.testing.assert_allclose(fast.value_low, exact.value_low, atol=1e-12)
+    exact_stages = _stages(np.random.default_rng(seed), 6, grid.dx, True, False)
+    for x0 in (0.47, 0.5, 0.53):
+        a = forward_modal(exact, exact_stages, x0, 0)
+        b = forward_modal(fast, stages, x0, 0)
+        assert b.total_cost == pytest.approx(a.total_cost, abs=1e-12)
+        np.testing.assert_array_equal(a.control, b.control)
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_lookup_is_the_exact_minimum_at_the_measured_state(seed):
+    grid = DPGrid(0.0, 1.0, 0.01)
+    stages = _stages(np.random.default_rng(seed), 6, grid.dx, False, True)
+    sol = solve_modal(stages, grid, TerminalWindow(0.45, 0.55))
+    k = 2
+    st = stages[k]
+    nodes = [sol.nodes(k + 1, t) for t in range(st.n_discrete)]
+    for d in range(st.n_discrete):
+        for x in (0.41, 0.4999, 0.537):
+            tab = st.table(d)
+            vals = [tab.cost[j] + _interp(nodes[st.to_state[j]], np.array(
+                [(x + tab.dx[j] - grid.x_min) / grid.dx]))[0] for j in range(st.n_controls)]
+            j, v = lookup_modal(sol, st, k, x, d)
+            best = float(np.min(vals))
+            if math.isinf(best):
+                assert j == -1
+            else:
+                assert v == pytest.approx(best, abs=1e-12)
+                assert vals[j] == pytest.approx(best, abs=1e-12)
+
+
+def test_an_infinite_price_is_a_switch_never_taken():
+    grid = DPGrid(0.0, 1.0, 0.01)
+    rng = np.random.default_rng(7)
+    stages = _stages(rng, 8, grid.dx, False, True)
+    banned = []
+    for st in stages:
+        assert st.extra_cost is not None
+        xc = st.extra_cost.copy()
+        xc[0, :] = np.inf                      # nothing may leave state 0 but slot 0
+        xc[0, 0] = 0.0
+        banned.append(ModalStage.switched(st.base, st.to_state, st.slot, xc, st.extra_dx,
+                                          shifted=True))
+    sol = solve_modal(banned, grid, TerminalWindow(0.45, 0.55))
+    traj = forward_modal(sol, banned, 0.5, 0)
+    for k in range(len(banned)):
+        if traj.d[k] == 0:
+            assert banned[k].slot[traj.control[k]] == 0
+
+
+def test_shifted_stage_needs_a_1d_table_and_no_nan():
+    slot = np.zeros(3, dtype=np.int64)
+    to = np.zeros(3, dtype=np.int64)
+    two_d = StageTable(np.zeros((4, 3)), np.zeros((4, 3)))
+    with pytest.raises(TableError, match='shifted'):
+        ModalStage.switched(two_d, to, slot, np.zeros((1, 1)), np.zeros((1, 1)), shifted=True)
+    with pytest.raises(TableError, match='extra_cost'):
+        ModalStage.switched(StageTable(np.zeros(3), np.zeros(3)), to, slot,
+                            np.full((1, 1), np.nan), np.zeros((1, 1)), shifted=True)
