@@ -105,8 +105,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _graph_row(name: str, route: str, args: argparse.Namespace, model: str, plan,
                battery, gamma: float, domain_id: int) -> dict[str, float]:
-    sys.path.insert(0, str(ROOT / 'launch_scripts'))
-    from run_graph import run_graph
+    from hev_bringup.graph import run_graph
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     r = run_graph(route=route, case=args.case, model=model, out=args.out / f'{name}_{model}',

@@ -38,8 +38,7 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'launch_scripts'))
-from run_graph import run_graph, write_route  # noqa: E402
+from hev_bringup.graph import run_graph, write_route
 
 
 def _load() -> str:

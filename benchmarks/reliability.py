@@ -53,8 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'launch_scripts'))
-from run_graph import (  # noqa: E402
+from hev_bringup.graph import (
     GraphSpec,
     domain_env,
     _summarise,
@@ -65,8 +64,8 @@ from run_graph import (  # noqa: E402
     wait_planner_done,
 )
 
-from hev_sim_node.bagio import read_bag  # noqa: E402
-from hev_sim_node.cycles import get_cycle  # noqa: E402
+from hev_sim_node.bagio import read_bag
+from hev_sim_node.cycles import get_cycle
 
 PLANT_TOPICS = ('state', 'clock', 'soc', 'speed')
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ('hev_msgs_py', 'hev_sim_node', 'hev_dp_planner')
+PACKAGES = ('hev_msgs_py', 'hev_sim_node', 'hev_dp_planner', 'hev_bringup')
 
 
 def sourced_env() -> dict[str, str]:

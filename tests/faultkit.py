@@ -17,10 +17,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from conftest import ROOT
-
-sys.path.insert(0, str(ROOT / 'launch_scripts'))
-from run_graph import (  # noqa: E402,F401
+from hev_bringup.graph import (  # noqa: F401
     GraphSpec, domain_env, executable, start_graph, start_node, stop_process, wait_planner_done,
     write_route)
 

@@ -4,17 +4,12 @@ that fall short, and the plant follows as closely as it can (maximum tractive ef
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 
-from conftest import ROOT
+from faultkit import env_for
 
-sys.path.insert(0, str(ROOT / 'launch_scripts'))
-from run_graph import run_graph  # noqa: E402
-from faultkit import env_for  # noqa: E402
-
-from hev_sim_node.bagio import read_bag  # noqa: E402
+from hev_bringup.graph import run_graph
+from hev_sim_node.bagio import read_bag
 
 
 def _write_route(path):

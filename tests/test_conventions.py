@@ -7,7 +7,7 @@ import subprocess
 
 from faultkit import env_for, executable, write_route
 
-from run_graph import run_graph
+from hev_bringup.graph import run_graph
 
 NS = '/car1'
 

@@ -6,17 +6,13 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 
 import pytest
 
-from conftest import ROOT
+from faultkit import env_for
 
-sys.path.insert(0, str(ROOT / 'launch_scripts'))
-from run_graph import executable, run_graph, write_route  # noqa: E402
-from faultkit import env_for  # noqa: E402
-
-from hev_sim_node.bagio import read_bag  # noqa: E402
+from hev_bringup.graph import executable, run_graph, write_route
+from hev_sim_node.bagio import read_bag
 
 N_STEPS = 120
 

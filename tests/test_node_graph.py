@@ -14,14 +14,11 @@ import time
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from faultkit import env_for
 
-sys.path.insert(0, str(ROOT / 'launch_scripts'))
-from run_graph import executable, run_graph, stop_process  # noqa: E402
-from faultkit import env_for  # noqa: E402
-
-from hev_sim_node.bagio import read_bag  # noqa: E402
-from hev_sim_node.cycles import get_cycle  # noqa: E402
+from hev_bringup.graph import executable, run_graph, stop_process
+from hev_sim_node.bagio import read_bag
+from hev_sim_node.cycles import get_cycle
 
 
 @pytest.fixture(scope='module')

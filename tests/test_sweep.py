@@ -14,7 +14,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -24,16 +23,14 @@ import pytest
 
 from conftest import ROOT
 
-sys.path.insert(0, str(ROOT / 'launch_scripts'))
-from run_graph import write_route  # noqa: E402
-
-from hev_dp_planner import cli  # noqa: E402
-from hev_dp_planner.closed_loop import run_closed_loop  # noqa: E402
-from hev_dp_planner.planning import plan_route  # noqa: E402
-from hev_dp_planner.sweep import ROWS_FILE, run_sweep  # noqa: E402
-from hev_dp_planner.sweep_spec import SpecError, load_spec  # noqa: E402
-from hev_sim_node.cycles import get_cycle  # noqa: E402
-from hev_sim_node.params import load_vehicle_params  # noqa: E402
+from hev_bringup.graph import write_route
+from hev_dp_planner import cli
+from hev_dp_planner.closed_loop import run_closed_loop
+from hev_dp_planner.planning import plan_route
+from hev_dp_planner.sweep import ROWS_FILE, run_sweep
+from hev_dp_planner.sweep_spec import SpecError, load_spec
+from hev_sim_node.cycles import get_cycle
+from hev_sim_node.params import load_vehicle_params
 
 SWEEP = ROOT / 'install' / 'hev_dp_planner' / 'lib' / 'hev_dp_planner' / 'hev-sweep'
 TIMING = {'solve_seconds', 'loop_drive_seconds', 'job_seconds', 'job_cpu_seconds'}

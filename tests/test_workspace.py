@@ -116,3 +116,19 @@ def test_colcon_meta_is_read(root):
         pytest.skip('colcon test has not run in this workspace')
     text = ''.join(p.read_text(errors='replace') for p in log.rglob('*.log'))
     assert '--durations=5' in text, 'colcon test did not pass the colcon.meta pytest-args'
+
+
+def test_the_launcher_is_imported_from_its_package_not_by_path(root):
+    """The launcher is ``hev_bringup.graph`` (installed); no file puts launch_scripts/ on
+    sys.path or imports the script as a module, and the script itself only calls main()."""
+    offenders = []
+    for folder in ('tests', 'benchmarks', 'launch_scripts', 'src', 'scripts'):
+        for path in sorted((root / folder).rglob('*.py')):
+            for n, line in enumerate(path.read_text().splitlines(), 1):
+                code = line.split('#', 1)[0]
+                if ('sys.path' in code and 'launch_scripts' in code) or \
+                        code.lstrip().startswith(('from run_graph ', 'import run_graph')):
+                    offenders.append(f'{path.relative_to(root)}:{n}: {line.strip()}')
+    assert offenders == []
+    script = (root / 'launch_scripts' / 'run_graph.py').read_text()
+    assert 'from hev_bringup.graph import main' in script and len(script.splitlines()) < 30
