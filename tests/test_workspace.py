@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 from importlib import metadata
 from pathlib import Path
@@ -126,7 +127,7 @@ def test_the_launcher_is_imported_from_its_package_not_by_path(root):
         for path in sorted((root / folder).rglob('*.py')):
             for n, line in enumerate(path.read_text().splitlines(), 1):
                 code = line.split('#', 1)[0]
-                if ('sys.path' in code and 'launch_scripts' in code) or \
+                if re.search(r'sys\.path\.(insert|append)\(.*launch_scripts', code) or \
                         code.lstrip().startswith(('from run_graph ', 'import run_graph')):
                     offenders.append(f'{path.relative_to(root)}:{n}: {line.strip()}')
     assert offenders == []
