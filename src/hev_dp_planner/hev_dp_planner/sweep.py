@@ -81,13 +81,17 @@ class ResultStore:
         return {k for k, r in self.rows.items() if r.get('status') in (STATUS_OK, STATUS_ERROR)}
 
     def append(self, row: dict[str, Any]) -> None:
-        """Journal one row at once (flushed and synced: a kill loses no finished job)."""
+        """Journal one row at once (flushed and synced: a kill loses no finished job).
+
+        The row is kept in memory first: an interrupt that lands while the journal line is
+        written then still finds it when the final tables are written (a row in the journal
+        but not in ``results.parquet`` was seen under load)."""
         self.out.mkdir(parents=True, exist_ok=True)
+        self.rows[row['job']] = row
         with open(self.journal, 'a', encoding='utf-8') as f:
             f.write(json.dumps(row, default=_jsonable) + '\n')
             f.flush()
             os.fsync(f.fileno())
-        self.rows[row['job']] = row
 
     def write_tables(self, order: Sequence[str] | None = None, force: bool = True) -> bool:
         """results.parquet and results.csv, one row per job (``order``: the spec's keys);
