@@ -53,7 +53,7 @@ N_MODES = 4
 #: power-split that ``plan_route``, ``hev-dp`` and the planner node use unless told otherwise
 #: (docs/drivable.md: 100, 150 and 200 rpm close the plan-to-plant gap alike, 200 rpm beats
 #: the mode-only state in closed loop on all four routes measured and is the fastest: 23
-#: bands between idle and 5500 rpm)
+#: bands from idle to 5400 rpm)
 DEFAULT_SPEED_BAND_RPM = 200.0
 
 
