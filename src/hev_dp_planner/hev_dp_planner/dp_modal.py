@@ -552,12 +552,8 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
                 preps, groups, stage.extra_cost, stage.extra_dx, h, n_x, nodes_next,
                 node_lo[k + 1], node_hi[k + 1], lambda p, nd: _apply(p, nd, n_x, st))
             pol[k] = pk.astype(np.int32)
-            if not (np.isfinite(V[k]).any() or np.isfinite(v_lo[k]).any()
-                    or np.isfinite(v_hi[k]).any()):
-                infeasible_from = k
-                reason = (f'at step {k} no state in any discrete state reaches the terminal '
-                          'window (the route needs more than the controls can give, or the '
-                          'window is too narrow)')
+            if _unreachable(V[k], v_lo[k], v_hi[k]):
+                infeasible_from, reason = k, _UNREACHABLE.format(k=k)
             if progress is not None:
                 progress(N - k, N)
             continue
@@ -617,12 +613,8 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
                                                None if collapsed else ends, 0)
             v_hi[k, d] = _modal_boundary_value(pairs[d], nodes_next, hi_d, best, n_x,
                                                None if collapsed else ends, 1)
-        if not (np.isfinite(V[k]).any() or np.isfinite(v_lo[k]).any()
-                or np.isfinite(v_hi[k]).any()):
-            infeasible_from = k
-            reason = (f'at step {k} no state in any discrete state reaches the terminal window '
-                      '(the route needs more than the controls can give, or the window is '
-                      'too narrow)')
+        if _unreachable(V[k], v_lo[k], v_hi[k]):
+            infeasible_from, reason = k, _UNREACHABLE.format(k=k)
         if progress is not None:
             progress(N - k, N)
 
@@ -641,6 +633,15 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
     if on_infeasible == 'raise':
         sol.raise_for_status()
     return sol
+
+
+_UNREACHABLE = ('at step {k} no state in any discrete state reaches the terminal window (the '
+                'route needs more than the controls can give, or the window is too narrow)')
+
+
+def _unreachable(v: FloatArray, v_lo: FloatArray, v_hi: FloatArray) -> bool:
+    """Whether no (x, d) of a step has a finite cost-to-go."""
+    return not (np.isfinite(v).any() or np.isfinite(v_lo).any() or np.isfinite(v_hi).any())
 
 
 def _shifted_preps(stage: ModalStage, k: int, h: float, n_x: int, cache: _PrepCache,
