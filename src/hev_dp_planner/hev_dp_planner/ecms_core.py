@@ -176,6 +176,7 @@ class EcmsPolicy:
         self._cap_c = problem.params.battery.capacity_c
         self._mass_kg = problem.params.body.mass_kg
         self._cache: OrderedDict[tuple[float, float], StageTable | ModalStage] = OrderedDict()
+        self._row_cache: OrderedDict[tuple[float, float, int], StageTable] = OrderedDict()
         self._cache_size = max(1, int(cache_tables))
         self._integral: dict[int, float] = {}          # I_k after step k's update
         self.last_s_g_per_kj = params.s0_g_per_kj
@@ -204,8 +205,20 @@ class EcmsPolicy:
         return t
 
     def _table(self, k: int, d: int) -> StageTable:
-        st = self.stage(k)
-        return st.tables[int(d)] if isinstance(st, ModalStage) else st
+        """The table of step k in the from-state the vehicle is in: built for that state
+        alone (:meth:`HevDpProblem.stage_from`: one switch-cost integration instead of
+        three), cached by (v(k), v(k+1), d)."""
+        key = (*self.problem._key(k), int(d))
+        t = self._row_cache.get(key)
+        if t is None:
+            t = self.problem.stage_from(k, int(d))
+            self.tables_built += 1
+            self._row_cache[key] = t
+            if len(self._row_cache) > self._cache_size:
+                self._row_cache.popitem(last=False)
+        else:
+            self._row_cache.move_to_end(key)
+        return t
 
     def _row(self, table: StageTable, soc: float) -> tuple[np.ndarray, np.ndarray]:
         """(cost, dSoC) of every control at ``soc`` (state-dependent tables: linear between

@@ -647,7 +647,22 @@ class HevDpProblem:
             return base
         return self._modal_stage(k, c, base)
 
-    def _modal_stage(self, k: int, c: ControlSet, base: StageTable) -> ModalStage:
+    def stage_from(self, k: int, d: int) -> StageTable:
+        """The table of step k in from-state ``d`` alone (mode-only discrete state): what a
+        causal controller that knows its state needs, without the switch costs of the other
+        from-states (:class:`~hev_dp_planner.ecms_core.EcmsPolicy`). Equal to
+        ``stage(k).table(d)``."""
+        if self.formulation != 'drivable' or self.speed_state:
+            st = self.stage(k)
+            return st.table(int(d)) if isinstance(st, ModalStage) else st
+        if not 0 <= int(d) < N_MODES:
+            raise GridError('d', d, f'is not a discrete state (0..{N_MODES - 1})')
+        c = self._build_controls(k)
+        base = self._base_table(c)
+        return self._modal_stage(k, c, base, rows=(int(d),)).table(int(d))
+
+    def _modal_stage(self, k: int, c: ControlSet, base: StageTable,
+                     rows: tuple[int, ...] = tuple(range(N_MODES))) -> ModalStage:
         """Tables per discrete state (what the previous step did: EV, parallel fuelled,
         power-split, parallel unfuelled): the base table plus the cost and SoC change of
         switching from there into each control (:mod:`hev_sim_node.switching`) and the
@@ -664,6 +679,7 @@ class HevDpProblem:
 
         EV -> parallel unfuelled costs the impact. A power-split engine stops from its idle
         speed: the discrete state does not carry the speed it had (stops come at low power).
+        ``rows``: the from-states whose prices are computed (the others get the base table).
         """
         sw = self.switch_costs
         v = float(self.cycle.speed_m_s[k])         # the switch happens at the step's start
@@ -682,26 +698,31 @@ class HevDpProblem:
         e_j = np.zeros((N_MODES, to.size))
         fuel = np.zeros((N_MODES, to.size))
         start_fuel = self.params.engine.start_fuel_g
-        if split.any():
+        if split.any() and Mode.EV in rows:
             st = sw.engine_start(v, a, c.omega_e_rad_s[split], dt)
             e_j[Mode.EV, split] = st.battery_j
             fuel[Mode.EV, split] = st.fuel_g
+        if split.any() and (Mode.PARALLEL in rows or STATE_PARALLEL_CUT in rows):
             ps = sw.parallel_to_split(v, a, c.omega_e_rad_s[split], dt, False)
             e_j[Mode.PARALLEL, split] = ps.battery_j
             fuel[Mode.PARALLEL, split] = ps.fuel_g
             e_j[STATE_PARALLEL_CUT, split] = ps.battery_j
             fuel[STATE_PARALLEL_CUT, split] = ps.fuel_g + start_fuel
         for sel, fuelled in ((par, True), (cut, False)):
-            if sel.any():
+            if sel.any() and Mode.EV in rows:
                 en = sw.parallel_engagement(v, a, dt, fuelled)
                 e_j[Mode.EV, sel] = float(en.battery_j)
                 fuel[Mode.EV, sel] = float(en.fuel_g)
         fuel[STATE_PARALLEL_CUT, par] = start_fuel
-        stop = sw.engine_stop(v, a, self.params.engine.idle_speed_rpm * RPM_TO_RAD_S, dt)
-        e_j[Mode.SPLIT, ev] = float(stop.battery_j)
+        if Mode.SPLIT in rows:
+            stop = sw.engine_stop(v, a, self.params.engine.idle_speed_rpm * RPM_TO_RAD_S, dt)
+            e_j[Mode.SPLIT, ev] = float(stop.battery_j)
         pen = self.switch_penalty_g
         tables: list[StageTable] = []
         for d in range(N_MODES):
+            if d not in rows:
+                tables.append(base)
+                continue
             mode_d = Mode.PARALLEL if d == STATE_PARALLEL_CUT else d
             penalty = np.where(mode != mode_d, pen, 0.0)
             extra_cost = fuel[d] + gamma * e_j[d] + penalty

@@ -205,3 +205,18 @@ def test_forecast_and_hindsight(short_problem):
     assert trials[0][1] < 0.6 < trials[-1][1], trials
     assert abs(h.result.soc_final - 0.6) == min(abs(f - 0.6) for _, f in trials)
     assert h.iterations == len(trials) <= 8
+
+
+def test_table_of_one_from_state_equals_the_stage_s():
+    """What the ECMS builds per step (the from-state it is in, one switch-cost integration)
+    is the DP stage's table of that state, to the bit."""
+    cycle = get_cycle('nedc')
+    problem = HevDpProblem(PARAMS, cycle, CASES[2], formulation='drivable')
+    for k in (0, 60, 200, 540):
+        stage = problem._stage(k)
+        for d in range(stage.n_discrete):
+            one = problem.stage_from(k, d)
+            np.testing.assert_array_equal(one.cost, stage.table(d).cost)
+            np.testing.assert_array_equal(one.dx, stage.table(d).dx)
+    with pytest.raises(GridError, match='d = 7'):
+        problem.stage_from(0, 7)
