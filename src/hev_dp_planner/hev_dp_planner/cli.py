@@ -85,7 +85,9 @@ def _print_totals(r: PlanResult) -> None:
           f"domega_e {g.domega_e_rpm} rpm), model {s['model']}, formulation "
           f"{s['formulation']}")
     print(f"  steps {s['n_steps']}, SoC points {s['n_soc']}, controls per step up to "
-          f"{s['n_controls_max']}")
+          f"{s['n_controls_max']}, discrete states {s['n_discrete_states']}"
+          + (f" (engine-speed bands of {s['speed_band_rpm']:g} rpm)"
+             if s['speed_band_rpm'] else ''))
     print(f"  calculation time   {s['solve_seconds']:10.2f} s")
     print(f"  total cost         {s['total_cost_g']:10.2f} g  (fuel {s['fuel_g']:.2f} g, "
           f"electric {s['electric_cost_g']:+.2f} g)")
