@@ -7,9 +7,9 @@ again). This is the same method as ``solve_ivp(method='RK45')`` (the Dormand-Pri
 its error norm and step-size rule, its fourth-order dense output), written for tuples of
 floats, with:
 
-- no history: every step starts from the same trial step (the whole step, or a fixed
-  fraction in power-split), so the result depends on the state, the input and the step
-  length only (a controller that runs the same model predicts the plant exactly);
+- no history: every step starts from the same trial step (the caller's ``first_h``), so
+  the result depends on the state, the input and the step length only (a controller that
+  runs the same model predicts the plant exactly);
 - the zero crossings of the vehicle speed and (power-split) the engine speed located on
   the dense output, the state put on exactly 0 and the integration continued, as
   :meth:`Powertrain.step` does with ``solve_ivp``'s terminal events; a speed that starts
@@ -57,6 +57,9 @@ _GAUSS = ((0.5 - math.sqrt(15.0) / 10.0, 5 / 18), (0.5, 8 / 18),
 #: the engine speed (rad/s) past a switching level at which the far side is evaluated
 _LEVEL_NUDGE = 1e-7
 _TIME_EPS = 1e-12
+#: a switching level crossed between these fractions of a step makes the step start again,
+#: this much longer than the estimated crossing, so that it ends just past the level
+_LEVEL_S_MIN, _LEVEL_S_MAX, _LEVEL_OVERSHOOT = 0.01, 0.99, 1e-4
 
 Vec = tuple[float, ...]
 Rhs = Callable[[Vec], tuple[Vec, Any]]
@@ -150,7 +153,8 @@ def dopri5_step(rhs: Rhs, y0: Vec, dt: float, out_t: Sequence[float], rtol: floa
             other components come from the dense output (the jump does not touch them),
             the fuel from a Gauss quadrature of the rate on the near side, and the next
             segment starts with the rate of the far side. Without this the error control
-            resolves the jump with tens of rejected steps.
+            resolves the jump with tens of rejected steps. A step that crosses a level
+            well inside it is first taken again ending just past the level.
 
     Returns:
         (output states, the rhs result at each, the end state, the rhs result there, number
@@ -176,6 +180,7 @@ def dopri5_step(rhs: Rhs, y0: Vec, dt: float, out_t: Sequence[float], rtol: floa
     rejected = False
     levels = tuple(switch_levels) if engine_free else ()
     rejected_at: tuple[float, float, float] | None = None
+    retry_t = -1.0
     while t < dt - _TIME_EPS:
         if n_rhs > max_rhs:
             raise StepBudgetError(f'more than {max_rhs} right-hand-side evaluations '
@@ -201,6 +206,18 @@ def dopri5_step(rhs: Rhs, y0: Vec, dt: float, out_t: Sequence[float], rtol: floa
         k7, aux7 = rhs(y_new)
         n_rhs += 6
         lvl = _level_crossed(levels, y[0], y_new[0], 0.5 * _LEVEL_NUDGE) if levels else None
+        if lvl is not None and retry_t != t:
+            # a switching level inside the step: take the step again so that it ends just
+            # past the level, once per start time. The state at the level then comes from
+            # the dense output at the end of a step that ends there (the mid-step dense output
+            # is fourth order and its error is not controlled: over NEDC under the DP's
+            # commands it put 4e-5 g into the fuel and 2e-7 into the SoC)
+            s_l = _crossing_either(y[0], _dense_coeffs((k1, k2, k3, k4, k5, k6, k7), h)[0],
+                                   -lvl)
+            if _LEVEL_S_MIN < s_l < _LEVEL_S_MAX:
+                retry_t = t
+                h *= s_l * (1.0 + _LEVEL_OVERSHOOT)
+                continue
         # error norm of solve_ivp: rms of err / (atol + rtol max(|y|, |y_new|)); across a
         # switching level without the jumping component (it is integrated apart, below)
         acc = 0.0

@@ -40,8 +40,9 @@ MAX_SEGMENTS = 32
 #: (m/s, rad/s): held at 0 it is no crossing
 EVENT_LEVEL = 1e-9
 #: the fast integrator's trial step in power-split, a fraction of the step (EV and
-#: parallel try the whole step first)
-FIRST_STEP_SPLIT = 0.25
+#: parallel try the whole step first). 1.0 against 0.25 before: 5 % fewer evaluations on
+#: NEDC under the DP's commands, and smaller summed SoC errors (docs/benchmarks.md)
+FIRST_STEP_SPLIT = 1.0
 #: the inverters hold the battery power within this much (W) below its limit
 POWER_LIMIT_TOL_W = 1e-6
 
@@ -557,7 +558,9 @@ class Powertrain:
             out_y, out_f, y, f_end, n_rhs = dopri5_step(
                 rhs, y0, dt_s, out_t, rtol, atol_v, on_mode, mode == Mode.SPLIT, first_h,
                 EVENT_LEVEL, MAX_RHS_PER_STEP, MAX_SEGMENTS,
-                switch_levels=self.engine_switch_speeds_rad_s())
+                # a fuel cut (a negative request) is never fuelled: its fuel rate is 0 at
+                # every speed, so there is no level to stop at
+                switch_levels=self.engine_switch_speeds_rad_s() if u.tau_e_nm >= 0.0 else ())
         except StepBudgetError as exc:
             raise IntegrationError(f'integration of the step from t = {state.time_s:.3f} s: '
                                    f'{exc}; the step was abandoned') from None
