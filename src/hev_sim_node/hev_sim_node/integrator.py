@@ -130,7 +130,8 @@ def _level_crossed(levels: Sequence[float], a: float, b: float, eps: float) -> f
 def dopri5_step(rhs: Rhs, y0: Vec, dt: float, out_t: Sequence[float], rtol: float,
                 atol: Sequence[float], on_mode: Callable[[Vec], Vec], engine_free: bool,
                 first_h: float, event_level: float, max_rhs: int, max_segments: int,
-                n_free: int = 2, switch_levels: Sequence[float] = (), i_jump: int = 3
+                n_free: int = 2, switch_levels: Sequence[float] = (), i_jump: int = 3,
+                output_aux: Callable[[Vec], Any] | None = None
                 ) -> tuple[list[Vec], list[Any], Vec, Any, int]:
     """Integrate ``y' = rhs(y)[0]`` over [0, dt] from ``y0``; y = (omega_e, v, ...).
 
@@ -156,8 +157,11 @@ def dopri5_step(rhs: Rhs, y0: Vec, dt: float, out_t: Sequence[float], rtol: floa
             resolves the jump with tens of rejected steps. A step that crosses a level
             well inside it is first taken again ending just past the level.
 
+        output_aux: y -> what to keep at an output time inside the step (default: the rhs
+            result there); the output at the step's end keeps the rhs result.
+
     Returns:
-        (output states, the rhs result at each, the end state, the rhs result there, number
+        (output states, what was kept at each, the end state, the rhs result there, number
         of rhs evaluations).
     """
     n = len(y0)
@@ -287,7 +291,7 @@ def dopri5_step(rhs: Rhs, y0: Vec, dt: float, out_t: Sequence[float], rtol: floa
                 if q is None:
                     q = _dense_coeffs((k1, k2, k3, k4, k5, k6, k7), h)
                 yo = on_mode(state_at(min((to - t) / h, 1.0)))
-                ao = rhs(yo)[1]
+                ao = rhs(yo)[1] if output_aux is None else output_aux(yo)
                 n_rhs += 1
             out_y.append(yo)
             out_aux.append(ao)

@@ -27,7 +27,7 @@ from .integrator import StepBudgetError, dopri5_step
 from .params import RPM_TO_RAD_S, VehicleParams
 
 __all__ = ['Command', 'IntegrationError', 'PlantState', 'PowerFlows', 'Powertrain',
-           'StepResult']
+           'StepResult', 'SubstepFlows']
 
 N_STATE = 4
 #: bound on right-hand-side evaluations in one step (a step that needs more is abandoned)
@@ -106,6 +106,19 @@ class PowerFlows:
 
 
 @dataclass(frozen=True)
+class SubstepFlows:
+    """What a published state needs of the flows at a sub-step (the fast integrator's
+    outputs inside a step): the same floats as the :class:`PowerFlows` there, without the
+    accelerations and the road, brake and driveline powers that only the integration uses."""
+
+    omega_e_rad_s: float
+    omega_g_rad_s: float
+    omega_m_rad_s: float
+    p_batt_w: float
+    fuel_rate_g_s: float
+
+
+@dataclass(frozen=True)
 class StepResult:
     """What one integration step produced."""
 
@@ -116,7 +129,9 @@ class StepResult:
     n_rhs: int
     states: tuple[PlantState, ...] = ()
     """States at the ``n_out`` output times of the step (the last is ``state``)."""
-    flows: tuple[PowerFlows, ...] = ()
+    flows: tuple[PowerFlows | SubstepFlows, ...] = ()
+    """The flows at the output times (the last is ``flows_end``); the fast integrator gives
+    :class:`SubstepFlows` (what a published state needs) inside the step."""
 
 
 def _largest_allowed_factor(e0: float, e_half: float, e1: float) -> float:
@@ -182,17 +197,16 @@ class Powertrain:
             self._limits_const = (float(dis), float(chg))
 
     # ------------------------------------------------------------------ physics
-    def _accel(self, mode: Mode, w_e: float, v: float, u: Command) -> tuple[float, float]:
-        """Accelerations with the one-sided constraints v >= 0 and (power-split) omega_e >= 0."""
+    def _accel(self, mode: Mode, w_e: float, v: float, tau_e: float, tau_g: float,
+               tau_m: float, tau_b: float) -> tuple[float, float]:
+        """Accelerations with the one-sided constraints v >= 0 and (power-split) omega_e >= 0
+        (tau_e 0 in EV, tau_g 0 outside power-split)."""
         model = self.model
-        tau_e = u.tau_e_nm if mode != Mode.EV else 0.0
-        tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
-        args = (tau_e, tau_g, u.tau_m_nm, u.tau_b_nm)
-        dwe, dv = (float(a) for a in model.accelerations(mode, w_e, v, *args, moving=True))
+        dwe_a, dv_a = model.accelerations(mode, w_e, v, tau_e, tau_g, tau_m, tau_b, moving=True)
+        dwe, dv = float(dwe_a), float(dv_a)
         if mode == Mode.SPLIT and w_e <= 0.0 and dwe < 0.0:
             # the engine stands still: its friction takes the reaction (no work at rest)
-            dwe, dv = 0.0, float(model.split_engine_held_accel(v, tau_g, u.tau_m_nm,
-                                                                u.tau_b_nm, True))
+            dwe, dv = 0.0, float(model.split_engine_held_accel(v, tau_g, tau_m, tau_b, True))
         if v <= 0.0 and dv <= BREAKAWAY_M_S2:
             # at rest: brake and rolling resistance hold the vehicle (static friction, which
             # also holds against a net push below BREAKAWAY_M_S2: without it a vehicle at
@@ -249,22 +263,29 @@ class Powertrain:
         mode = u.mode
         w_e, v, soc = self._on_constraints(mode, x)
         s = self.model.speeds(mode, w_e, v)
-        return self._power_limited(u, float(s.omega_g_rad_s), float(s.omega_m_rad_s), soc,
-                                   p_batt_w)
+        tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
+        scale = self._power_limit_scales(tau_g, u.tau_m_nm, float(s.omega_g_rad_s),
+                                         float(s.omega_m_rad_s), soc, p_batt_w)
+        if scale is None:
+            return u
+        return replace(u, tau_m_nm=u.tau_m_nm * scale[0], tau_g_nm=u.tau_g_nm * scale[1])
 
-    def _power_limited(self, u: Command, w_g: float, w_m: float, soc: float,
-                       p_batt_w: float | None) -> Command:
-        """:meth:`power_limited` with the machine speeds already known (the rhs has them)."""
-        tau_g = u.tau_g_nm if u.mode == Mode.SPLIT else 0.0
+    def _power_limit_scales(self, tau_g: float, tau_m: float, w_g: float, w_m: float,
+                            soc: float, p_batt_w: float | None
+                            ) -> tuple[float, float] | None:
+        """:meth:`power_limited` with the machine speeds already known (the rhs has them):
+        the factors on MG2's and MG1's torques, or None within the limits (tau_g 0 outside
+        power-split)."""
         c = self.components
+        tau_m_nm = tau_m
 
         def p_b(scale_m: float, scale_g: float) -> float:
-            return battery_power_scalar_w(u.tau_m_nm * scale_m, w_m, tau_g * scale_g, w_g,
+            return battery_power_scalar_w(tau_m_nm * scale_m, w_m, tau_g * scale_g, w_g,
                                           c.motor, c.generator)
         p_dis, p_chg = self._power_limits(soc)
         power = p_b(1.0, 1.0) if p_batt_w is None else p_batt_w
         if -p_chg <= power <= p_dis:
-            return u
+            return None
         discharging = power > p_dis
 
         def excess(f: float, m_on: bool, g_on: bool) -> float:
@@ -273,7 +294,7 @@ class Powertrain:
             return value - p_dis if discharging else -p_chg - value
         # scale the machines whose mechanical power has the offending sign; if that is not
         # enough, scale both machines together
-        m_on = (u.tau_m_nm * w_m > 0.0) == discharging
+        m_on = (tau_m_nm * w_m > 0.0) == discharging
         g_on = (tau_g * w_g > 0.0) == discharging
         if excess(0.0, m_on, g_on) > 0.0:
             m_on = g_on = True
@@ -315,10 +336,47 @@ class Powertrain:
                 if hi - lo <= 1e-15:
                     break
             f = lo
-        return replace(u, tau_m_nm=u.tau_m_nm * (f if m_on else 1.0),
-                       tau_g_nm=u.tau_g_nm * (f if g_on else 1.0))
+        return (f if m_on else 1.0), (f if g_on else 1.0)
 
-    def flows(self, x: np.ndarray, u: Command) -> PowerFlows:
+    def _operating_point(self, x: np.ndarray | tuple[float, ...], u: Command
+                         ) -> tuple[float, float, float, float, float, float, float, float,
+                                    float, float, float]:
+        """The state on the mode's constraints and what the machines give there:
+        (omega_e, v, SoC, tau_e, tau_g, tau_m, omega_g, omega_m, P_b, fuel rate, tau_B), the
+        torques after the fuel cut, the governor and the inverters' power limit (tau_e 0 in
+        EV, tau_g 0 outside power-split)."""
+        mode = u.mode
+        w_e, v, soc = self._on_constraints(mode, x)
+        fuel = 0.0
+        tau_e = 0.0
+        if mode != Mode.EV:
+            eng = self.components.engine
+            if eng.fuelled(w_e, u.tau_e_nm):
+                tau_e_max = self._governed_engine_torque_nm(w_e)
+                tau_e = fuel_torque = min(u.tau_e_nm, tau_e_max)
+                # between the firing speed and idle the governor fades the engine in: the net
+                # torque goes from the drag to the fuelled torque (continuous, no chattering)
+                fade = self._fade_in(w_e)
+                if fade < 1.0:
+                    tau_e = fade * tau_e - (1.0 - fade) * eng.friction_torque_scalar_nm(w_e)
+                fuel = fade * eng.fuel_rate_scalar_g_s(w_e, fuel_torque)
+            else:
+                # fuel cut (a negative request) or too slow to fire: the engine is dragged
+                tau_e = -eng.friction_torque_scalar_nm(w_e)
+        s = self.model.speeds(mode, w_e, v)
+        w_g, w_m = float(s.omega_g_rad_s), float(s.omega_m_rad_s)
+        c = self.components
+        tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
+        tau_m = u.tau_m_nm
+        p_b = battery_power_scalar_w(tau_m, w_m, tau_g, w_g, c.motor, c.generator)   # eq. (35)
+        if self.power_limit:
+            scale = self._power_limit_scales(tau_g, tau_m, w_g, w_m, soc, p_b)
+            if scale is not None:
+                tau_m, tau_g = tau_m * scale[0], tau_g * scale[1]
+                p_b = battery_power_scalar_w(tau_m, w_m, tau_g, w_g, c.motor, c.generator)
+        return w_e, v, soc, tau_e, tau_g, tau_m, w_g, w_m, p_b, fuel, u.tau_b_nm
+
+    def flows(self, x: np.ndarray | tuple[float, ...], u: Command) -> PowerFlows:
         """All powers and rates at state x = (omega_e, v, SoC, fuel) under command u.
 
         With ``power_limit`` (the default) the inverters keep the battery power within its
@@ -326,49 +384,25 @@ class Powertrain:
         :class:`BatteryPowerError`.
         """
         mode = u.mode
-        w_e, v, soc = self._on_constraints(mode, x)
-        fuelled = False
-        fade, fuel_torque = 1.0, 0.0
-        if mode != Mode.EV:
-            eng = self.components.engine
-            fuelled = eng.fuelled(w_e, u.tau_e_nm)
-            if fuelled:
-                tau_e_max = self._governed_engine_torque_nm(w_e)
-                tau_fuel = fuel_torque = min(u.tau_e_nm, tau_e_max)
-                # between the firing speed and idle the governor fades the engine in: the net
-                # torque goes from the drag to the fuelled torque (continuous, no chattering)
-                fade = self._fade_in(w_e)
-                if fade < 1.0:
-                    tau_fuel = fade * tau_fuel - (1.0 - fade) * eng.friction_torque_scalar_nm(w_e)
-                if tau_fuel != u.tau_e_nm:
-                    u = replace(u, tau_e_nm=tau_fuel)
-            else:
-                # fuel cut (a negative request) or too slow to fire: the engine is dragged
-                tau_drag = -eng.friction_torque_scalar_nm(w_e)
-                if u.tau_e_nm != tau_drag:
-                    u = replace(u, tau_e_nm=tau_drag)
-        s = self.model.speeds(mode, w_e, v)
-        w_g, w_m = float(s.omega_g_rad_s), float(s.omega_m_rad_s)
-        c = self.components
-        tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
-        p_b = battery_power_scalar_w(u.tau_m_nm, w_m, tau_g, w_g, c.motor, c.generator)   # eq. (35)
-        if self.power_limit:
-            limited = self._power_limited(u, w_g, w_m, soc, p_b)
-            if limited is not u:
-                u = limited
-                tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
-                p_b = battery_power_scalar_w(u.tau_m_nm, w_m, tau_g, w_g, c.motor, c.generator)
-        dwe, dv = self._accel(mode, w_e, v, u)
-        tau_e = u.tau_e_nm if mode != Mode.EV else 0.0
-        p_mach = tau_e * w_e + tau_g * w_g + u.tau_m_nm * w_m
+        w_e, v, soc, tau_e, tau_g, tau_m, w_g, w_m, p_b, fuel, tau_b = \
+            self._operating_point(x, u)
+        dwe, dv = self._accel(mode, w_e, v, tau_e, tau_g, tau_m, tau_b)
+        p_mach = tau_e * w_e + tau_g * w_g + tau_m * w_m
         p_road = float(self.model.road_load_n(v, v > 0.0)) * v
-        p_brake = u.tau_b_nm * v / self.model.r_tire
+        p_brake = tau_b * v / self.model.r_tire
         # driveline loss of eq. (20) from the propeller-shaft torque the vehicle receives
-        p_loss = float(self.model.driveline_loss_from_motion_w(v, dv, u.tau_b_nm, v > 0.0))
+        p_loss = float(self.model.driveline_loss_from_motion_w(v, dv, tau_b, v > 0.0))
         soc_rate = self.battery.soc_rate_checked(p_b, soc)                                # eq. (37)
-        fuel = fade * c.engine.fuel_rate_scalar_g_s(w_e, fuel_torque) if fuelled else 0.0
         return PowerFlows(w_e, w_g, w_m, dwe, dv, p_mach, p_road, p_brake, p_loss, p_b,
                           soc_rate, fuel)
+
+    def substep_flows(self, x: np.ndarray | tuple[float, ...], u: Command) -> SubstepFlows:
+        """:meth:`flows`' speeds, battery power and fuel rate at x (the same floats), for a
+        published state: no accelerations, road, brake or driveline powers."""
+        w_e, _v, soc, _te, _tg, _tm, w_g, w_m, p_b, fuel, _tb = self._operating_point(x, u)
+        if not self.power_limit:
+            self.battery.soc_rate_checked(p_b, soc)  # beyond U_o^2/(4 R_b) raises, as flows
+        return SubstepFlows(w_e, w_g, w_m, p_b, fuel)
 
     def rhs(self, t: float, x: np.ndarray, u: Command) -> np.ndarray:
         """dx/dt for ``solve_ivp``: x = (omega_e, v, SoC, fuel mass), u held constant.
@@ -550,6 +584,9 @@ class Powertrain:
 
         def on_mode(y: tuple[float, ...]) -> tuple[float, ...]:
             return self._on_mode_floats(mode, y)
+
+        def out_aux(y: tuple[float, ...]) -> SubstepFlows:
+            return self.substep_flows(y, u)
         y0 = on_mode((float(state.omega_e_rad_s), float(state.v_m_s), float(state.soc),
                       float(state.fuel_g), 0.0, 0.0, 0.0, 0.0))
         out_t = [dt_s * (i + 1) / n_out for i in range(n_out)]
@@ -560,7 +597,8 @@ class Powertrain:
                 EVENT_LEVEL, MAX_RHS_PER_STEP, MAX_SEGMENTS,
                 # a fuel cut (a negative request) is never fuelled: its fuel rate is 0 at
                 # every speed, so there is no level to stop at
-                switch_levels=self.engine_switch_speeds_rad_s() if u.tau_e_nm >= 0.0 else ())
+                switch_levels=self.engine_switch_speeds_rad_s() if u.tau_e_nm >= 0.0 else (),
+                output_aux=out_aux)
         except StepBudgetError as exc:
             raise IntegrationError(f'integration of the step from t = {state.time_s:.3f} s: '
                                    f'{exc}; the step was abandoned') from None
