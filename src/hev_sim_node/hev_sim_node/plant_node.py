@@ -272,6 +272,12 @@ class PlantNode(Node):
             if self.core.done:
                 self._finish()                       # now, not a tick later
 
+    def can_step(self) -> bool:
+        """Lockstep: the next tick runs a step (its command is here) or ends the route."""
+        core = self.core
+        return self.started and not self.finished and (core.done
+                                                         or core.has_command_for(core.step_index))
+
     def _tick_lockstep(self) -> None:
         """Run the step once its command is here; without one, wait at most
         ``lockstep_timeout_s`` of the plant's own waiting (see the module docstring)."""
@@ -445,9 +451,13 @@ def _spin(node: PlantNode, executor: Executor) -> None:
     lockstep = node.pacing == 'lockstep'
     node._spin_executor = executor
     while rclpy.ok() and not (node.finished and node.exit_when_done):
-        executor.spin_once(timeout_sec=0.0005 if lockstep else 0.1)
         if lockstep:
+            # the step's command already here (sent ahead): take what is ready and run it
+            # at once; otherwise wait for an event (at most 0.5 ms, then look again)
+            executor.spin_once(timeout_sec=0.0 if node.can_step() else 0.0005)
             node.tick()
+        else:
+            executor.spin_once(timeout_sec=0.1)
     if node.finished:
         # the last messages and route_done reach every subscriber: wait until each has
         # acknowledged them (at most ACK_TIMEOUT_S: a subscriber may have died), then 0.2 s
