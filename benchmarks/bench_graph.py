@@ -4,6 +4,7 @@
     python benchmarks/bench_graph.py [--route nedc] [--case 2] [--out out/bench_graph]
                                      [--realtime 50,10] [--realtime-route-s 60] [--late]
                                      [--loaded-realtime 5] [--loaded-route-s 120] [--hogs N]
+                                     [--in-process-runs 3]
 
 Prints each figure of issue 12 with its goal beside it:
 
@@ -14,7 +15,9 @@ Prints each figure of issue 12 with its goal beside it:
   directly, the plant's state rows built but not sent): real-time factor (goal 1000x), fuel
   and SoC against the graph's (goal: equal), and the graph's time against it;
 - the integrator alone on the loop's commands: the plant's dopri5 against solve_ivp at the
-  plant's tolerances (time per step);
+  plant's tolerances (time per step), and its error against solve_ivp at tight tolerance
+  (bounds: speed 1e-4 m/s, SoC 1e-7 and fuel 1e-4 g summed over the route, energy balance
+  1e-6 of the machine work);
 - real-time pacing on a trapezoid route of ``--realtime-route-s`` at each factor of
   ``--realtime`` (``''`` to skip): achieved factor (goal within 2 %), misses (goal 0),
   commands taken after their step had begun, the lag the plant gave up;
@@ -47,19 +50,14 @@ def _load() -> str:
     return f'load {one:.2f} (5 min {five:.2f}) on {os.cpu_count()} cores'
 
 
-def in_process_reference(route: str, case: int) -> dict[str, float]:
-    """The lockstep loop of the graph in this process, without ROS: wall time and fuel; and
-    the plant's integration alone on the same commands with solve_ivp (the reference path)."""
+def _drive_in_process(plan, params, cycle):
+    """One lockstep loop of the graph in this process: PlannerCore answers every boundary
+    state, PlantCore integrates the step and builds its state rows (not sent)."""
     from hev_dp_planner.planner_core import PlannerCore
-    from hev_dp_planner.planning import plan_route
     from hev_msgs_py.schemas import PlantState, records_from_rows
-    from hev_sim_node.cycles import get_cycle
-    from hev_sim_node.params import load_vehicle_params
     from hev_sim_node.plant_core import PlantCore
 
-    params = load_vehicle_params(None)
-    cycle = get_cycle(route, dt_s=1.0)
-    planner = PlannerCore(plan_route(params, cycle, case))
+    planner = PlannerCore(plan)
     core = PlantCore(params, cycle, 0.6, 1.0, 10)
     state = core.state_message()
     starts, applied = [], []
@@ -76,8 +74,30 @@ def in_process_reference(route: str, case: int) -> dict[str, float]:
         states = core.advance_step()
         t_int += time.perf_counter() - t1
         state = records_from_rows(PlantState, core.state_rows(states, core.substep_flows))[-1]
-    wall = time.perf_counter() - t0
-    cpu = time.process_time() - cpu0
+    return {'wall_s': time.perf_counter() - t0, 'cpu_s': time.process_time() - cpu0,
+            'integrate_s': t_int, 'starts': starts, 'applied': applied, 'state': state,
+            'core': core}
+
+
+def in_process_reference(route: str, case: int, runs: int = 3) -> dict[str, float]:
+    """The lockstep loop of the graph in this process, without ROS, ``runs`` times (the
+    fastest counts: on a shared machine the others measure its neighbours): wall time and
+    fuel; and the plant's integration alone on the same commands with solve_ivp (the
+    reference path)."""
+    from hev_dp_planner.planning import plan_route
+    from hev_sim_node.cycles import get_cycle
+    from hev_sim_node.params import load_vehicle_params
+
+    params = load_vehicle_params(None)
+    cycle = get_cycle(route, dt_s=1.0)
+    plan = plan_route(params, cycle, case)
+    drives = [_drive_in_process(plan, params, cycle) for _ in range(max(runs, 1))]
+    best = min(drives, key=lambda d: d['wall_s'])
+    wall, cpu, t_int = best['wall_s'], min(d['cpu_s'] for d in drives), best['integrate_s']
+    starts, applied, state, core = best['starts'], best['applied'], best['state'], best['core']
+    if any(d['state'] != state for d in drives):
+        raise RuntimeError('the in-process loop gave different states in two runs')
+    all_walls = [round(d['wall_s'], 3) for d in drives]
     # the integrator alone, both methods, the same steps and tolerances
     pt = core.powertrain
     per_method = {}
@@ -90,7 +110,41 @@ def in_process_reference(route: str, case: int) -> dict[str, float]:
         per_method[method] = {'s': time.perf_counter() - t1, 'rhs_per_step': n_rhs / len(starts)}
     return {'wall_s': wall, 'cpu_s': cpu, 'integrate_s': t_int, 'fuel_g': state.fuel_g,
             'soc': state.soc, 'real_time_factor': core.n_steps * core.control_dt_s / wall,
-            'integrator': per_method}
+            'integrator': per_method, 'walls_s': all_walls,
+            'integrator_error': integrator_error(pt, starts, applied, core)}
+
+
+#: the reference of the integrator's error bounds: solve_ivp (RK45) at tight tolerance, as in
+#: the tests (src/hev_dp_planner/test/test_closed_loop_integrator.py)
+REF_RTOL = 1e-11
+REF_ATOL = (1e-10, 1e-12, 1e-14, 1e-12, 1e-6, 1e-6, 1e-6, 1e-6)
+
+
+def integrator_error(pt, starts, applied, core) -> dict[str, float]:
+    """The plant's integrator against the reference on the loop's own steps (each from the
+    same state with the same command): the largest speed difference at a sub-step, the SoC
+    and fuel differences at the step ends summed over the route, and the fast path's energy
+    balance (machine work against road, brake, driveline loss and kinetic energy) summed."""
+    import numpy as np
+    v_max = soc = fuel = residual = work = 0.0
+    m = pt.model
+    for s, u in zip(starts, applied):
+        ref = pt.step(s, u, core.control_dt_s, rtol=REF_RTOL, atol=np.array(REF_ATOL),
+                      n_out=core.substeps)
+        new = pt.step(s, u, core.control_dt_s, rtol=core.rtol, atol=core.atol,
+                      n_out=core.substeps, method='dopri5')
+        v_max = max(v_max, max(abs(a.v_m_s - b.v_m_s) for a, b in zip(ref.states, new.states)))
+        soc += new.state.soc - ref.state.soc
+        fuel += new.state.fuel_g - ref.state.fuel_g
+        start = pt.enter_mode(s, u.mode)
+        ke0 = float(m.kinetic_energy_j(start.mode, start.omega_e_rad_s, start.v_m_s))
+        ke1 = float(m.kinetic_energy_j(new.state.mode, new.state.omega_e_rad_s,
+                                       new.state.v_m_s))
+        w_mach, w_road, w_brake, w_loss = (float(x) for x in new.energy_j)
+        residual += w_mach - w_road - w_brake - w_loss - (ke1 - ke0)
+        work += abs(w_mach)
+    return {'v_max_m_s': v_max, 'soc_sum': soc, 'fuel_sum_g': fuel,
+            'energy_residual_rel': residual / max(work, 1.0)}
 
 
 def realtime_pacing(factors: list[float], route_s: int, case: int, out: Path,
@@ -212,6 +266,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--loaded-route-s', type=int, default=120)
     p.add_argument('--hogs', type=int, default=os.cpu_count() or 1,
                    help='busy processes for --loaded-realtime (default: one per core)')
+    p.add_argument('--in-process-runs', type=int, default=3,
+                   help='runs of the in-process loop; the fastest counts (default 3)')
     p.add_argument('--late', action='store_true',
                    help='also run the lockstep graph without the early command')
     args = p.parse_args(argv)
@@ -219,6 +275,8 @@ def main(argv: list[str] | None = None) -> int:
         factors = [float(x) for x in args.realtime.split(',') if x.strip()]
     except ValueError:
         p.error(f'--realtime {args.realtime!r}: give factors like 50,10')
+    if not 1 <= args.in_process_runs <= 20:
+        p.error(f'--in-process-runs {args.in_process_runs}: must be 1-20')
     if args.hogs < 0 or args.hogs > 64:
         p.error(f'--hogs {args.hogs}: must be 0-64')
     if args.loaded_realtime < 0 or args.loaded_route_s < 31:
@@ -231,11 +289,12 @@ def main(argv: list[str] | None = None) -> int:
     graph = lockstep(args.route, args.case, args.out, env, early=True)
     late = lockstep(args.route, args.case, args.out.parent / (args.out.name + '_late'), env,
                     early=False) if args.late else None
-    ref = in_process_reference(args.route, args.case)
+    ref = in_process_reference(args.route, args.case, args.in_process_runs)
     plant = graph['summary'].get('plant', {})
     same = plant.get('fuel_g') == ref['fuel_g'] and plant.get('soc') == ref['soc']
     cpu_rtf = plant.get('route_s', 0.0) / max(ref['cpu_s'], 1e-9)
-    print(f'  in one process        the same loop without ROS: {ref["wall_s"]:.2f} s wall '
+    print(f'  in one process        the same loop without ROS, fastest of '
+          f'{len(ref["walls_s"])} runs {ref["walls_s"]}: {ref["wall_s"]:.2f} s wall '
           f'({ref["cpu_s"]:.2f} s CPU, {ref["integrate_s"]:.2f} s integrating) -> '
           f'{ref["real_time_factor"]:.0f}x real time (goal 1000x: '
           f'{"PASS" if ref["real_time_factor"] >= 1000 else "FAIL"}; {cpu_rtf:.0f}x of its '
@@ -243,11 +302,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f'    fuel / SoC          {ref["fuel_g"]:.6f} g, {ref["soc"]:.8f}: '
           f'{"equal to" if same else "NOT equal to"} the graph\'s (goal: equal)')
     print(f'    graph / in-process  the graph takes {graph["wall_s"] / ref["wall_s"]:.2f}x the '
-          'time of the loop in one process')
+          f'time of the loop in one process ({graph["real_time_factor"]:.0f}x against '
+          f'{ref["real_time_factor"]:.0f}x real time)')
     d, i = ref['integrator']['dopri5'], ref['integrator']['solve_ivp']
     print(f'    integrator alone    dopri5 {d["s"]:.2f} s ({d["rhs_per_step"]:.1f} rhs/step), '
           f'solve_ivp {i["s"]:.2f} s ({i["rhs_per_step"]:.1f} rhs/step) at the plant\'s '
           f'tolerances: {i["s"] / max(d["s"], 1e-9):.2f}x')
+    e = ref['integrator_error']
+    ok = (e['v_max_m_s'] < 1e-4 and abs(e['soc_sum']) < 1e-7 and abs(e['fuel_sum_g']) < 1e-4
+          and abs(e['energy_residual_rel']) < 1e-6)
+    print(f'    integrator error    against solve_ivp at rtol {REF_RTOL:g} on the loop\'s own '
+          f'steps: speed {e["v_max_m_s"]:.2e} m/s (bound 1e-4), SoC summed '
+          f'{e["soc_sum"]:+.2e} (bound 1e-7), fuel summed {e["fuel_sum_g"]:+.2e} g (bound '
+          f'1e-4), energy balance {e["energy_residual_rel"]:+.1e} of the machine work (bound '
+          f'1e-6): {"PASS" if ok else "FAIL"}')
     pacing = realtime_pacing(factors, args.realtime_route_s, args.case, args.out, env)
     loaded = loaded_realtime(args.loaded_realtime, args.hogs, args.loaded_route_s, args.case,
                              args.out, env) if args.loaded_realtime > 0 else None

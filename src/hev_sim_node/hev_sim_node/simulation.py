@@ -270,22 +270,32 @@ class Powertrain:
             return u
         return replace(u, tau_m_nm=u.tau_m_nm * scale[0], tau_g_nm=u.tau_g_nm * scale[1])
 
+
     def _power_limit_scales(self, tau_g: float, tau_m: float, w_g: float, w_m: float,
                             soc: float, p_batt_w: float | None
-                            ) -> tuple[float, float] | None:
+                            ) -> tuple[float, float, float] | None:
         """:meth:`power_limited` with the machine speeds already known (the rhs has them):
-        the factors on MG2's and MG1's torques, or None within the limits (tau_g 0 outside
-        power-split)."""
+        the factors on MG2's and MG1's torques and the battery power with them, or None
+        within the limits (tau_g 0 outside power-split)."""
         c = self.components
-        tau_m_nm = tau_m
-
-        def p_b(scale_m: float, scale_g: float) -> float:
-            return battery_power_scalar_w(tau_m_nm * scale_m, w_m, tau_g * scale_g, w_g,
-                                          c.motor, c.generator)
         p_dis, p_chg = self._power_limits(soc)
-        power = p_b(1.0, 1.0) if p_batt_w is None else p_batt_w
+        power = p_batt_w if p_batt_w is not None else battery_power_scalar_w(
+            tau_m, w_m, tau_g, w_g, c.motor, c.generator)
         if -p_chg <= power <= p_dis:
             return None
+        tau_m_nm = tau_m
+        # every battery power the search asks for, by the factors (the one at full torque is
+        # known: no evaluation is made twice)
+        seen: dict[tuple[float, float], float] = {(1.0, 1.0): power}
+
+        def p_b(scale_m: float, scale_g: float) -> float:
+            key = (scale_m, scale_g)
+            value = seen.get(key)
+            if value is None:
+                value = seen[key] = battery_power_scalar_w(tau_m_nm * scale_m, w_m,
+                                                           tau_g * scale_g, w_g, c.motor,
+                                                           c.generator)
+            return value
         discharging = power > p_dis
 
         def excess(f: float, m_on: bool, g_on: bool) -> float:
@@ -336,7 +346,8 @@ class Powertrain:
                 if hi - lo <= 1e-15:
                     break
             f = lo
-        return (f if m_on else 1.0), (f if g_on else 1.0)
+        scale_m, scale_g = (f if m_on else 1.0), (f if g_on else 1.0)
+        return scale_m, scale_g, p_b(scale_m, scale_g)
 
     def _operating_point(self, x: np.ndarray | tuple[float, ...], u: Command
                          ) -> tuple[float, float, float, float, float, float, float, float,
@@ -372,8 +383,7 @@ class Powertrain:
         if self.power_limit:
             scale = self._power_limit_scales(tau_g, tau_m, w_g, w_m, soc, p_b)
             if scale is not None:
-                tau_m, tau_g = tau_m * scale[0], tau_g * scale[1]
-                p_b = battery_power_scalar_w(tau_m, w_m, tau_g, w_g, c.motor, c.generator)
+                tau_m, tau_g, p_b = tau_m * scale[0], tau_g * scale[1], scale[2]
         return w_e, v, soc, tau_e, tau_g, tau_m, w_g, w_m, p_b, fuel, u.tau_b_nm
 
     def flows(self, x: np.ndarray | tuple[float, ...], u: Command) -> PowerFlows:
