@@ -11,8 +11,9 @@ Prints each figure of issue 12 with its goal beside it:
 - the lockstep graph on the route: wall time and real-time factor (goal 200x), lost messages
   per plant topic and missed commands (goal 0), where the plant's time went (integration,
   publication, waiting for commands) and how many steps it had to wait for a command;
-- the same closed loop in one process without ROS (PlantCore and PlannerCore called
-  directly, the plant's state rows built but not sent): real-time factor (goal 1000x), fuel
+- the same closed loop in one process without ROS (``run_closed_loop``: PlantCore and
+  PlannerCore called directly, the plant's state rows built and checked but not sent;
+  fastest of ``--in-process-runs``): real-time factor (goal 1000x), fuel
   and SoC against the graph's (goal: equal), and the graph's time against it;
 - the integrator alone on the loop's commands: the plant's dopri5 against solve_ivp at the
   plant's tolerances (time per step), and its error against solve_ivp at tight tolerance
@@ -50,9 +51,9 @@ def _load() -> str:
     return f'load {one:.2f} (5 min {five:.2f}) on {os.cpu_count()} cores'
 
 
-def _drive_in_process(plan, params, cycle):
-    """One lockstep loop of the graph in this process: PlannerCore answers every boundary
-    state, PlantCore integrates the step and builds its state rows (not sent)."""
+def _steps_in_process(plan, params, cycle):
+    """The loop once more, recording each step's start state and applied command (for the
+    integrator alone), not timed."""
     from hev_dp_planner.planner_core import PlannerCore
     from hev_msgs_py.schemas import PlantState, records_from_rows
     from hev_sim_node.plant_core import PlantCore
@@ -61,29 +62,26 @@ def _drive_in_process(plan, params, cycle):
     core = PlantCore(params, cycle, 0.6, 1.0, 10)
     state = core.state_message()
     starts, applied = [], []
-    t_int = 0.0
-    t0 = time.perf_counter()
-    cpu0 = time.process_time()
     while not core.done:
         cmd = planner.command(state)
         if cmd is not None:
             core.offer(cmd)
         starts.append(core.state)
         applied.append(core.begin_step())
-        t1 = time.perf_counter()
         states = core.advance_step()
-        t_int += time.perf_counter() - t1
-        state = records_from_rows(PlantState, core.state_rows(states, core.substep_flows))[-1]
-    return {'wall_s': time.perf_counter() - t0, 'cpu_s': time.process_time() - cpu0,
-            'integrate_s': t_int, 'starts': starts, 'applied': applied, 'state': state,
-            'core': core}
+        state = records_from_rows(PlantState, core.state_rows(states[-1:],
+                                                              core.substep_flows[-1:]))[0]
+    return starts, applied, state, core
 
 
 def in_process_reference(route: str, case: int, runs: int = 3) -> dict[str, float]:
-    """The lockstep loop of the graph in this process, without ROS, ``runs`` times (the
-    fastest counts: on a shared machine the others measure its neighbours): wall time and
-    fuel; and the plant's integration alone on the same commands with solve_ivp (the
-    reference path)."""
+    """The lockstep loop of the graph in this process, without ROS
+    (:func:`hev_dp_planner.closed_loop.run_closed_loop`: PlannerCore answers every boundary
+    state, PlantCore integrates the step and builds and checks its state rows, not sent),
+    ``runs`` times (the fastest counts: on a shared machine the others measure its
+    neighbours): wall and CPU time, fuel and SoC; and the plant's integration alone on the
+    same steps with both methods, and its error against the reference."""
+    from hev_dp_planner.closed_loop import run_closed_loop
     from hev_dp_planner.planning import plan_route
     from hev_sim_node.cycles import get_cycle
     from hev_sim_node.params import load_vehicle_params
@@ -91,13 +89,19 @@ def in_process_reference(route: str, case: int, runs: int = 3) -> dict[str, floa
     params = load_vehicle_params(None)
     cycle = get_cycle(route, dt_s=1.0)
     plan = plan_route(params, cycle, case)
-    drives = [_drive_in_process(plan, params, cycle) for _ in range(max(runs, 1))]
-    best = min(drives, key=lambda d: d['wall_s'])
-    wall, cpu, t_int = best['wall_s'], min(d['cpu_s'] for d in drives), best['integrate_s']
-    starts, applied, state, core = best['starts'], best['applied'], best['state'], best['core']
-    if any(d['state'] != state for d in drives):
-        raise RuntimeError('the in-process loop gave different states in two runs')
-    all_walls = [round(d['wall_s'], 3) for d in drives]
+    results, cpus = [], []
+    for _ in range(max(runs, 1)):
+        cpu0 = time.process_time()
+        results.append(run_closed_loop(plan, soc0=0.6))
+        cpus.append(time.process_time() - cpu0)
+    best = min(results, key=lambda r: r.drive_seconds)
+    if any((r.fuel_g, r.soc_final) != (best.fuel_g, best.soc_final) for r in results):
+        raise RuntimeError('the in-process loop gave different results in two runs')
+    wall, cpu = best.drive_seconds, min(cpus)
+    all_walls = [round(r.drive_seconds, 3) for r in results]
+    starts, applied, state, core = _steps_in_process(plan, params, cycle)
+    if (state.fuel_g, state.soc) != (best.fuel_g, best.soc_final):
+        raise RuntimeError('the recorded steps are not the closed loop\'s')
     # the integrator alone, both methods, the same steps and tolerances
     pt = core.powertrain
     per_method = {}
@@ -108,8 +112,8 @@ def in_process_reference(route: str, case: int, runs: int = 3) -> dict[str, floa
             n_rhs += pt.step(s, u, core.control_dt_s, rtol=core.rtol, atol=core.atol,
                              n_out=core.substeps, method=method).n_rhs
         per_method[method] = {'s': time.perf_counter() - t1, 'rhs_per_step': n_rhs / len(starts)}
-    return {'wall_s': wall, 'cpu_s': cpu, 'integrate_s': t_int, 'fuel_g': state.fuel_g,
-            'soc': state.soc, 'real_time_factor': core.n_steps * core.control_dt_s / wall,
+    return {'wall_s': wall, 'cpu_s': cpu, 'fuel_g': best.fuel_g,
+            'soc': best.soc_final, 'real_time_factor': core.n_steps * core.control_dt_s / wall,
             'integrator': per_method, 'walls_s': all_walls,
             'integrator_error': integrator_error(pt, starts, applied, core)}
 
@@ -295,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
     cpu_rtf = plant.get('route_s', 0.0) / max(ref['cpu_s'], 1e-9)
     print(f'  in one process        the same loop without ROS, fastest of '
           f'{len(ref["walls_s"])} runs {ref["walls_s"]}: {ref["wall_s"]:.2f} s wall '
-          f'({ref["cpu_s"]:.2f} s CPU, {ref["integrate_s"]:.2f} s integrating) -> '
+          f'({ref["cpu_s"]:.2f} s CPU; integrating alone below) -> '
           f'{ref["real_time_factor"]:.0f}x real time (goal 1000x: '
           f'{"PASS" if ref["real_time_factor"] >= 1000 else "FAIL"}; {cpu_rtf:.0f}x of its '
           f'CPU time, what an idle core would give); {_load()}')
