@@ -73,6 +73,11 @@ PLANT_ATOL = np.array([1e-4, 1e-7, 1e-11, 1e-8, 1e-2, 1e-2, 1e-2, 1e-2])
 _TORQUE_TOL = 1e-6
 
 
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``float(np.clip(x, lo, hi))`` for Python floats (lo <= hi)."""
+    return float(min(max(x, lo), hi))
+
+
 @dataclass
 class PlantCounters:
     """Rejections by reason and missed steps (cumulative)."""
@@ -224,14 +229,15 @@ class PlantCore:
         g_lim = float(p.generator.max_torque_at(w_g)) if mode == Mode.SPLIT else 0.0
         return e_lim, g_lim, float(p.motor.max_torque_at(w_m))
 
-    def _beyond_limits(self, cmd: PowertrainCommand) -> bool:
+    def _beyond_limits(self, cmd: PowertrainCommand,
+                       limits: tuple[float, float, float] | None = None) -> bool:
         """A torque that acts in the command's mode exceeds its limit at the current speed by
         more than the tolerance (the engine in parallel and power-split while it fires, MG1 in
         power-split, MG2 always). An engine below idle (or above its maximum speed) does not
         fire: its torque request is clamped to 0, not rejected, so a controller may ask for
         torque while MG1 is still spinning the engine up."""
         mode = cmd.mode
-        e_lim, g_lim, m_lim = self._limits(mode)
+        e_lim, g_lim, m_lim = self._limits(mode) if limits is None else limits
 
         def over(value: float, limit: float) -> bool:
             return abs(value) > limit * (1.0 + LIMIT_TOL_REL) + LIMIT_TOL_NM
@@ -239,18 +245,19 @@ class PlantCore:
                 or (mode == Mode.SPLIT and over(cmd.tau_g_nm, g_lim))
                 or over(cmd.tau_m_nm, m_lim))
 
-    def _clamped(self, cmd: PowertrainCommand) -> Command:
+    def _clamped(self, cmd: PowertrainCommand,
+                 limits: tuple[float, float, float] | None = None) -> Command:
         """Torques within the speed-dependent limits at the current speeds."""
         mode = cmd.mode
-        e_lim, g_lim, m_lim = self._limits(mode)
+        e_lim, g_lim, m_lim = self._limits(mode) if limits is None else limits
         if mode == Mode.EV:
             tau_e = 0.0
         elif cmd.tau_e_nm < 0.0:
             tau_e = float(cmd.tau_e_nm)      # a fuel cut: the engine is dragged (Powertrain)
         else:
-            tau_e = float(np.clip(cmd.tau_e_nm, 0.0, e_lim))
-        tau_g = float(np.clip(cmd.tau_g_nm, -g_lim, g_lim)) if mode == Mode.SPLIT else 0.0
-        tau_m = float(np.clip(cmd.tau_m_nm, -m_lim, m_lim))
+            tau_e = _clip(cmd.tau_e_nm, 0.0, e_lim)
+        tau_g = _clip(cmd.tau_g_nm, -g_lim, g_lim) if mode == Mode.SPLIT else 0.0
+        tau_m = _clip(cmd.tau_m_nm, -m_lim, m_lim)
         out = Command(cmd.u_c1, cmd.u_c2, tau_e, tau_g, tau_m, float(cmd.tau_b_nm))
         if (tau_e, tau_g, tau_m) != (cmd.tau_e_nm if mode != Mode.EV else 0.0,
                                      cmd.tau_g_nm if mode == Mode.SPLIT else 0.0, cmd.tau_m_nm):
@@ -268,12 +275,13 @@ class PlantCore:
     def _take(self, cmd: PowertrainCommand) -> bool:
         """Make a waiting command the applied one (clamped at the current speeds); False
         (and counted in ``rejected_torque_limit``) when it is beyond the limits there."""
-        if self._beyond_limits(cmd):
+        limits = self._limits(cmd.mode)
+        if self._beyond_limits(cmd, limits):
             self.counters.rejected_torque_limit += 1
             return False
         self.last_command = cmd
         self.last_accept_time_s = self.state.time_s
-        self.applied = self._clamped(cmd)
+        self.applied = self._clamped(cmd, limits)
         return True
 
     def _hold_expired(self) -> bool:
@@ -460,9 +468,10 @@ class PlantCore:
                     c.rejected_bad_schema, c.rejected_nonfinite, c.rejected_bad_clutch,
                     c.rejected_torque_limit, c.rejected_stale_step)
         rows = []
+        clutches = {m: clutches_of(m) for m in {s.mode for s in states}}
         for s, f in zip(states, flows):
             mode = s.mode
-            c1, c2 = clutches_of(mode)
+            c1, c2 = clutches[mode]
             rows.append((
                 s.time_s, s.v_m_s, s.omega_e_rad_s, f.omega_g_rad_s, f.omega_m_rad_s,
                 u.tau_e_nm if mode != Mode.EV else 0.0,

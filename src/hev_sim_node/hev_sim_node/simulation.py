@@ -612,9 +612,9 @@ class Powertrain:
         except StepBudgetError as exc:
             raise IntegrationError(f'integration of the step from t = {state.time_s:.3f} s: '
                                    f'{exc}; the step was abandoned') from None
-        t0 = state.time_s
-        states = tuple(replace(state, time_s=t0 + tk, omega_e_rad_s=yk[0], v_m_s=yk[1],
-                               soc=yk[2], fuel_g=yk[3]) for tk, yk in zip(out_t, out_y))
+        t0, mode_out, loss = state.time_s, state.mode, state.clutch_loss_j
+        states = tuple(PlantState(t0 + tk, mode_out, yk[0], yk[1], yk[2], yk[3], loss)
+                       for tk, yk in zip(out_t, out_y))
         return StepResult(states[-1], f_end, np.array(y[N_STATE:]), n_rhs, states,
                           tuple(out_f))
 
