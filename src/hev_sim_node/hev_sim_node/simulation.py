@@ -270,7 +270,6 @@ class Powertrain:
             return u
         return replace(u, tau_m_nm=u.tau_m_nm * scale[0], tau_g_nm=u.tau_g_nm * scale[1])
 
-
     def _power_limit_scales(self, tau_g: float, tau_m: float, w_g: float, w_m: float,
                             soc: float, p_batt_w: float | None
                             ) -> tuple[float, float, float] | None:
