@@ -4,17 +4,21 @@
     python benchmarks/bench_graph.py [--route nedc] [--case 2] [--out out/bench_graph]
                                      [--realtime 50,10] [--realtime-route-s 60] [--late]
                                      [--loaded-realtime 5] [--loaded-route-s 120] [--hogs N]
+                                     [--in-process-runs 3]
 
 Prints each figure of issue 12 with its goal beside it:
 
 - the lockstep graph on the route: wall time and real-time factor (goal 200x), lost messages
   per plant topic and missed commands (goal 0), where the plant's time went (integration,
   publication, waiting for commands) and how many steps it had to wait for a command;
-- the same closed loop in one process without ROS (PlantCore and PlannerCore called
-  directly, the plant's state rows built but not sent): real-time factor (goal 1000x), fuel
+- the same closed loop in one process without ROS (``run_closed_loop``: PlantCore and
+  PlannerCore called directly, the plant's state rows built and checked but not sent;
+  fastest of ``--in-process-runs``): real-time factor (goal 1000x), fuel
   and SoC against the graph's (goal: equal), and the graph's time against it;
 - the integrator alone on the loop's commands: the plant's dopri5 against solve_ivp at the
-  plant's tolerances (time per step);
+  plant's tolerances (time per step), and its error against solve_ivp at tight tolerance
+  (bounds: speed 1e-4 m/s, SoC 1e-7 and fuel 1e-4 g summed over the route, energy balance
+  1e-6 of the machine work);
 - real-time pacing on a trapezoid route of ``--realtime-route-s`` at each factor of
   ``--realtime`` (``''`` to skip): achieved factor (goal within 2 %), misses (goal 0),
   commands taken after their step had begun, the lag the plant gave up;
@@ -46,37 +50,57 @@ def _load() -> str:
     return f'load {one:.2f} (5 min {five:.2f}) on {os.cpu_count()} cores'
 
 
-def in_process_reference(route: str, case: int) -> dict[str, float]:
-    """The lockstep loop of the graph in this process, without ROS: wall time and fuel; and
-    the plant's integration alone on the same commands with solve_ivp (the reference path)."""
+def _steps_in_process(plan, params, cycle):
+    """The loop once more, recording each step's start state and applied command (for the
+    integrator alone), not timed."""
     from hev_dp_planner.planner_core import PlannerCore
-    from hev_dp_planner.planning import plan_route
     from hev_msgs_py.schemas import PlantState, records_from_rows
-    from hev_sim_node.cycles import get_cycle
-    from hev_sim_node.params import load_vehicle_params
     from hev_sim_node.plant_core import PlantCore
 
-    params = load_vehicle_params(None)
-    cycle = get_cycle(route, dt_s=1.0)
-    planner = PlannerCore(plan_route(params, cycle, case))
+    planner = PlannerCore(plan)
     core = PlantCore(params, cycle, 0.6, 1.0, 10)
     state = core.state_message()
     starts, applied = [], []
-    t_int = 0.0
-    t0 = time.perf_counter()
-    cpu0 = time.process_time()
     while not core.done:
         cmd = planner.command(state)
         if cmd is not None:
             core.offer(cmd)
         starts.append(core.state)
         applied.append(core.begin_step())
-        t1 = time.perf_counter()
         states = core.advance_step()
-        t_int += time.perf_counter() - t1
-        state = records_from_rows(PlantState, core.state_rows(states, core.substep_flows))[-1]
-    wall = time.perf_counter() - t0
-    cpu = time.process_time() - cpu0
+        state = records_from_rows(PlantState, core.state_rows(states[-1:],
+                                                              core.substep_flows[-1:]))[0]
+    return starts, applied, state, core
+
+
+def in_process_reference(route: str, case: int, runs: int = 3) -> dict[str, float]:
+    """The lockstep loop of the graph in this process, without ROS
+    (:func:`hev_dp_planner.closed_loop.run_closed_loop`: PlannerCore answers every boundary
+    state, PlantCore integrates the step and builds and checks its state rows, not sent),
+    ``runs`` times (the fastest counts: on a shared machine the others measure its
+    neighbours): wall and CPU time, fuel and SoC; and the plant's integration alone on the
+    same steps with both methods, and its error against the reference."""
+    from hev_dp_planner.closed_loop import run_closed_loop
+    from hev_dp_planner.planning import plan_route
+    from hev_sim_node.cycles import get_cycle
+    from hev_sim_node.params import load_vehicle_params
+
+    params = load_vehicle_params(None)
+    cycle = get_cycle(route, dt_s=1.0)
+    plan = plan_route(params, cycle, case)
+    results, cpus = [], []
+    for _ in range(max(runs, 1)):
+        cpu0 = time.process_time()
+        results.append(run_closed_loop(plan, soc0=0.6))
+        cpus.append(time.process_time() - cpu0)
+    best = min(results, key=lambda r: r.drive_seconds)
+    if any((r.fuel_g, r.soc_final) != (best.fuel_g, best.soc_final) for r in results):
+        raise RuntimeError('the in-process loop gave different results in two runs')
+    wall, cpu = best.drive_seconds, min(cpus)
+    all_walls = [round(r.drive_seconds, 3) for r in results]
+    starts, applied, state, core = _steps_in_process(plan, params, cycle)
+    if (state.fuel_g, state.soc) != (best.fuel_g, best.soc_final):
+        raise RuntimeError('the recorded steps are not the closed loop\'s')
     # the integrator alone, both methods, the same steps and tolerances
     pt = core.powertrain
     per_method = {}
@@ -87,9 +111,43 @@ def in_process_reference(route: str, case: int) -> dict[str, float]:
             n_rhs += pt.step(s, u, core.control_dt_s, rtol=core.rtol, atol=core.atol,
                              n_out=core.substeps, method=method).n_rhs
         per_method[method] = {'s': time.perf_counter() - t1, 'rhs_per_step': n_rhs / len(starts)}
-    return {'wall_s': wall, 'cpu_s': cpu, 'integrate_s': t_int, 'fuel_g': state.fuel_g,
-            'soc': state.soc, 'real_time_factor': core.n_steps * core.control_dt_s / wall,
-            'integrator': per_method}
+    return {'wall_s': wall, 'cpu_s': cpu, 'fuel_g': best.fuel_g,
+            'soc': best.soc_final, 'real_time_factor': core.n_steps * core.control_dt_s / wall,
+            'integrator': per_method, 'walls_s': all_walls,
+            'integrator_error': integrator_error(pt, starts, applied, core)}
+
+
+#: the reference of the integrator's error bounds: solve_ivp (RK45) at tight tolerance, as in
+#: the tests (src/hev_dp_planner/test/test_closed_loop_integrator.py)
+REF_RTOL = 1e-11
+REF_ATOL = (1e-10, 1e-12, 1e-14, 1e-12, 1e-6, 1e-6, 1e-6, 1e-6)
+
+
+def integrator_error(pt, starts, applied, core) -> dict[str, float]:
+    """The plant's integrator against the reference on the loop's own steps (each from the
+    same state with the same command): the largest speed difference at a sub-step, the SoC
+    and fuel differences at the step ends summed over the route, and the fast path's energy
+    balance (machine work against road, brake, driveline loss and kinetic energy) summed."""
+    import numpy as np
+    v_max = soc = fuel = residual = work = 0.0
+    m = pt.model
+    for s, u in zip(starts, applied):
+        ref = pt.step(s, u, core.control_dt_s, rtol=REF_RTOL, atol=np.array(REF_ATOL),
+                      n_out=core.substeps)
+        new = pt.step(s, u, core.control_dt_s, rtol=core.rtol, atol=core.atol,
+                      n_out=core.substeps, method='dopri5')
+        v_max = max(v_max, max(abs(a.v_m_s - b.v_m_s) for a, b in zip(ref.states, new.states)))
+        soc += new.state.soc - ref.state.soc
+        fuel += new.state.fuel_g - ref.state.fuel_g
+        start = pt.enter_mode(s, u.mode)
+        ke0 = float(m.kinetic_energy_j(start.mode, start.omega_e_rad_s, start.v_m_s))
+        ke1 = float(m.kinetic_energy_j(new.state.mode, new.state.omega_e_rad_s,
+                                       new.state.v_m_s))
+        w_mach, w_road, w_brake, w_loss = (float(x) for x in new.energy_j)
+        residual += w_mach - w_road - w_brake - w_loss - (ke1 - ke0)
+        work += abs(w_mach)
+    return {'v_max_m_s': v_max, 'soc_sum': soc, 'fuel_sum_g': fuel,
+            'energy_residual_rel': residual / max(work, 1.0)}
 
 
 def realtime_pacing(factors: list[float], route_s: int, case: int, out: Path,
@@ -211,6 +269,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--loaded-route-s', type=int, default=120)
     p.add_argument('--hogs', type=int, default=os.cpu_count() or 1,
                    help='busy processes for --loaded-realtime (default: one per core)')
+    p.add_argument('--in-process-runs', type=int, default=3,
+                   help='runs of the in-process loop; the fastest counts (default 3)')
     p.add_argument('--late', action='store_true',
                    help='also run the lockstep graph without the early command')
     args = p.parse_args(argv)
@@ -218,6 +278,8 @@ def main(argv: list[str] | None = None) -> int:
         factors = [float(x) for x in args.realtime.split(',') if x.strip()]
     except ValueError:
         p.error(f'--realtime {args.realtime!r}: give factors like 50,10')
+    if not 1 <= args.in_process_runs <= 20:
+        p.error(f'--in-process-runs {args.in_process_runs}: must be 1-20')
     if args.hogs < 0 or args.hogs > 64:
         p.error(f'--hogs {args.hogs}: must be 0-64')
     if args.loaded_realtime < 0 or args.loaded_route_s < 31:
@@ -230,23 +292,33 @@ def main(argv: list[str] | None = None) -> int:
     graph = lockstep(args.route, args.case, args.out, env, early=True)
     late = lockstep(args.route, args.case, args.out.parent / (args.out.name + '_late'), env,
                     early=False) if args.late else None
-    ref = in_process_reference(args.route, args.case)
+    ref = in_process_reference(args.route, args.case, args.in_process_runs)
     plant = graph['summary'].get('plant', {})
     same = plant.get('fuel_g') == ref['fuel_g'] and plant.get('soc') == ref['soc']
     cpu_rtf = plant.get('route_s', 0.0) / max(ref['cpu_s'], 1e-9)
-    print(f'  in one process        the same loop without ROS: {ref["wall_s"]:.2f} s wall '
-          f'({ref["cpu_s"]:.2f} s CPU, {ref["integrate_s"]:.2f} s integrating) -> '
+    print(f'  in one process        the same loop without ROS, fastest of '
+          f'{len(ref["walls_s"])} runs {ref["walls_s"]}: {ref["wall_s"]:.2f} s wall '
+          f'({ref["cpu_s"]:.2f} s CPU; integrating alone below) -> '
           f'{ref["real_time_factor"]:.0f}x real time (goal 1000x: '
           f'{"PASS" if ref["real_time_factor"] >= 1000 else "FAIL"}; {cpu_rtf:.0f}x of its '
           f'CPU time, what an idle core would give); {_load()}')
     print(f'    fuel / SoC          {ref["fuel_g"]:.6f} g, {ref["soc"]:.8f}: '
           f'{"equal to" if same else "NOT equal to"} the graph\'s (goal: equal)')
     print(f'    graph / in-process  the graph takes {graph["wall_s"] / ref["wall_s"]:.2f}x the '
-          'time of the loop in one process')
+          f'time of the loop in one process ({graph["real_time_factor"]:.0f}x against '
+          f'{ref["real_time_factor"]:.0f}x real time)')
     d, i = ref['integrator']['dopri5'], ref['integrator']['solve_ivp']
     print(f'    integrator alone    dopri5 {d["s"]:.2f} s ({d["rhs_per_step"]:.1f} rhs/step), '
           f'solve_ivp {i["s"]:.2f} s ({i["rhs_per_step"]:.1f} rhs/step) at the plant\'s '
           f'tolerances: {i["s"] / max(d["s"], 1e-9):.2f}x')
+    e = ref['integrator_error']
+    ok = (e['v_max_m_s'] < 1e-4 and abs(e['soc_sum']) < 1e-7 and abs(e['fuel_sum_g']) < 1e-4
+          and abs(e['energy_residual_rel']) < 1e-6)
+    print(f'    integrator error    against solve_ivp at rtol {REF_RTOL:g} on the loop\'s own '
+          f'steps: speed {e["v_max_m_s"]:.2e} m/s (bound 1e-4), SoC summed '
+          f'{e["soc_sum"]:+.2e} (bound 1e-7), fuel summed {e["fuel_sum_g"]:+.2e} g (bound '
+          f'1e-4), energy balance {e["energy_residual_rel"]:+.1e} of the machine work (bound '
+          f'1e-6): {"PASS" if ok else "FAIL"}')
     pacing = realtime_pacing(factors, args.realtime_route_s, args.case, args.out, env)
     loaded = loaded_realtime(args.loaded_realtime, args.hogs, args.loaded_route_s, args.case,
                              args.out, env) if args.loaded_realtime > 0 else None
