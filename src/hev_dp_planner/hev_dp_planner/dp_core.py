@@ -106,6 +106,7 @@ from typing import Any, Literal, Protocol, Union, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from . import dp_kernel
 from .errors import DPError, GridError, InfeasibleError, TableError
 
 __all__ = [
@@ -809,7 +810,7 @@ class _Prep:
     """A validated stage table, pre-processed for the value update."""
 
     __slots__ = ('k', 'n_u', 'empty', 'two_d', 'J', 'c', 'u', 'umin', 'umax', 'groups', 'flat',
-                 'top', 'bot', 'cost2', 'U2', 'fin2', 'umax_row', 'umin_row', 'dx2', 'h')
+                 'top', 'bot', 'cost2', 'U2', 'fin2', 'umax_row', 'umin_row', 'dx2', 'h', 'kg')
 
     def __init__(self) -> None:
         self.k = 0
@@ -832,6 +833,8 @@ class _Prep:
         self.umin_row: FloatArray = np.empty(0)
         self.dx2: FloatArray = np.empty((0, 0))
         self.h = 1.0
+        # the groups as the compiled kernel's layout (dp_kernel), instead of ``groups``
+        self.kg: dp_kernel.KernelGroups | None = None
 
 
 def _coerce_table(table: object, k: int | None) -> StageTable:
@@ -895,6 +898,14 @@ def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool) -> _Pr
     if not groups or J.size <= _FLAT_MAX_CONTROLS:
         p.flat = True
         return p
+    gmin = _snapped_floor(umin)  # the snapped floor is monotone in u
+    gmax = _snapped_floor(umax)
+    if gmax - gmin + 1 > _MAX_GROUPS:
+        p.flat = True
+        return p
+    if dp_kernel.enabled():  # the same groups as the compiled kernel's flat layout
+        p.kg = dp_kernel.prepare_groups(u, p.c, gmin, gmax)
+        return p
     # offset n = floor(u) and fraction f in {0} U (SNAP_TOL, 1 - SNAP_TOL)
     nf = np.floor(u)
     f = u - nf
@@ -903,11 +914,6 @@ def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool) -> _Pr
     if bool(hi_snap.any()):
         f[hi_snap] = 0.0
         nf[hi_snap] += 1.0
-    gmin = _snapped_floor(umin)  # the snapped floor is monotone in u
-    gmax = _snapped_floor(umax)
-    if gmax - gmin + 1 > _MAX_GROUPS:
-        p.flat = True
-        return p
     if gmin == gmax:
         p.groups.append(_Group(gmin, f, p.c, np.arange(J.size)))
     elif gmax == gmin + 1:
@@ -993,6 +999,8 @@ def _select_in_group(g: _Group, beta: FloatArray, st: _Stats) -> IntArray:
 
 
 def _apply_groups(p: _Prep, nodes: _Nodes, n_x: int, st: _Stats) -> tuple[FloatArray, IntArray]:
+    if p.kg is not None:  # prepared for the compiled kernel
+        return dp_kernel.apply_groups(p.kg, p.J, nodes.P, nodes.W, nodes.i_lo, n_x, st)
     best = np.full(n_x, np.inf)
     arg = np.full(n_x, -1, dtype=np.int64)
     P, W = nodes.P, nodes.W
@@ -1079,6 +1087,8 @@ def _map_local(p: _Prep, arg: IntArray) -> IntArray:
 
 
 def _apply_flat(p: _Prep, nodes: _Nodes, n_x: int) -> tuple[FloatArray, IntArray]:
+    if dp_kernel.enabled():
+        return dp_kernel.apply_flat(p.c, p.u, p.J, nodes.P, nodes.W, nodes.i_lo, n_x)
     best = np.full(n_x, np.inf)
     arg = np.full(n_x, -1, dtype=np.int64)
     rows = max(1, _CHUNK_ELEMENTS // p.u.size)

@@ -1,0 +1,128 @@
+"""Where the backward pass spends its time (issue 11): ``dp_core.solve`` and
+``dp_modal.solve_modal`` on tables built beforehand (not timed), timed plainly and then
+under ``cProfile``, with the time of the solver's own functions (``_prepare``,
+``_apply_groups``, ``_apply_flat``, ``_apply_2d``, ``_bellman_at``, the boundaries, the
+hulls and the compiled kernel's entry points).
+
+Usage::
+
+    . scripts/env.sh
+    python benchmarks/profile_dp_backward.py [--routes udds synthetic-1800]
+        [--formulations paper drivable] [--cases 2 4] [--no-profile]
+
+``HEV_DP_KERNEL=numpy`` forces the pure-numpy path of :mod:`hev_dp_planner.dp_kernel`
+(also settable per run with ``--kernel numpy``); the kernel in use is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import os
+import pstats
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / 'benchmarks'))
+
+#: functions whose own / cumulative time is listed (name as pstats gives it)
+WATCH = ('solve', 'solve_modal', '_prepare', '_pairs_of', '_apply_groups', '_apply_flat',
+         '_apply_2d', '_select_in_group', 'hull', '_lower_hull', '_hull_sorted', '_interp',
+         '_update', '_merge', '_map_local', '_bellman_at', '_boundary_value',
+         '_modal_boundary_value', '_boundaries_2d', 'groups_apply', 'hulls_build',
+         'apply_groups_kernel', 'prepare_groups_kernel', '__init__')
+
+
+def _tables(name: str, formulation: str, case: int) -> tuple[Any, Any, Any, list[Any], float]:
+    import dp_speed_routes as sr
+    c = sr.route(name)
+    problem, grid, window = sr._sliced_problem(name, len(c.time_s) - 1, case, formulation)
+    t0 = time.perf_counter()
+    tables = [problem.stage(k) for k in range(problem.n_steps)]
+    return problem, grid, window, tables, time.perf_counter() - t0
+
+
+def profile_one(name: str, formulation: str, case: int, profile: bool) -> dict[str, Any]:
+    from hev_dp_planner.dp_core import solve
+    from hev_dp_planner.dp_modal import solve_modal
+    problem, grid, window, tables, t_tab = _tables(name, formulation, case)
+    fn = solve_modal if formulation == 'drivable' else solve
+    best_wall, best_cpu = float('inf'), float('inf')
+    sol = None
+    for _ in range(2):
+        c0 = time.process_time()
+        t0 = time.perf_counter()
+        sol = fn(tables, grid, window)
+        best_wall = min(best_wall, time.perf_counter() - t0)
+        best_cpu = min(best_cpu, time.process_time() - c0)
+    assert sol is not None
+    out: dict[str, Any] = {'route': name, 'formulation': formulation, 'case': case,
+                           'n_steps': problem.n_steps, 'tables_s': t_tab,
+                           'solve_wall_s': best_wall, 'solve_cpu_s': best_cpu,
+                           'stats': sol.stats, 'value0': float(sol.value[0].min())}
+    if profile:
+        pr = cProfile.Profile()
+        pr.enable()
+        fn(tables, grid, window)
+        pr.disable()
+        ps = pstats.Stats(pr)
+        rows = []
+        for (file, _line, func), (_cc, ncalls, tt, ct, _callers) in ps.stats.items():  # type: ignore[attr-defined]
+            if func in WATCH and ('dp_core' in file or 'dp_modal' in file or 'dp_kernel' in file):
+                if func == '__init__' and ct < 0.01:
+                    continue
+                rows.append((ct, tt, ncalls, f'{Path(file).stem}.{func}'))
+        rows.sort(reverse=True)
+        out['profile'] = [{'function': f, 'calls': n, 'tottime_s': tt, 'cumtime_s': ct}
+                          for ct, tt, n, f in rows]
+        top = sorted(((tt, ct, n, f'{Path(file).stem}:{func}')
+                      for (file, _l, func), (_cc, n, tt, ct, _c) in ps.stats.items()),  # type: ignore[attr-defined]
+                     reverse=True)[:12]
+        out['top_tottime'] = [{'function': f, 'calls': n, 'tottime_s': tt, 'cumtime_s': ct}
+                              for tt, ct, n, f in top]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=(__doc__ or '').split('\n')[0])
+    ap.add_argument('--routes', nargs='+', default=['udds', 'synthetic-1800'])
+    ap.add_argument('--formulations', nargs='+', default=['paper', 'drivable'],
+                    choices=['paper', 'drivable'])
+    ap.add_argument('--cases', type=int, nargs='+', default=[2, 4])
+    ap.add_argument('--kernel', choices=['auto', 'numpy', 'numba'], default=None)
+    ap.add_argument('--no-profile', action='store_true')
+    args = ap.parse_args(argv)
+    if args.kernel is not None:
+        os.environ['HEV_DP_KERNEL'] = args.kernel
+    try:
+        from hev_dp_planner import dp_kernel
+        kern = dp_kernel.backend()
+    except ImportError:
+        kern = 'numpy (no dp_kernel module)'
+    print(f'kernel: {kern}; load average {os.getloadavg()[0]:.1f}')
+    for name in args.routes:
+        for case in args.cases:
+            for form in args.formulations:
+                r = profile_one(name, form, case, not args.no_profile)
+                st = r['stats']
+                print(f'\n{name} {form} case {case}: {r["n_steps"]} steps; tables built in '
+                      f'{r["tables_s"]:.2f} s (not counted); solve {r["solve_wall_s"]:.3f} s '
+                      f'wall, {r["solve_cpu_s"]:.3f} s CPU (best of 2); '
+                      f'{st.get("groups_per_step", 0):.2f} groups, '
+                      f'{st.get("hulls_per_step", 0):.2f} hulls per step, '
+                      f'{st.get("hull_points_per_hull", 0):.0f} points per hull; '
+                      f'min V0 {r["value0"]:.9f}')
+                for row in r.get('profile', []):
+                    print(f'    {row["function"]:34s} {row["calls"]:7d} calls  '
+                          f'own {row["tottime_s"]:6.3f} s  cum {row["cumtime_s"]:6.3f} s')
+                if 'top_tottime' in r:
+                    print('    top own time: ' + '; '.join(
+                        f'{t["function"]} {t["tottime_s"]:.3f}' for t in r['top_tottime'][:8]))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,203 @@
+"""The compiled kernel of the DP's value update (issue 11), with the numpy path as fallback.
+
+:mod:`hev_dp_planner.dp_core` spends the backward pass of a route without repeated steps in
+per-group Python: for every offset group of a step (a few hundred to a few thousand
+controls) a lower convex hull, a search per state, the brute-force states beside a boundary
+node, the update of the best value. With numba (``dp_kernel_numba``, compiled on first use
+and cached on disk) a prepared table's groups are one layout of flat arrays and the whole
+update of a step is one compiled call; the numpy code of ``dp_core`` stays as the fallback
+and as the reference the tests compare the kernel with.
+
+Which path runs:
+
+- ``HEV_DP_KERNEL`` (environment, read at import): ``auto`` (default: numba when it can be
+  imported), ``numba`` (required: an error when it cannot be imported), ``numpy``;
+- :func:`set_backend` (the same three names) changes it for the rest of the process (the
+  tests run both paths this way).
+
+The two paths take the same decisions (which states are answered by the hull, which by
+brute force) and, state by state, the same floating-point operations in the same order, so
+the values and controls are identical to the bit wherever both hulls have the same
+vertices. The hulls are built differently (numpy: vectorised quickhull levels, then a
+monotone chain on the sorted survivors; kernel: recursive quickhull with the same strict
+test): for a point that lies on an edge to round-off one may keep it as a vertex and the
+other not, and a state whose minimum is attained there then differs by round-off in value
+(well below 1e-12 relative) and may take the other of the tied controls.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ['BACKENDS', 'backend', 'set_backend', 'enabled', 'jit_seconds', 'KernelGroups']
+
+BACKENDS = ('auto', 'numba', 'numpy')
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+_requested: str = 'auto'
+_module: ModuleType | None = None
+_import_error: str | None = None
+_jit_s: float = 0.0
+#: counters filled by the kernel: groups, hulls, hull points, hull queries, direct queries,
+#: brute-force states (dp_core._Stats's fields)
+STATS = ('groups', 'hulls', 'hull_points', 'hull_queries', 'direct_queries', 'brute_states')
+
+
+def _check(name: str) -> str:
+    if name not in BACKENDS:
+        raise ValueError(f'HEV_DP_KERNEL = {name!r}: use one of {", ".join(BACKENDS)}')
+    return name
+
+
+def set_backend(name: str) -> None:
+    """Choose the path for the rest of the process: ``'auto'``, ``'numba'`` or ``'numpy'``.
+
+    Raises:
+        ValueError: an unknown name.
+        ImportError: ``'numba'`` when numba cannot be imported.
+    """
+    global _requested
+    _requested = _check(name)
+    if name == 'numba':
+        _load(required=True)
+
+
+def _load(required: bool) -> ModuleType | None:
+    """The compiled module, imported (and its functions compiled or loaded from the disk
+    cache) on first use; None when numba is missing and not required."""
+    global _module, _import_error, _jit_s
+    if _module is not None:
+        return _module
+    if _import_error is not None and not required:
+        return None
+    t0 = time.perf_counter()
+    try:
+        from . import dp_kernel_numba as mod
+    except ImportError as exc:  # numba not installed
+        _import_error = f'{type(exc).__name__}: {exc}'
+        if required:
+            raise ImportError(f'HEV_DP_KERNEL = numba, but numba cannot be imported '
+                              f'({_import_error}); install it (requirements.txt) or use '
+                              'HEV_DP_KERNEL=numpy') from exc
+        return None
+    _warm(mod)
+    _module = mod
+    _jit_s = time.perf_counter() - t0
+    return mod
+
+
+def _warm(mod: ModuleType) -> None:
+    """Compile (first process) or load from the cache (later ones) every entry point once
+    on a tiny problem, so that the time is paid here and counted by :func:`jit_seconds`."""
+    u = np.array([0.25, 0.5, 1.25, 1.75, 2.0])
+    c = np.array([1.0, 0.5, 0.75, 0.2, 0.1])
+    P = np.array([0.5, 1.0, 2.0, 3.0, 3.5])
+    W = np.array([0.0, 1.0, 0.5, 2.0, np.inf])
+    kg = _groups_from(mod, u, c, 0, 3)
+    best = np.empty(4)
+    arg = np.empty(4, dtype=np.int64)
+    st = np.zeros(len(STATS), dtype=np.int64)
+    J = np.arange(u.size, dtype=np.int64)
+    mod.apply_groups(kg.F, kg.C, kg.LJ, kg.gstart, kg.gn, kg.gfmin, kg.gfmax, kg.gifmin,
+                     kg.G, kg.HI, kg.HS, kg.hlen, J, P, W, 1, 4, best, arg, st)
+    mod.apply_flat(c, u, J, P, W, 1, 4, best, arg)
+    f = np.linspace(0.0, 0.99, 64)
+    HI = np.empty(64, dtype=np.int64)
+    HS = np.empty(64)
+    mod.lower_hull(f, (f - 0.5) ** 2, 0, 64, HI, HS)
+
+
+def backend() -> str:
+    """The path in use now: ``'numba'`` or ``'numpy'`` (imports numba on first call with
+    ``auto``)."""
+    return 'numba' if enabled() else 'numpy'
+
+
+def enabled() -> bool:
+    """Whether the compiled kernel runs (imports and compiles it on first call)."""
+    if _requested == 'numpy':
+        return False
+    return _load(required=_requested == 'numba') is not None
+
+
+def jit_seconds() -> float:
+    """Seconds this process spent importing numba and compiling / loading the kernel."""
+    return _jit_s
+
+
+class KernelGroups:
+    """A prepared table's offset groups as the kernel's flat layout (see
+    ``dp_kernel_numba.prepare_groups``), with the hulls built on first use."""
+
+    __slots__ = ('F', 'C', 'LJ', 'gstart', 'gn', 'gfmin', 'gfmax', 'gifmin', 'G', 'HI', 'HS',
+                 'hlen')
+
+    def __init__(self, m: int, n_slots: int) -> None:
+        self.F: FloatArray = np.empty(m)
+        self.C: FloatArray = np.empty(m)
+        self.LJ: IntArray = np.empty(m, dtype=np.int64)
+        self.gstart: IntArray = np.empty(n_slots + 1, dtype=np.int64)
+        self.gn: IntArray = np.empty(n_slots, dtype=np.int64)
+        self.gfmin: FloatArray = np.empty(n_slots)
+        self.gfmax: FloatArray = np.empty(n_slots)
+        self.gifmin: IntArray = np.empty(n_slots, dtype=np.int64)
+        self.G = 0
+        self.HI: IntArray = np.empty(m, dtype=np.int64)
+        self.HS: FloatArray = np.empty(m)
+        self.hlen: IntArray = np.empty(0, dtype=np.int64)
+
+
+def _groups_from(mod: ModuleType, u: FloatArray, c: FloatArray, gmin: int, gmax: int
+                 ) -> KernelGroups:
+    n_slots = gmax - gmin + 1
+    kg = KernelGroups(int(u.size), n_slots)
+    kg.G = int(mod.prepare_groups(u, gmin, n_slots, kg.F, kg.C, kg.LJ, kg.gstart, kg.gn,
+                                  kg.gfmin, kg.gfmax, kg.gifmin, c))
+    kg.hlen = np.full(kg.G, -1, dtype=np.int64)
+    return kg
+
+
+def prepare_groups(u: FloatArray, c: FloatArray, gmin: int, gmax: int) -> KernelGroups:
+    """The offset groups ``gmin..gmax`` of the feasible controls (position changes ``u``,
+    costs ``c``): what ``dp_core._prepare`` builds as ``_Group`` objects."""
+    mod = _load(required=True)
+    assert mod is not None
+    return _groups_from(mod, u, c, gmin, gmax)
+
+
+def apply_groups(kg: KernelGroups, J: IntArray, P: FloatArray, W: FloatArray, i_lo: int,
+                 n_x: int, stats: Any) -> tuple[FloatArray, IntArray]:
+    """``dp_core._apply_groups`` in one compiled call: (best value, table index) per grid
+    state; ``stats`` (a ``dp_core._Stats``) gets the counters."""
+    mod = _load(required=True)
+    assert mod is not None
+    best = np.empty(n_x)
+    arg = np.empty(n_x, dtype=np.int64)
+    st = np.zeros(len(STATS), dtype=np.int64)
+    mod.apply_groups(kg.F, kg.C, kg.LJ, kg.gstart, kg.gn, kg.gfmin, kg.gfmax, kg.gifmin,
+                     kg.G, kg.HI, kg.HS, kg.hlen, J, P, W, i_lo, n_x, best, arg, st)
+    for name, v in zip(STATS, st.tolist()):
+        setattr(stats, name, getattr(stats, name) + int(v))
+    return best, arg
+
+
+def apply_flat(c: FloatArray, u: FloatArray, J: IntArray, P: FloatArray, W: FloatArray,
+               i_lo: int, n_x: int) -> tuple[FloatArray, IntArray]:
+    """``dp_core._apply_flat`` in one compiled call."""
+    mod = _load(required=True)
+    assert mod is not None
+    best = np.empty(n_x)
+    arg = np.empty(n_x, dtype=np.int64)
+    mod.apply_flat(c, u, J, P, W, i_lo, n_x, best, arg)
+    return best, arg
+
+
+_requested = _check(os.environ.get('HEV_DP_KERNEL', 'auto').strip().lower() or 'auto')
