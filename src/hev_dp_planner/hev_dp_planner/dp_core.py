@@ -806,6 +806,17 @@ def _sorted_quickhull(fs: FloatArray, cs: FloatArray) -> IntArray:
     return H
 
 
+def _read_only(a: NDArray[Any]) -> NDArray[Any]:
+    a.flags.writeable = False
+    return a
+
+
+_EMPTY_I: IntArray = _read_only(np.empty(0, dtype=np.int64))
+_EMPTY_F: FloatArray = _read_only(np.empty(0))
+_EMPTY_F2: FloatArray = _read_only(np.empty((0, 0)))
+_EMPTY_B2: NDArray[np.bool_] = _read_only(np.empty((0, 0), dtype=bool))
+
+
 class _Prep:
     """A validated stage table, pre-processed for the value update."""
 
@@ -813,25 +824,27 @@ class _Prep:
                  'top', 'bot', 'cost2', 'U2', 'fin2', 'umax_row', 'umin_row', 'dx2', 'h', 'kg')
 
     def __init__(self) -> None:
+        # (the empty arrays are shared, read-only placeholders: a step's preparation
+        # replaces the ones it uses)
         self.k = 0
         self.n_u = 0
         self.empty = False
         self.two_d = False
-        self.J: IntArray = np.empty(0, dtype=np.int64)
-        self.c: FloatArray = np.empty(0)
-        self.u: FloatArray = np.empty(0)
+        self.J: IntArray = _EMPTY_I
+        self.c: FloatArray = _EMPTY_F
+        self.u: FloatArray = _EMPTY_F
         self.umin = 0.0
         self.umax = 0.0
         self.groups: list[_Group] = []
         self.flat = False
-        self.top: IntArray = np.empty(0, dtype=np.int64)
-        self.bot: IntArray = np.empty(0, dtype=np.int64)
-        self.cost2: FloatArray = np.empty((0, 0))
-        self.U2: FloatArray = np.empty((0, 0))
-        self.fin2: NDArray[np.bool_] = np.empty((0, 0), dtype=bool)
-        self.umax_row: FloatArray = np.empty(0)
-        self.umin_row: FloatArray = np.empty(0)
-        self.dx2: FloatArray = np.empty((0, 0))
+        self.top: IntArray = _EMPTY_I
+        self.bot: IntArray = _EMPTY_I
+        self.cost2: FloatArray = _EMPTY_F2
+        self.U2: FloatArray = _EMPTY_F2
+        self.fin2: NDArray[np.bool_] = _EMPTY_B2
+        self.umax_row: FloatArray = _EMPTY_F
+        self.umin_row: FloatArray = _EMPTY_F
+        self.dx2: FloatArray = _EMPTY_F2
         self.h = 1.0
         # the groups as the compiled kernel's layout (dp_kernel), instead of ``groups``
         self.kg: dp_kernel.KernelGroups | None = None
@@ -876,6 +889,13 @@ def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool) -> _Pr
             p.umax_row = np.where(fin, p.U2, -np.inf).max(axis=1)
             p.umin_row = p.U2.min(axis=1)
         return p
+    if dp_kernel.enabled():  # the same preparation in one compiled call
+        kind, p.J, p.c, p.u, p.umin, p.umax, p.top, p.bot, p.kg = dp_kernel.prepare_1d(
+            table.cost, table.dx, h, groups, _FLAT_MAX_CONTROLS, _MAX_GROUPS,
+            _BOUNDARY_CANDIDATE_TOL)
+        p.empty = kind == 0
+        p.flat = kind == 1
+        return p
     cost = table.cost
     fin = np.isfinite(cost)
     if bool(fin.all()):
@@ -902,9 +922,6 @@ def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool) -> _Pr
     gmax = _snapped_floor(umax)
     if gmax - gmin + 1 > _MAX_GROUPS:
         p.flat = True
-        return p
-    if dp_kernel.enabled():  # the same groups as the compiled kernel's flat layout
-        p.kg = dp_kernel.prepare_groups(u, p.c, gmin, gmax)
         return p
     # offset n = floor(u) and fraction f in {0} U (SNAP_TOL, 1 - SNAP_TOL)
     nf = np.floor(u)

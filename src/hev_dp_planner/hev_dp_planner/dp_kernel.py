@@ -109,6 +109,10 @@ def _warm(mod: ModuleType) -> None:
     mod.apply_groups(kg.F, kg.C, kg.LJ, kg.gstart, kg.gn, kg.gfmin, kg.gfmax, kg.gifmin,
                      kg.G, kg.HI, kg.HS, kg.hlen, J, P, W, 1, 4, best, arg, st)
     mod.apply_flat(c, u, J, P, W, 1, 4, best, arg)
+    cost = np.array([1.0, np.inf, 0.5, 0.75, 0.2, 0.1, 0.3, 0.4, 0.6, 0.7])
+    dx = np.linspace(-0.02, 0.03, cost.size)
+    for groups in (True, False):
+        mod.prepare_1d(cost, dx, 0.01, groups, 2, 64, 1.6e-8)
     f = np.linspace(0.0, 0.99, 64)
     HI = np.empty(64, dtype=np.int64)
     HS = np.empty(64)
@@ -171,6 +175,30 @@ def prepare_groups(u: FloatArray, c: FloatArray, gmin: int, gmax: int) -> Kernel
     mod = _load(required=True)
     assert mod is not None
     return _groups_from(mod, u, c, gmin, gmax)
+
+
+def prepare_1d(cost: FloatArray, dx: FloatArray, h: float, groups: bool, flat_max: int,
+               max_groups: int, tol_b: float
+               ) -> tuple[int, IntArray, FloatArray, FloatArray, float, float, IntArray,
+                          IntArray, KernelGroups | None]:
+    """``dp_core._prepare`` of a state-independent table in one compiled call: (kind: 0
+    no feasible control, 1 flat, 2 groups; feasible indices J, their costs, position
+    changes, min and max of these, top and bottom boundary candidates, the groups)."""
+    mod = _load(required=True)
+    assert mod is not None
+    r = mod.prepare_1d(np.ascontiguousarray(cost), np.ascontiguousarray(dx), float(h),
+                       bool(groups), int(flat_max), int(max_groups), float(tol_b))
+    kind = int(r[0])
+    kg = None
+    if kind == 2:
+        kg = object.__new__(KernelGroups)
+        (kg.F, kg.C, kg.LJ, kg.gstart, kg.gn, kg.gfmin, kg.gfmax, kg.gifmin) = r[8:16]
+        kg.G = int(r[16])
+        m = int(kg.F.size)
+        kg.HI = np.empty(m, dtype=np.int64)
+        kg.HS = np.empty(m)
+        kg.hlen = np.full(kg.G, -1, dtype=np.int64)
+    return kind, r[1], r[2], r[3], float(r[4]), float(r[5]), r[6], r[7], kg
 
 
 def apply_groups(kg: KernelGroups, J: IntArray, P: FloatArray, W: FloatArray, i_lo: int,

@@ -443,3 +443,81 @@ def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hlen, J,
             arg[i] = -1
         else:
             arg[i] = J[arg[i]]
+
+
+@njit(cache=True, nogil=True)
+def _snapped_floor(x):  # type: ignore[no-untyped-def]
+    n = math.floor(x)
+    return int(n) + 1 if x - n >= 1.0 - SNAP_TOL else int(n)
+
+
+@njit(cache=True, nogil=True)
+def prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b):  # type: ignore[no-untyped-def]
+    """dp_core._prepare of a state-independent table in one pass: the feasible controls
+    ``J``, their costs ``c`` and position changes ``u = dx / h``, the extremes, the boundary
+    candidates ``top``/``bot`` and (``kind == 2``) the offset groups as
+    :func:`prepare_groups` lays them out. ``kind``: 0 no feasible control, 1 flat, 2 groups.
+    """
+    n = cost.size
+    m = 0
+    for j in range(n):
+        if cost[j] < math.inf:
+            m += 1
+    J = np.empty(m, dtype=np.int64)
+    c = np.empty(m)
+    u = np.empty(m)
+    t = 0
+    for j in range(n):
+        if cost[j] < math.inf:
+            J[t] = j
+            c[t] = cost[j]
+            u[t] = dx[j] / h
+            t += 1
+    e_i = np.empty(0, dtype=np.int64)
+    e_f = np.empty(0)
+    if m == 0:
+        return 0, J, c, u, 0.0, 0.0, e_i, e_i, e_f, e_f, e_i, e_i, e_i, e_f, e_f, e_i, 0
+    umin = u[0]
+    umax = u[0]
+    for j in range(1, m):
+        if u[j] < umin:
+            umin = u[j]
+        if u[j] > umax:
+            umax = u[j]
+    nt = 0
+    nb = 0
+    hi_b = umax - tol_b
+    lo_b = umin + tol_b
+    for j in range(m):
+        if u[j] >= hi_b:
+            nt += 1
+        if u[j] <= lo_b:
+            nb += 1
+    top = np.empty(nt, dtype=np.int64)
+    bot = np.empty(nb, dtype=np.int64)
+    nt = 0
+    nb = 0
+    for j in range(m):
+        if u[j] >= hi_b:
+            top[nt] = j
+            nt += 1
+        if u[j] <= lo_b:
+            bot[nb] = j
+            nb += 1
+    if not groups or m <= flat_max:
+        return 1, J, c, u, umin, umax, top, bot, e_f, e_f, e_i, e_i, e_i, e_f, e_f, e_i, 0
+    gmin = _snapped_floor(umin)
+    gmax = _snapped_floor(umax)
+    n_slots = gmax - gmin + 1
+    if n_slots > max_groups:
+        return 1, J, c, u, umin, umax, top, bot, e_f, e_f, e_i, e_i, e_i, e_f, e_f, e_i, 0
+    F = np.empty(m)
+    C = np.empty(m)
+    LJ = np.empty(m, dtype=np.int64)
+    gstart = np.empty(n_slots + 1, dtype=np.int64)
+    gn = np.empty(n_slots, dtype=np.int64)
+    gfmin = np.empty(n_slots)
+    gfmax = np.empty(n_slots)
+    gifmin = np.empty(n_slots, dtype=np.int64)
+    G = prepare_groups(u, gmin, n_slots, F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, c)
+    return 2, J, c, u, umin, umax, top, bot, F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G
