@@ -1204,7 +1204,12 @@ def _bellman_at(p: _Prep, nodes: _Nodes, q0: float, n_x: int,
                 if v < best:
                     best, arg = v, t
             return (int(p.J[arg]), best) if arg >= 0 else (-1, math.inf)
+        if dp_kernel.enabled():
+            return dp_kernel.bellman_1d(p.c, p.u, p.J, subset, nodes.P, nodes.W, nodes.i_lo,
+                                        q0)
         c, u, J = p.c[subset], p.u[subset], p.J[subset]
+    if subset is None and dp_kernel.enabled():
+        return dp_kernel.bellman_1d(p.c, p.u, p.J, None, nodes.P, nodes.W, nodes.i_lo, q0)
     vals = c + _interp(nodes, q0 + u)
     a = int(np.argmin(vals))
     v = float(vals[a])

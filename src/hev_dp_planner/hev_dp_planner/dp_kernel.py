@@ -113,6 +113,8 @@ def _warm(mod: ModuleType) -> None:
     dx = np.linspace(-0.02, 0.03, cost.size)
     for groups in (True, False):
         mod.prepare_1d(cost, dx, 0.01, groups, 2, 64, 1.6e-8)
+    mod.bellman_1d(c, u, J, J, False, P, W, 1, 0.75)
+    mod.bellman_1d(c, u, J, J[:3], True, P, W, 1, 0.75)
     f = np.linspace(0.0, 0.99, 64)
     HI = np.empty(64, dtype=np.int64)
     HS = np.empty(64)
@@ -215,6 +217,16 @@ def apply_groups(kg: KernelGroups, J: IntArray, P: FloatArray, W: FloatArray, i_
     for name, v in zip(STATS, st.tolist()):
         setattr(stats, name, getattr(stats, name) + int(v))
     return best, arg
+
+
+def bellman_1d(c: FloatArray, u: FloatArray, J: IntArray, subset: IntArray | None,
+               P: FloatArray, W: FloatArray, i_lo: int, q0: float) -> tuple[int, float]:
+    """``dp_core._bellman_at`` of a state-independent table in one compiled call."""
+    mod = _load(required=True)
+    assert mod is not None
+    sub = J if subset is None else subset
+    j, v = mod.bellman_1d(c, u, J, sub, subset is not None, P, W, i_lo, float(q0))
+    return int(j), float(v)
 
 
 def apply_flat(c: FloatArray, u: FloatArray, J: IntArray, P: FloatArray, W: FloatArray,

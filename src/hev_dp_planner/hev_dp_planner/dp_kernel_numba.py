@@ -521,3 +521,22 @@ def prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b):  # type: ignor
     gifmin = np.empty(n_slots, dtype=np.int64)
     G = prepare_groups(u, gmin, n_slots, F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, c)
     return 2, J, c, u, umin, umax, top, bot, F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G
+
+
+@njit(cache=True, nogil=True)
+def bellman_1d(c, u, J, sub, use_sub, P, W, i_lo, q0):  # type: ignore[no-untyped-def]
+    """dp_core._bellman_at of a state-independent table at grid position ``q0`` over every
+    feasible control (or the local indices ``sub``): (table index, value), (-1, inf) when
+    none lands on a finite cost-to-go."""
+    n = sub.size if use_sub else u.size
+    vb = math.inf
+    a = -1
+    for t in range(n):
+        j = sub[t] if use_sub else t
+        v = c[j] + interp1(P, W, i_lo, q0 + u[j])
+        if v < vb:
+            vb = v
+            a = j
+    if a < 0:
+        return -1, math.inf
+    return J[a], vb

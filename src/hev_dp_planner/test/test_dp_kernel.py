@@ -1,0 +1,214 @@
+"""The compiled kernel of the DP (dp_kernel, numba) against the pure-numpy path of dp_core:
+the same solutions on the problems of the DP tests and on HEV stage tables, its hull, the
+choice of the path. (conftest.py runs test_dp_core and test_dp_modal on both paths.)"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+
+from hev_dp_planner import dp_core, dp_kernel
+from hev_dp_planner.dp_core import DPGrid, StageTable, TerminalWindow, forward, solve
+from hev_dp_planner.dp_modal import ModalStage, forward_modal, solve_modal
+
+from test_dp_core import STATE_INDEPENDENT_CASES, grid_of, random_tables
+
+numba = pytest.importorskip('numba')
+
+REL = 1e-12
+
+
+def _both(fn: Callable[[], Any]) -> tuple[Any, Any]:
+    """``fn()`` on the numpy path and on the compiled one."""
+    before = dp_kernel._requested
+    try:
+        dp_kernel.set_backend('numpy')
+        a = fn()
+        dp_kernel.set_backend('numba')
+        b = fn()
+    finally:
+        dp_kernel.set_backend(before)
+    return a, b
+
+
+def _assert_same(a: Any, b: Any, fields: tuple[str, ...] = (
+        'value', 'policy', 'node_low', 'node_high', 'value_low', 'value_high')) -> None:
+    """Identical feasibility and policies, values within 1e-12 relative (in practice: to
+    the bit, which is asserted too where it holds for every field)."""
+    assert a.infeasible_from == b.infeasible_from, (a.message, b.message)
+    assert a.no_control_steps == b.no_control_steps
+    for name in fields:
+        x, y = getattr(a, name), getattr(b, name)
+        if x.dtype.kind in 'iu':
+            np.testing.assert_array_equal(x, y, err_msg=name)
+            continue
+        np.testing.assert_array_equal(np.isfinite(x), np.isfinite(y), err_msg=name)
+        ok = np.isfinite(x)
+        np.testing.assert_allclose(y[ok], x[ok], rtol=REL, atol=REL, err_msg=name)
+        np.testing.assert_array_equal(x, y, err_msg=f'{name}: not identical to the bit')
+    for key in ('groups_per_step', 'hulls_per_step', 'hull_queries', 'direct_queries',
+                'brute_force_states', 'flat_steps'):
+        assert a.stats[key] == b.stats[key], key
+
+
+@pytest.mark.parametrize('seed,N,n_x,n_u,h,dx_scale,centre', STATE_INDEPENDENT_CASES)
+def test_kernel_equals_numpy_on_the_dp_core_problems(seed, N, n_x, n_u, h, dx_scale, centre):
+    tables = random_tables(seed, N, n_u, dx_scale, h=h)
+    grid = grid_of(n_x, h)
+    window = TerminalWindow.around(centre, 0.005)
+    a, b = _both(lambda: solve(tables, grid, window))
+    assert a.feasible
+    assert a.stats['hull_queries'] + a.stats['direct_queries'] > 0
+    _assert_same(a, b)
+    x0 = float(grid.points[int(np.flatnonzero(np.isfinite(a.value[0]))[0])])
+    ta, tb = _both(lambda: forward(a, tables, grid, window, x0))
+    np.testing.assert_array_equal(ta.control, tb.control)
+    np.testing.assert_array_equal(ta.x, tb.x)
+    np.testing.assert_array_equal(ta.cost_to_go, tb.cost_to_go)
+
+
+def test_kernel_equals_numpy_many_groups_mixed_naive_and_dead_steps():
+    grid = grid_of(60, 0.002)
+    window = TerminalWindow.around(0.07, 0.005)
+    tables = random_tables(8, 20, 300, 0.03, h=0.002)   # up to 31 offset groups
+    two_d = random_tables(9, 6, 80, 0.01, h=0.002, n_x=60, two_d=True)
+    mixed = tables[:7] + two_d + tables[7:]
+    for method in ('boundary_line', 'naive'):
+        a, b = _both(lambda: solve(mixed, grid, window, method=method))
+        _assert_same(a, b)
+    dead = random_tables(10, 12, 200, 0.01, h=0.002, dead_steps=(4,))
+    a, b = _both(lambda: solve(dead, grid, window))
+    assert not a.feasible
+    _assert_same(a, b)
+
+
+def test_kernel_equals_numpy_on_exact_ties():
+    """Binary-exact tied totals on hull edges and duplicated optimal controls."""
+    rng = np.random.default_rng(3)
+    d = rng.uniform(-0.003, 0.003, 120)
+    c = 1.0 + 100.0 * d ** 2 + rng.random(120)
+    d[77] = d[5] = 0.0011
+    c[77] = c[5] = 0.2
+    for n_x, h in ((60, 0.01), (8, 0.1)):
+        grid = grid_of(n_x, h)
+        term = TerminalWindow(grid.x_min, grid.x_last)
+        a, b = _both(lambda: solve([StageTable(c, d)] * 6, grid, term))
+        _assert_same(a, b)
+    h = 0.0625
+    grid = DPGrid(0.0, 4.0, h)
+    last = StageTable(np.arange(grid.n, dtype=float)[:, None], np.zeros((grid.n, 1)))
+    f = rng.uniform(0.0, 0.9, 60)
+    cc = 2.0 + rng.random(60)
+    f[10], cc[10] = 0.25, 1.0
+    f[40], cc[40] = 0.5, 0.75
+    a, b = _both(lambda: solve([StageTable(cc, f * h), last], grid, TerminalWindow(0.0, 4.0)))
+    _assert_same(a, b)
+
+
+def test_kernel_equals_numpy_modal():
+    rng = np.random.default_rng(5)
+    grid = DPGrid(0.1, 0.9, 0.01)
+    window = TerminalWindow.around(0.5, 0.005)
+    stages = []
+    for _ in range(30):
+        to = rng.integers(0, 3, 400)
+        tabs = []
+        for _d in range(3):
+            cost = rng.uniform(0.0, 2.0, 400)
+            cost[rng.random(400) < 0.2] = np.inf
+            tabs.append(StageTable(cost, rng.uniform(-0.04, 0.04, 400)))
+        stages.append(ModalStage(tabs, to))
+    a, b = _both(lambda: solve_modal(stages, grid, window))
+    assert a.feasible
+    _assert_same(a, b)
+    ta, tb = _both(lambda: forward_modal(a, stages, 0.5, 0))
+    np.testing.assert_array_equal(ta.control, tb.control)
+    np.testing.assert_array_equal(ta.x, tb.x)
+
+
+@pytest.fixture(scope='module')
+def hev_route():
+    from hev_sim_node.cycles import get_cycle
+    from hev_dp_planner.synthetic_routes import synthetic_route
+    return synthetic_route([get_cycle('nedc'), get_cycle('japan_10_15')], 60, seed=3)
+
+
+@pytest.mark.parametrize('formulation', ['paper', 'drivable'])
+@pytest.mark.parametrize('case', [2, 4])
+def test_kernel_equals_numpy_on_hev_tables(hev_route, formulation, case):
+    from hev_sim_node.params import load_vehicle_params
+    from hev_dp_planner.problem import CASES, HevDpProblem
+    spec = CASES[case]
+    problem = HevDpProblem(load_vehicle_params(), hev_route, spec, formulation=formulation)
+    stages = [problem.stage(k) for k in range(problem.n_steps)]
+    grid = DPGrid(spec.soc_min, spec.soc_max, spec.dx_soc)
+    window = TerminalWindow.around(0.6, 0.005)
+    fn = solve_modal if formulation == 'drivable' else solve
+    a, b = _both(lambda: fn(stages, grid, window))
+    assert a.feasible
+    assert a.stats['hulls_per_step'] > 0
+    _assert_same(a, b)
+
+
+@pytest.mark.parametrize('kind', ['cloud', 'parabola', 'collinear', 'duplicates', 'one_f', 'two',
+                                  'big_cloud', 'big_parabola'])
+def test_kernel_hull_minimises_every_slope_and_matches_numpy(kind):
+    from hev_dp_planner import dp_kernel_numba as kn
+    rng = np.random.default_rng(7)
+    m = 3000 if kind.startswith('big') else 200
+    f = rng.uniform(0.0, 0.999, m)
+    if kind in ('cloud', 'big_cloud'):
+        c = 3.0 * (f - 0.4) ** 2 + rng.exponential(0.2, m)
+    elif kind in ('parabola', 'big_parabola'):
+        c = 5.0 * (f - 0.3) ** 2
+    elif kind == 'collinear':
+        c = 2.0 - 1.5 * f
+    elif kind == 'duplicates':
+        f = rng.choice(np.linspace(0.0, 0.9, 7), m)
+        c = rng.choice([1.0, 1.5, 2.0], m)
+    elif kind == 'one_f':
+        f = np.full(m, 0.25)
+        c = rng.uniform(1.0, 2.0, m)
+    else:
+        f, c = np.array([0.1, 0.7]), np.array([2.0, 1.0])
+    HI = np.empty(f.size, dtype=np.int64)
+    HS = np.empty(f.size)
+    h = kn.lower_hull(f, c, 0, f.size, HI, HS)
+    hull = HI[:h]
+    assert np.all(np.diff(f[hull]) > 0.0)
+    np.testing.assert_array_equal(HS[:h - 1], np.diff(c[hull]) / np.diff(f[hull]))
+    for s in np.concatenate((rng.normal(0.0, 5.0, 200), [0.0, 1.5, -1e6, 1e6])):
+        brute = np.min(c + f * s)
+        assert np.min(c[hull] + f[hull] * s) == pytest.approx(brute, rel=1e-12, abs=1e-12)
+    if kind != 'collinear':  # the same vertices as the numpy hull
+        np.testing.assert_array_equal(hull, dp_core._lower_hull(f, c), err_msg=kind)
+    # points collinear to round-off: either hull may keep some of them as vertices (the
+    # one place where the two paths may differ, by round-off: see dp_kernel)
+
+
+def test_backend_choice_and_errors():
+    before = dp_kernel._requested
+    try:
+        dp_kernel.set_backend('numpy')
+        assert dp_kernel.backend() == 'numpy' and not dp_kernel.enabled()
+        dp_kernel.set_backend('numba')
+        assert dp_kernel.backend() == 'numba'
+        assert dp_kernel.jit_seconds() > 0.0
+        with pytest.raises(ValueError, match="HEV_DP_KERNEL = 'fortran'"):
+            dp_kernel.set_backend('fortran')
+    finally:
+        dp_kernel.set_backend(before)
+    # the environment variable, read at import; a bad value names itself
+    env = dict(os.environ, HEV_DP_KERNEL='numpy')
+    code = 'from hev_dp_planner import dp_kernel; print(dp_kernel.backend())'
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True)
+    assert out.stdout.strip() == 'numpy', out.stderr
+    env['HEV_DP_KERNEL'] = 'gpu'
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True)
+    assert out.returncode != 0 and "HEV_DP_KERNEL = 'gpu'" in out.stderr
