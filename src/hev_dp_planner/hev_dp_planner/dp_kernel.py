@@ -107,7 +107,7 @@ def _warm(mod: ModuleType) -> None:
     st = np.zeros(len(STATS), dtype=np.int64)
     J = np.arange(u.size, dtype=np.int64)
     mod.apply_groups(kg.F, kg.C, kg.LJ, kg.gstart, kg.gn, kg.gfmin, kg.gfmax, kg.gifmin,
-                     kg.G, kg.HI, kg.HS, kg.hlen, J, P, W, 1, 4, best, arg, st)
+                     kg.G, kg.HI, kg.HS, kg.hoff, kg.hlen, J, P, W, 1, 4, best, arg, st)
     mod.apply_flat(c, u, J, P, W, 1, 4, best, arg)
     cost = np.array([1.0, np.inf, 0.5, 0.75, 0.2, 0.1, 0.3, 0.4, 0.6, 0.7])
     dx = np.linspace(-0.02, 0.03, cost.size)
@@ -144,7 +144,7 @@ class KernelGroups:
     ``dp_kernel_numba.prepare_groups``), with the hulls built on first use."""
 
     __slots__ = ('F', 'C', 'LJ', 'gstart', 'gn', 'gfmin', 'gfmax', 'gifmin', 'G', 'HI', 'HS',
-                 'hlen')
+                 'hoff', 'hlen')
 
     def __init__(self, m: int, n_slots: int) -> None:
         self.F: FloatArray = np.empty(m)
@@ -156,9 +156,21 @@ class KernelGroups:
         self.gfmax: FloatArray = np.empty(n_slots)
         self.gifmin: IntArray = np.empty(n_slots, dtype=np.int64)
         self.G = 0
-        self.HI: IntArray = np.empty(m, dtype=np.int64)
-        self.HS: FloatArray = np.empty(m)
+        self.HI: IntArray = np.empty(0, dtype=np.int64)
+        self.HS: FloatArray = np.empty(0)
+        self.hoff: IntArray = np.empty(0, dtype=np.int64)
         self.hlen: IntArray = np.empty(0, dtype=np.int64)
+
+    def _hull_room(self, cap: int) -> None:
+        """Room for ``min(group size, cap)`` hull vertices per group (the hulls of the HEV
+        tables have 10-60), so that the layout holds no more numbers than dp_core's groups."""
+        room = np.minimum(np.diff(self.gstart[:self.G + 1]), cap)
+        self.hoff = np.zeros(self.G + 1, dtype=np.int64)
+        np.cumsum(room, out=self.hoff[1:])
+        n = int(self.hoff[-1])
+        self.HI = np.empty(n, dtype=np.int64)
+        self.HS = np.empty(n)
+        self.hlen = np.full(self.G, -1, dtype=np.int64)
 
 
 def _groups_from(mod: ModuleType, u: FloatArray, c: FloatArray, gmin: int, gmax: int
@@ -167,7 +179,7 @@ def _groups_from(mod: ModuleType, u: FloatArray, c: FloatArray, gmin: int, gmax:
     kg = KernelGroups(int(u.size), n_slots)
     kg.G = int(mod.prepare_groups(u, gmin, n_slots, kg.F, kg.C, kg.LJ, kg.gstart, kg.gn,
                                   kg.gfmin, kg.gfmax, kg.gifmin, c))
-    kg.hlen = np.full(kg.G, -1, dtype=np.int64)
+    kg._hull_room(int(mod.HULL_CAP))
     return kg
 
 
@@ -196,10 +208,7 @@ def prepare_1d(cost: FloatArray, dx: FloatArray, h: float, groups: bool, flat_ma
         kg = object.__new__(KernelGroups)
         (kg.F, kg.C, kg.LJ, kg.gstart, kg.gn, kg.gfmin, kg.gfmax, kg.gifmin) = r[8:16]
         kg.G = int(r[16])
-        m = int(kg.F.size)
-        kg.HI = np.empty(m, dtype=np.int64)
-        kg.HS = np.empty(m)
-        kg.hlen = np.full(kg.G, -1, dtype=np.int64)
+        kg._hull_room(int(mod.HULL_CAP))
     return kind, r[1], r[2], r[3], float(r[4]), float(r[5]), r[6], r[7], kg
 
 
@@ -213,7 +222,7 @@ def apply_groups(kg: KernelGroups, J: IntArray, P: FloatArray, W: FloatArray, i_
     arg = np.empty(n_x, dtype=np.int64)
     st = np.zeros(len(STATS), dtype=np.int64)
     mod.apply_groups(kg.F, kg.C, kg.LJ, kg.gstart, kg.gn, kg.gfmin, kg.gfmax, kg.gifmin,
-                     kg.G, kg.HI, kg.HS, kg.hlen, J, P, W, i_lo, n_x, best, arg, st)
+                     kg.G, kg.HI, kg.HS, kg.hoff, kg.hlen, J, P, W, i_lo, n_x, best, arg, st)
     for name, v in zip(STATS, st.tolist()):
         setattr(stats, name, getattr(stats, name) + int(v))
     return best, arg

@@ -21,6 +21,7 @@ from numba import njit
 SNAP_TOL = 1e-9  # dp_core.SNAP_TOL (a literal here: a global of the jitted functions)
 _DIRECT_MAX_STATES = 16  # dp_core._DIRECT_MAX_STATES
 _HULL_MIN_POINTS = 48  # dp_core._HULL_MIN_POINTS
+HULL_CAP = 64  # hull vertices kept per group for the next call (more: rebuilt each call)
 
 # stats slots (dp_kernel.STATS)
 _S_GROUPS, _S_HULLS, _S_HULL_POINTS, _S_HULL_Q, _S_DIRECT_Q, _S_BRUTE = 0, 1, 2, 3, 4, 5
@@ -319,11 +320,12 @@ def _update(best, arg, i, v, j):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, nogil=True)
-def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hlen, J,  # type: ignore[no-untyped-def]
+def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hoff, hlen, J,  # type: ignore[no-untyped-def]
                  P, W, i_lo, n_x, best, arg, stats):
-    """dp_core._apply_groups for every group of a prepared table; hulls are built on first
-    use into ``HI``/``HS`` (same layout as the points, ``hlen[g] < 0``: not built yet) and
-    kept there for the next call. ``arg`` gets table indices (``J``), -1 where infeasible."""
+    """dp_core._apply_groups for every group of a prepared table. A group's hull is built
+    on first use and kept for the next call in ``HI``/``HS[hoff[g]:hoff[g+1]]`` (vertices,
+    edge slopes; ``hlen[g] < 0``: not built yet, or more vertices than that room).
+    ``arg`` gets table indices (``J``), -1 where infeasible."""
     for i in range(n_x):
         best[i] = math.inf
         arg[i] = -1
@@ -335,6 +337,11 @@ def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hlen, J,
     p_last = P[m] + SNAP_TOL
     kind = np.empty(n_x, dtype=np.int8)  # 0 none, 1 hull/direct, 2 exact hit, 3 brute
     seg = np.empty(n_x, dtype=np.int64)
+    big = 0
+    for g in range(G):
+        big = max(big, gstart[g + 1] - gstart[g])
+    qI = np.empty(big, dtype=np.int64)  # the hull of the group at hand, and its slopes
+    qS = np.empty(big)
     for g in range(G):
         stats[_S_GROUPS] += 1
         lo = gstart[g]
@@ -380,9 +387,18 @@ def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hlen, J,
         h = 0
         if use_hull:
             h = hlen[g]
-            if h < 0:
-                h = lower_hull(F, C, lo, hi, HI[lo:hi], HS[lo:hi])
-                hlen[g] = h
+            o = hoff[g]
+            if h >= 0:
+                for t in range(h):
+                    qI[t] = HI[o + t]
+                    qS[t] = HS[o + t]
+            else:
+                h = lower_hull(F, C, lo, hi, qI, qS)
+                if h <= hoff[g + 1] - o:
+                    for t in range(h):
+                        HI[o + t] = qI[t]
+                        HS[o + t] = qS[t]
+                    hlen[g] = h
             stats[_S_HULLS] += 1
             stats[_S_HULL_POINTS] += h
             stats[_S_HULL_Q] += n_a
@@ -404,17 +420,17 @@ def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hlen, J,
                 beta = (wr - wl) / L
                 if use_hull:
                     if h == 1:
-                        loc = HI[lo]
+                        loc = qI[0]
                     else:
                         ns = h - 1
                         nb = -beta
-                        p = _search_left(HS[lo:lo + ns], ns, nb)
+                        p = _search_left(qS, ns, nb)
                         pc = min(p, ns - 1)
-                        if p < ns and HS[lo + pc] == nb:
+                        if p < ns and qS[pc] == nb:
                             alt = min(p + 1, h - 1)
-                            if LJ[lo + HI[lo + alt]] < LJ[lo + HI[lo + p]]:
+                            if LJ[lo + qI[alt]] < LJ[lo + qI[p]]:
                                 p = alt
-                        loc = HI[lo + p]
+                        loc = qI[p]
                 else:
                     vb = math.inf
                     loc = 0

@@ -212,3 +212,18 @@ def test_backend_choice_and_errors():
     env['HEV_DP_KERNEL'] = 'gpu'
     out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True)
     assert out.returncode != 0 and "HEV_DP_KERNEL = 'gpu'" in out.stderr
+
+
+def test_kernel_equals_numpy_when_a_hull_has_more_vertices_than_kept():
+    """Every control on a parabola: hulls of hundreds of vertices, more than the kernel
+    keeps per group (rebuilt at every use), the same table object at every step."""
+    from hev_dp_planner import dp_kernel_numba as kn
+    h = 0.01
+    d = np.linspace(-0.0149, 0.0149, 900)  # three offset groups of 300 points
+    table = StageTable(1.0 + 50.0 * (d / h) ** 2, d)
+    grid = grid_of(40, h)
+    window = TerminalWindow.around(0.2, 0.005)
+    a, b = _both(lambda: solve([table] * 8, grid, window))
+    assert a.feasible
+    assert a.stats['hull_points_per_hull'] > kn.HULL_CAP
+    _assert_same(a, b)
