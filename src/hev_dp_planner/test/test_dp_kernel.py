@@ -1,6 +1,6 @@
 """The compiled kernel of the DP (dp_kernel, numba) against the pure-numpy path of dp_core:
 the same solutions on the problems of the DP tests and on HEV stage tables, its hull, the
-choice of the path. (conftest.py runs test_dp_core and test_dp_modal on both paths.)"""
+choice of the path; conftest.py runs test_dp_core and test_dp_modal on both paths."""
 
 from __future__ import annotations
 
