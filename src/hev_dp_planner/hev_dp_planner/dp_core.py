@@ -1427,8 +1427,13 @@ def solve(stages: Stages, grid: DPGrid, terminal: TerminalWindow,
     prepared: OrderedDict[int, tuple[StageTable, bool, _Prep]] = OrderedDict()
     held = [0]
 
+    first = [True]
+
     def make(k: int) -> _Prep:
         table = get(k)
+        if first[0]:  # the compiled kernel, if the problem pays for loading it
+            first[0] = False
+            dp_kernel.consider(N, table.n_controls)
         groups = not light[0]
         hit = prepared.get(id(table))
         if hit is not None and hit[0] is table and hit[1] == groups:

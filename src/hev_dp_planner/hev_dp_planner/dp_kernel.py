@@ -11,9 +11,18 @@ and as the reference the tests compare the kernel with.
 Which path runs:
 
 - ``HEV_DP_KERNEL`` (environment, read at import): ``auto`` (default: numba when it can be
-  imported), ``numba`` (required: an error when it cannot be imported), ``numpy``;
+  imported and the problem pays for loading it, see below), ``numba`` (always; an error
+  when it cannot be imported), ``numpy``;
 - :func:`set_backend` (the same three names) changes it for the rest of the process (the
   tests run both paths this way).
+
+Loading numba costs a process about 0.45 s on an idle machine (its import, the scipy it
+imports, its target context; 0.7-1 s when the machine is loaded) and the first process
+after an install compiles the kernel, about 5 s, into the disk cache. With ``auto``,
+:func:`hev_dp_planner.dp_core.solve` therefore asks for the kernel (:func:`consider`) only
+when the problem is big enough for it to pay (``N * (n_u + 8000) >= 24e6``: UDDS case 2
+of the paper's formulation no, case 4 yes); once numba is loaded every problem uses it,
+and the discrete-state solver always does (it gains 1.5-4 s on every route).
 
 The two paths take the same decisions (which states are answered by the hull, which by
 brute force) and, state by state, the same floating-point operations in the same order, so
@@ -35,7 +44,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['BACKENDS', 'backend', 'set_backend', 'enabled', 'jit_seconds', 'KernelGroups']
+__all__ = ['BACKENDS', 'backend', 'set_backend', 'enabled', 'consider', 'jit_seconds',
+           'KernelGroups']
 
 BACKENDS = ('auto', 'numba', 'numpy')
 
@@ -43,7 +53,13 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 _requested: str = 'auto'
+_deferred = False  # 'auto', and the last problem was too small to load numba for
 _module: ModuleType | None = None
+#: ``auto``: load numba for a problem of at least this many (step, control + 8000) pairs
+AUTO_MIN_WORK = 24e6
+#: per step, the numpy path's fixed cost in the unit of one control (about 0.2 ms per step
+#: against 0.025 us per control on the development machine)
+AUTO_STEP_CONTROLS = 8000
 _import_error: str | None = None
 _jit_s: float = 0.0
 #: counters filled by the kernel: groups, hulls, hull points, hull queries, direct queries,
@@ -64,8 +80,9 @@ def set_backend(name: str) -> None:
         ValueError: an unknown name.
         ImportError: ``'numba'`` when numba cannot be imported.
     """
-    global _requested
+    global _requested, _deferred
     _requested = _check(name)
+    _deferred = False
     if name == 'numba':
         _load(required=True)
 
@@ -131,7 +148,19 @@ def enabled() -> bool:
     """Whether the compiled kernel runs (imports and compiles it on first call)."""
     if _requested == 'numpy':
         return False
+    if _requested == 'auto' and _module is None and _deferred:
+        return False
     return _load(required=_requested == 'numba') is not None
+
+
+def consider(n_steps: int, n_controls: int) -> bool:
+    """With ``auto``: whether a problem of ``n_steps`` steps of ``n_controls`` controls
+    pays for loading numba (always True once it is loaded); a False makes :func:`enabled`
+    False until a bigger problem comes. Other modes: :func:`enabled`."""
+    global _deferred
+    if _requested == 'auto' and _module is None:
+        _deferred = n_steps * (n_controls + AUTO_STEP_CONTROLS) < AUTO_MIN_WORK
+    return enabled()
 
 
 def jit_seconds() -> float:

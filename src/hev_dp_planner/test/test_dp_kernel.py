@@ -227,3 +227,26 @@ def test_kernel_equals_numpy_when_a_hull_has_more_vertices_than_kept():
     assert a.feasible
     assert a.stats['hull_points_per_hull'] > kn.HULL_CAP
     _assert_same(a, b)
+
+
+def test_auto_loads_numba_only_for_a_problem_that_pays_for_it():
+    """``auto`` in a fresh process: a small solve stays on numpy (numba not even imported),
+    a big enough one loads the kernel, after which every problem uses it."""
+    code = '\n'.join([
+        'import sys, numpy as np',
+        'from hev_dp_planner import dp_kernel',
+        'from hev_dp_planner.dp_core import DPGrid, StageTable, TerminalWindow, solve',
+        'rng = np.random.default_rng(1)',
+        'd = rng.uniform(-0.02, 0.02, 400)',
+        't = StageTable(1.0 + (d / 0.01) ** 2, d)',
+        'g, w = DPGrid(0.1, 0.9, 0.01), TerminalWindow(0.45, 0.55)',
+        'a = solve([t] * 20, g, w)',
+        "print(dp_kernel.backend(), 'numba' in sys.modules)",
+        'assert dp_kernel.consider(3000, 10000)',
+        'b = solve([t] * 20, g, w)',
+        "print(dp_kernel.backend(), np.array_equal(a.value, b.value))",
+    ])
+    env = dict(os.environ, HEV_DP_KERNEL='auto')
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ['numpy', 'False', 'numba', 'True'], out.stdout
