@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import json
 import os
 import pstats
 import sys
@@ -86,6 +87,46 @@ def profile_one(name: str, formulation: str, case: int, profile: bool) -> dict[s
     return out
 
 
+def phases(route_csv: str, formulation: str, case: int) -> dict[str, float]:
+    """Where the wall time of one ``hev-dp`` process goes, measured inside it: the imports,
+    numba's import and cache load (inside the solve), the feasibility pre-scan and the set-up
+    before the solve, the solve (tables and DP), the forward pass with the decoding, the
+    output; run in a fresh process by ``--phases``."""
+    t0 = time.perf_counter()
+    from hev_dp_planner import cli, dp_kernel, planning
+    t_import = time.perf_counter() - t0
+    marks: dict[str, float] = {}
+
+    def timed(name: str, fn: Any) -> Any:
+        def wrapper(*a: Any, **k: Any) -> Any:
+            marks[name + '_start'] = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                marks[name + '_end'] = time.perf_counter()
+        return wrapper
+    planning.plan_route = timed('plan', planning.plan_route)  # type: ignore[assignment]
+    cli.plan_route = planning.plan_route  # type: ignore[attr-defined]
+    for name in ('solve', 'solve_modal'):
+        setattr(planning, name, timed('solve', getattr(planning, name)))
+    for name in ('forward', 'forward_modal'):
+        setattr(planning, name, timed('forward', getattr(planning, name)))
+    t1 = time.perf_counter()
+    rc = cli.main(['--cycle', route_csv, '--case', str(case), '--formulation', formulation,
+                   '--quiet', '--json', os.devnull])
+    t_end = time.perf_counter()
+    assert rc == 0
+    m = marks
+    return {'wall_s': t_end - t0, 'imports_s': t_import,
+            'before_plan_s': m['plan_start'] - t1,
+            'plan_to_solve_s': m['solve_start'] - m['plan_start'],
+            'solve_s': m['solve_end'] - m['solve_start'],
+            'numba_load_s': dp_kernel.jit_seconds(),
+            'forward_and_decode_s': m['plan_end'] - m['solve_end'],
+            'forward_s': m['forward_end'] - m['forward_start'],
+            'output_s': t_end - m['plan_end'], 'kernel': float(dp_kernel.enabled())}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=(__doc__ or '').split('\n')[0])
     ap.add_argument('--routes', nargs='+', default=['udds', 'synthetic-1800'])
@@ -94,9 +135,33 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--cases', type=int, nargs='+', default=[2, 4])
     ap.add_argument('--kernel', choices=['auto', 'numpy', 'numba'], default=None)
     ap.add_argument('--no-profile', action='store_true')
+    ap.add_argument('--phases', action='store_true',
+                    help='the phases of whole hev-dp processes instead (fresh processes)')
+    ap.add_argument('--phases-one', nargs=3, metavar=('CSV', 'FORMULATION', 'CASE'),
+                    help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.kernel is not None:
         os.environ['HEV_DP_KERNEL'] = args.kernel
+    if args.phases_one:
+        csv, form, case = args.phases_one
+        print(json.dumps(phases(csv, form, int(case))))
+        return 0
+    if args.phases:
+        import subprocess
+        import dp_speed_routes as sr
+        print(f'hev-dp phases (s); kernel {args.kernel or os.environ.get("HEV_DP_KERNEL", "auto")};'
+              f' load average {os.getloadavg()[0]:.1f}')
+        for name in args.routes:
+            csv = sr.route_csv(name, ROOT / 'out' / 'profile_dp_backward')
+            for case in args.cases:
+                for form in args.formulations:
+                    res = subprocess.run([sys.executable, __file__, '--phases-one', csv, form,
+                                          str(case)], capture_output=True, text=True,
+                                         check=True)
+                    r = json.loads(res.stdout.strip().splitlines()[-1])
+                    print(f'  {name:15s} {form:8s} case {case}: ' + ', '.join(
+                        f'{k[:-2] if k.endswith("_s") else k} {v:.2f}' for k, v in r.items()))
+        return 0
     try:
         from hev_dp_planner import dp_kernel
         kern = dp_kernel.backend()
