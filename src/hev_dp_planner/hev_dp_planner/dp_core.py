@@ -952,6 +952,37 @@ def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool) -> _Pr
     return p
 
 
+def _prepare_gathered(k: int, base: StageTable, idx: IntArray, h: float, n_x: int,
+                      groups: bool, slot: IntArray | None = None,
+                      extra_cost: FloatArray | None = None,
+                      extra_dx: FloatArray | None = None) -> _Prep:
+    """:func:`_prepare` of the sub-table of the controls ``idx`` of ``base`` plus, when
+    given, the prices ``extra_cost[slot[idx]]`` and ``extra_dx[slot[idx]]`` (one from-state
+    row of a compact discrete-state stage): the same result as preparing
+    ``StageTable(base.cost[idx] + extra_cost[slot[idx]], base.dx[idx] + extra_dx[slot[idx]])``,
+    the sub-table gathered inside the compiled kernel when it runs (one call instead of the
+    gathers, the sums and the preparation)."""
+    if (slot is None) != (extra_cost is None) or (extra_cost is None) != (extra_dx is None):
+        raise TableError('extra_cost', 'give slot, extra_cost and extra_dx together, or none')
+    if base.state_dependent or not dp_kernel.enabled():
+        if extra_cost is None or extra_dx is None or slot is None:
+            sub = StageTable._trusted(base.cost[..., idx], base.dx[..., idx])
+        else:
+            s_idx = slot[idx]
+            sub = StageTable._trusted(base.cost[..., idx] + extra_cost[s_idx],
+                                      base.dx[..., idx] + extra_dx[s_idx])
+        return _prepare(k, sub, h, n_x, groups)
+    p = _Prep()
+    p.k = k
+    p.n_u = int(idx.size)
+    kind, p.J, p.c, p.u, p.umin, p.umax, p.top, p.bot, p.kg = dp_kernel.prepare_1d_gathered(
+        base.cost, base.dx, idx, slot, extra_cost, extra_dx, h, groups, _FLAT_MAX_CONTROLS,
+        _MAX_GROUPS, _BOUNDARY_CANDIDATE_TOL)
+    p.empty = kind == 0
+    p.flat = kind == 1
+    return p
+
+
 # ---------------------------------------------------------------------------------------
 # Value update at the grid states
 # ---------------------------------------------------------------------------------------

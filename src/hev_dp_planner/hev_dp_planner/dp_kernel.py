@@ -62,6 +62,8 @@ AUTO_MIN_WORK = 24e6
 AUTO_STEP_CONTROLS = 8000
 _import_error: str | None = None
 _jit_s: float = 0.0
+#: hull vertices kept per group for the next call (a bigger hull is rebuilt at each use)
+HULL_CAP = 64
 #: counters filled by the kernel: groups, hulls, hull points, hull queries, direct queries,
 #: brute-force states (dp_core._Stats's fields)
 STATS = ('groups', 'hulls', 'hull_points', 'hull_queries', 'direct_queries', 'brute_states')
@@ -130,6 +132,9 @@ def _warm(mod: ModuleType) -> None:
     dx = np.linspace(-0.02, 0.03, cost.size)
     for groups in (True, False):
         mod.prepare_1d(cost, dx, 0.01, groups, 2, 64, 1.6e-8)
+    sel = np.arange(0, cost.size, 2, dtype=np.int64)
+    slot = np.zeros(cost.size, dtype=np.int64)
+    mod.prepare_1d_gathered(cost, dx, sel, slot, c[:1], c[:1], True, 0.01, True, 2, 64, 1.6e-8)
     mod.bellman_1d(c, u, J, J, False, P, W, 1, 0.75)
     mod.bellman_1d(c, u, J, J[:3], True, P, W, 1, 0.75)
     f = np.linspace(0.0, 0.99, 64)
@@ -208,7 +213,7 @@ def _groups_from(mod: ModuleType, u: FloatArray, c: FloatArray, gmin: int, gmax:
     kg = KernelGroups(int(u.size), n_slots)
     kg.G = int(mod.prepare_groups(u, gmin, n_slots, kg.F, kg.C, kg.LJ, kg.gstart, kg.gn,
                                   kg.gfmin, kg.gfmax, kg.gifmin, c))
-    kg._hull_room(int(mod.HULL_CAP))
+    kg._hull_room(HULL_CAP)
     return kg
 
 
@@ -231,13 +236,41 @@ def prepare_1d(cost: FloatArray, dx: FloatArray, h: float, groups: bool, flat_ma
     assert mod is not None
     r = mod.prepare_1d(np.ascontiguousarray(cost), np.ascontiguousarray(dx), float(h),
                        bool(groups), int(flat_max), int(max_groups), float(tol_b))
+    return _prepared(r)
+
+
+def prepare_1d_gathered(base_cost: FloatArray, base_dx: FloatArray, idx: IntArray,
+                        slot: IntArray | None, extra_cost: FloatArray | None,
+                        extra_dx: FloatArray | None, h: float, groups: bool, flat_max: int,
+                        max_groups: int, tol_b: float
+                        ) -> tuple[int, IntArray, FloatArray, FloatArray, float, float,
+                                   IntArray, IntArray, KernelGroups | None]:
+    """:func:`prepare_1d` of ``base[idx]`` (plus ``extra_cost[slot[idx]]``,
+    ``extra_dx[slot[idx]]`` when given) without building the sub-table first."""
+    mod = _load(required=True)
+    assert mod is not None
+    use = extra_cost is not None
+    e_i = np.zeros(1, dtype=np.int64)
+    e_f = np.zeros(1)
+    r = mod.prepare_1d_gathered(
+        np.ascontiguousarray(base_cost), np.ascontiguousarray(base_dx),
+        np.ascontiguousarray(idx, dtype=np.int64),
+        np.ascontiguousarray(slot, dtype=np.int64) if use and slot is not None else e_i,
+        np.ascontiguousarray(extra_cost, dtype=np.float64) if use else e_f,
+        np.ascontiguousarray(extra_dx, dtype=np.float64) if use and extra_dx is not None
+        else e_f, use, float(h), bool(groups), int(flat_max), int(max_groups), float(tol_b))
+    return _prepared(r)
+
+
+def _prepared(r: Any) -> tuple[int, IntArray, FloatArray, FloatArray, float, float, IntArray,
+                               IntArray, KernelGroups | None]:
     kind = int(r[0])
     kg = None
     if kind == 2:
         kg = object.__new__(KernelGroups)
         (kg.F, kg.C, kg.LJ, kg.gstart, kg.gn, kg.gfmin, kg.gfmax, kg.gifmin) = r[8:16]
         kg.G = int(r[16])
-        kg._hull_room(int(mod.HULL_CAP))
+        kg._hull_room(HULL_CAP)
     return kind, r[1], r[2], r[3], float(r[4]), float(r[5]), r[6], r[7], kg
 
 

@@ -21,7 +21,6 @@ from numba import njit
 SNAP_TOL = 1e-9  # dp_core.SNAP_TOL (a literal here: a global of the jitted functions)
 _DIRECT_MAX_STATES = 16  # dp_core._DIRECT_MAX_STATES
 _HULL_MIN_POINTS = 48  # dp_core._HULL_MIN_POINTS
-HULL_CAP = 64  # hull vertices kept per group for the next call (more: rebuilt each call)
 
 # stats slots (dp_kernel.STATS)
 _S_GROUPS, _S_HULLS, _S_HULL_POINTS, _S_HULL_Q, _S_DIRECT_Q, _S_BRUTE = 0, 1, 2, 3, 4, 5
@@ -556,3 +555,24 @@ def bellman_1d(c, u, J, sub, use_sub, P, W, i_lo, q0):  # type: ignore[no-untype
     if a < 0:
         return -1, math.inf
     return J[a], vb
+
+
+@njit(cache=True, nogil=True)
+def prepare_1d_gathered(base_cost, base_dx, idx, slot, xc, xd, use_extra, h, groups,  # type: ignore[no-untyped-def]
+                        flat_max, max_groups, tol_b):
+    """:func:`prepare_1d` of the sub-table ``base[idx]`` plus, with ``use_extra``, the
+    prices ``xc[slot[idx]]`` and ``xd[slot[idx]]`` (a discrete-state pair's controls), the
+    sub-table gathered here (the same sums as numpy's ``base.cost[idx] + xc[slot[idx]]``)."""
+    n = idx.size
+    cost = np.empty(n)
+    dx = np.empty(n)
+    for t in range(n):
+        j = idx[t]
+        if use_extra:
+            s = slot[j]
+            cost[t] = base_cost[j] + xc[s]
+            dx[t] = base_dx[j] + xd[s]
+        else:
+            cost[t] = base_cost[j]
+            dx[t] = base_dx[j]
+    return prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b)

@@ -217,7 +217,6 @@ def test_backend_choice_and_errors():
 def test_kernel_equals_numpy_when_a_hull_has_more_vertices_than_kept():
     """Every control on a parabola: hulls of hundreds of vertices, more than the kernel
     keeps per group (rebuilt at every use), the same table object at every step."""
-    from hev_dp_planner import dp_kernel_numba as kn
     h = 0.01
     d = np.linspace(-0.0149, 0.0149, 900)  # three offset groups of 300 points
     table = StageTable(1.0 + 50.0 * (d / h) ** 2, d)
@@ -225,7 +224,7 @@ def test_kernel_equals_numpy_when_a_hull_has_more_vertices_than_kept():
     window = TerminalWindow.around(0.2, 0.005)
     a, b = _both(lambda: solve([table] * 8, grid, window))
     assert a.feasible
-    assert a.stats['hull_points_per_hull'] > kn.HULL_CAP
+    assert a.stats['hull_points_per_hull'] > dp_kernel.HULL_CAP
     _assert_same(a, b)
 
 
@@ -250,3 +249,47 @@ def test_auto_loads_numba_only_for_a_problem_that_pays_for_it():
     out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ['numpy', 'False', 'numba', 'True'], out.stdout
+
+
+@pytest.mark.parametrize('backend', ['numpy', 'numba'])
+def test_prepare_gathered_equals_preparing_the_gathered_sub_table(backend):
+    """dp_core._prepare_gathered (a compact modal stage's pair, gathered in the kernel)
+    against _prepare of the sub-table numpy gathers, then the value update of both."""
+    rng = np.random.default_rng(4)
+    n_u, h, n_x = 3000, 0.01, 60
+    cost = rng.uniform(0.0, 2.0, n_u)
+    cost[rng.random(n_u) < 0.2] = np.inf
+    base = StageTable(cost, rng.uniform(-0.03, 0.03, n_u))
+    slot = rng.integers(0, 5, n_u)
+    xc, xd = rng.uniform(0.0, 0.5, 5), rng.uniform(-0.002, 0.002, 5)
+    V = 1.0 + ((np.arange(n_x) - 30.0) / 10.0) ** 2
+    V[:3] = np.inf
+    nodes = dp_core._Nodes(2.5, 7.0, 55.25, 6.0, V)
+    before = dp_kernel._requested
+    try:
+        dp_kernel.set_backend(backend)
+        for idx in (np.flatnonzero(slot != 2), np.flatnonzero(slot == 4)[:7]):
+            for extra in (False, True):
+                if extra:
+                    want = StageTable(base.cost[idx] + xc[slot[idx]], base.dx[idx] + xd[slot[idx]])
+                    got = dp_core._prepare_gathered(3, base, idx, h, n_x, True, slot, xc, xd)
+                else:
+                    want = StageTable(base.cost[idx], base.dx[idx])
+                    got = dp_core._prepare_gathered(3, base, idx, h, n_x, True)
+                ref = dp_core._prepare(3, want, h, n_x, True)
+                for name in ('n_u', 'empty', 'flat', 'umin', 'umax'):
+                    assert getattr(got, name) == getattr(ref, name), name
+                for name in ('J', 'c', 'u', 'top', 'bot'):
+                    np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), name)
+                st = dp_core._Stats()
+                apply = dp_core._apply_flat if ref.flat else (
+                    lambda p, nd, n: dp_core._apply_groups(p, nd, n, st))
+                va, ja = apply(ref, nodes, n_x)
+                vb, jb = apply(got, nodes, n_x)
+                np.testing.assert_array_equal(va, vb)
+                np.testing.assert_array_equal(ja, jb)
+                assert np.isfinite(va).any()
+        with pytest.raises(dp_core.TableError, match='together'):
+            dp_core._prepare_gathered(3, base, idx, h, n_x, True, slot, xc, None)
+    finally:
+        dp_kernel.set_backend(before)
