@@ -131,10 +131,11 @@ def _warm(mod: ModuleType) -> None:
     cost = np.array([1.0, np.inf, 0.5, 0.75, 0.2, 0.1, 0.3, 0.4, 0.6, 0.7])
     dx = np.linspace(-0.02, 0.03, cost.size)
     for groups in (True, False):
-        mod.prepare_1d(cost, dx, 0.01, groups, 2, 64, 1.6e-8)
+        mod.prepare_1d(cost, dx, 0.01, groups, 2, 64, 1.6e-8, HULL_CAP)
     sel = np.arange(0, cost.size, 2, dtype=np.int64)
     slot = np.zeros(cost.size, dtype=np.int64)
-    mod.prepare_1d_gathered(cost, dx, sel, slot, c[:1], c[:1], True, 0.01, True, 2, 64, 1.6e-8)
+    mod.prepare_1d_gathered(cost, dx, sel, slot, c[:1], c[:1], True, 0.01, True, 2, 64, 1.6e-8,
+                            HULL_CAP)
     mod.bellman_1d(c, u, J, J, False, P, W, 1, 0.75)
     mod.bellman_1d(c, u, J, J[:3], True, P, W, 1, 0.75)
     f = np.linspace(0.0, 0.99, 64)
@@ -235,7 +236,7 @@ def prepare_1d(cost: FloatArray, dx: FloatArray, h: float, groups: bool, flat_ma
     mod = _load(required=True)
     assert mod is not None
     r = mod.prepare_1d(np.ascontiguousarray(cost), np.ascontiguousarray(dx), float(h),
-                       bool(groups), int(flat_max), int(max_groups), float(tol_b))
+                       bool(groups), int(flat_max), int(max_groups), float(tol_b), HULL_CAP)
     return _prepared(r)
 
 
@@ -258,7 +259,8 @@ def prepare_1d_gathered(base_cost: FloatArray, base_dx: FloatArray, idx: IntArra
         np.ascontiguousarray(slot, dtype=np.int64) if use and slot is not None else e_i,
         np.ascontiguousarray(extra_cost, dtype=np.float64) if use else e_f,
         np.ascontiguousarray(extra_dx, dtype=np.float64) if use and extra_dx is not None
-        else e_f, use, float(h), bool(groups), int(flat_max), int(max_groups), float(tol_b))
+        else e_f, use, float(h), bool(groups), int(flat_max), int(max_groups), float(tol_b),
+        HULL_CAP)
     return _prepared(r)
 
 
@@ -270,7 +272,7 @@ def _prepared(r: Any) -> tuple[int, IntArray, FloatArray, FloatArray, float, flo
         kg = object.__new__(KernelGroups)
         (kg.F, kg.C, kg.LJ, kg.gstart, kg.gn, kg.gfmin, kg.gfmax, kg.gifmin) = r[8:16]
         kg.G = int(r[16])
-        kg._hull_room(HULL_CAP)
+        kg.hoff, kg.HI, kg.HS, kg.hlen = r[17:21]
     return kind, r[1], r[2], r[3], float(r[4]), float(r[5]), r[6], r[7], kg
 
 

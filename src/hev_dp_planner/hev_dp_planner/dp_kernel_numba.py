@@ -467,11 +467,13 @@ def _snapped_floor(x):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, nogil=True)
-def prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b):  # type: ignore[no-untyped-def]
+def prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b, cap):  # type: ignore[no-untyped-def]
     """dp_core._prepare of a state-independent table in one pass: the feasible controls
     ``J``, their costs ``c`` and position changes ``u = dx / h``, the extremes, the boundary
     candidates ``top``/``bot`` and (``kind == 2``) the offset groups as
-    :func:`prepare_groups` lays them out. ``kind``: 0 no feasible control, 1 flat, 2 groups.
+    :func:`prepare_groups` lays them out, with room for ``min(size, cap)`` hull vertices per
+    group (offsets ``hoff``; ``hlen`` -1: not built). ``kind``: 0 no feasible control, 1 flat,
+    2 groups.
     """
     n = cost.size
     m = 0
@@ -491,7 +493,8 @@ def prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b):  # type: ignor
     e_i = np.empty(0, dtype=np.int64)
     e_f = np.empty(0)
     if m == 0:
-        return 0, J, c, u, 0.0, 0.0, e_i, e_i, e_f, e_f, e_i, e_i, e_i, e_f, e_f, e_i, 0
+        return (0, J, c, u, 0.0, 0.0, e_i, e_i, e_f, e_f, e_i, e_i, e_i, e_f, e_f, e_i, 0,
+                e_i, e_i, e_f, e_i)
     umin = u[0]
     umax = u[0]
     for j in range(1, m):
@@ -520,12 +523,14 @@ def prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b):  # type: ignor
             bot[nb] = j
             nb += 1
     if not groups or m <= flat_max:
-        return 1, J, c, u, umin, umax, top, bot, e_f, e_f, e_i, e_i, e_i, e_f, e_f, e_i, 0
+        return (1, J, c, u, umin, umax, top, bot, e_f, e_f, e_i, e_i, e_i, e_f, e_f, e_i, 0,
+                e_i, e_i, e_f, e_i)
     gmin = _snapped_floor(umin)
     gmax = _snapped_floor(umax)
     n_slots = gmax - gmin + 1
     if n_slots > max_groups:
-        return 1, J, c, u, umin, umax, top, bot, e_f, e_f, e_i, e_i, e_i, e_f, e_f, e_i, 0
+        return (1, J, c, u, umin, umax, top, bot, e_f, e_f, e_i, e_i, e_i, e_f, e_f, e_i, 0,
+                e_i, e_i, e_f, e_i)
     F = np.empty(m)
     C = np.empty(m)
     LJ = np.empty(m, dtype=np.int64)
@@ -535,7 +540,15 @@ def prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b):  # type: ignor
     gfmax = np.empty(n_slots)
     gifmin = np.empty(n_slots, dtype=np.int64)
     G = prepare_groups(u, gmin, n_slots, F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, c)
-    return 2, J, c, u, umin, umax, top, bot, F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G
+    hoff = np.empty(G + 1, dtype=np.int64)
+    hoff[0] = 0
+    for g in range(G):
+        hoff[g + 1] = hoff[g] + min(gstart[g + 1] - gstart[g], cap)
+    HI = np.empty(hoff[G], dtype=np.int64)
+    HS = np.empty(hoff[G])
+    hlen = np.full(G, -1, dtype=np.int64)
+    return (2, J, c, u, umin, umax, top, bot, F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G,
+            hoff, HI, HS, hlen)
 
 
 @njit(cache=True, nogil=True)
@@ -559,7 +572,7 @@ def bellman_1d(c, u, J, sub, use_sub, P, W, i_lo, q0):  # type: ignore[no-untype
 
 @njit(cache=True, nogil=True)
 def prepare_1d_gathered(base_cost, base_dx, idx, slot, xc, xd, use_extra, h, groups,  # type: ignore[no-untyped-def]
-                        flat_max, max_groups, tol_b):
+                        flat_max, max_groups, tol_b, cap):
     """:func:`prepare_1d` of the sub-table ``base[idx]`` plus, with ``use_extra``, the
     prices ``xc[slot[idx]]`` and ``xd[slot[idx]]`` (a discrete-state pair's controls), the
     sub-table gathered here (the same sums as numpy's ``base.cost[idx] + xc[slot[idx]]``)."""
@@ -575,4 +588,4 @@ def prepare_1d_gathered(base_cost, base_dx, idx, slot, xc, xd, use_extra, h, gro
         else:
             cost[t] = base_cost[j]
             dx[t] = base_dx[j]
-    return prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b)
+    return prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b, cap)
