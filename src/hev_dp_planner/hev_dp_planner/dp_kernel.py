@@ -69,6 +69,15 @@ HULL_CAP = 64
 STATS = ('groups', 'hulls', 'hull_points', 'hull_queries', 'direct_queries', 'brute_states')
 
 
+def _plain(a: Any, dtype: Any = np.float64) -> Any:
+    """``a`` as the kernel was compiled for (C-contiguous, writeable, ``dtype``), copied only
+    when it is not: a read-only or strided input would make numba compile another version."""
+    if (isinstance(a, np.ndarray) and a.dtype == dtype and a.flags.c_contiguous
+            and a.flags.writeable):
+        return a
+    return np.array(a, dtype=dtype, order='C')
+
+
 def _check(name: str) -> str:
     if name not in BACKENDS:
         raise ValueError(f'HEV_DP_KERNEL = {name!r}: use one of {", ".join(BACKENDS)}')
@@ -235,7 +244,7 @@ def prepare_1d(cost: FloatArray, dx: FloatArray, h: float, groups: bool, flat_ma
     changes, min and max of these, top and bottom boundary candidates, the groups)."""
     mod = _load(required=True)
     assert mod is not None
-    r = mod.prepare_1d(np.ascontiguousarray(cost), np.ascontiguousarray(dx), float(h),
+    r = mod.prepare_1d(_plain(cost), _plain(dx), float(h),
                        bool(groups), int(flat_max), int(max_groups), float(tol_b), HULL_CAP)
     return _prepared(r)
 
@@ -254,13 +263,11 @@ def prepare_1d_gathered(base_cost: FloatArray, base_dx: FloatArray, idx: IntArra
     e_i = np.zeros(1, dtype=np.int64)
     e_f = np.zeros(1)
     r = mod.prepare_1d_gathered(
-        np.ascontiguousarray(base_cost), np.ascontiguousarray(base_dx),
-        np.ascontiguousarray(idx, dtype=np.int64),
-        np.ascontiguousarray(slot, dtype=np.int64) if use and slot is not None else e_i,
-        np.ascontiguousarray(extra_cost, dtype=np.float64) if use else e_f,
-        np.ascontiguousarray(extra_dx, dtype=np.float64) if use and extra_dx is not None
-        else e_f, use, float(h), bool(groups), int(flat_max), int(max_groups), float(tol_b),
-        HULL_CAP)
+        _plain(base_cost), _plain(base_dx), _plain(idx, np.int64),
+        _plain(slot, np.int64) if use and slot is not None else e_i,
+        _plain(extra_cost) if use else e_f,
+        _plain(extra_dx) if use and extra_dx is not None else e_f, use, float(h),
+        bool(groups), int(flat_max), int(max_groups), float(tol_b), HULL_CAP)
     return _prepared(r)
 
 
@@ -297,7 +304,8 @@ def bellman_1d(c: FloatArray, u: FloatArray, J: IntArray, subset: IntArray | Non
     """``dp_core._bellman_at`` of a state-independent table in one compiled call."""
     mod = _load(required=True)
     assert mod is not None
-    sub = J if subset is None else subset
+    c, u, J = _plain(c), _plain(u), _plain(J, np.int64)
+    sub = J if subset is None else _plain(subset, np.int64)
     j, v = mod.bellman_1d(c, u, J, sub, subset is not None, P, W, i_lo, float(q0))
     return int(j), float(v)
 
@@ -309,7 +317,7 @@ def apply_flat(c: FloatArray, u: FloatArray, J: IntArray, P: FloatArray, W: Floa
     assert mod is not None
     best = np.empty(n_x)
     arg = np.empty(n_x, dtype=np.int64)
-    mod.apply_flat(c, u, J, P, W, i_lo, n_x, best, arg)
+    mod.apply_flat(_plain(c), _plain(u), _plain(J, np.int64), P, W, i_lo, n_x, best, arg)
     return best, arg
 
 

@@ -293,3 +293,29 @@ def test_prepare_gathered_equals_preparing_the_gathered_sub_table(backend):
             dp_core._prepare_gathered(3, base, idx, h, n_x, True, slot, xc, None)
     finally:
         dp_kernel.set_backend(before)
+
+
+def test_read_only_and_strided_tables_reuse_the_compiled_kernel():
+    """Tables of read-only or strided arrays are copied for the kernel, not compiled for:
+    the number of compiled versions stays, the solution is the numpy path's."""
+    from hev_dp_planner import dp_kernel_numba as kn
+    rng = np.random.default_rng(6)
+    tables = []
+    for k in range(12):
+        d = rng.uniform(-0.02, 0.02, 600)
+        c = 1.0 + (d / 0.01 - 0.3) ** 2 + rng.random(600)
+        if k % 2:
+            c.flags.writeable = False
+            d.flags.writeable = False
+            tables.append(StageTable(c, d))
+        else:
+            tables.append(StageTable(np.repeat(c, 2)[::2], np.repeat(d, 2)[::2]))
+    grid = grid_of(50, 0.01)
+    window = TerminalWindow.around(0.25, 0.005)
+    _both(lambda: None)  # the kernel loaded (and warmed)
+    fns = (kn.prepare_1d, kn.apply_groups, kn.apply_flat, kn.bellman_1d)
+    before = [len(f.signatures) for f in fns]
+    a, b = _both(lambda: solve(tables, grid, window))
+    _both(lambda: forward(b, tables, grid, window, 0.25))
+    assert [len(f.signatures) for f in fns] == before
+    _assert_same(a, b)
