@@ -106,6 +106,7 @@ from typing import Any, Literal, Protocol, Union, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from . import dp_kernel
 from .errors import DPError, GridError, InfeasibleError, TableError
 
 __all__ = [
@@ -805,33 +806,48 @@ def _sorted_quickhull(fs: FloatArray, cs: FloatArray) -> IntArray:
     return H
 
 
+def _read_only(a: NDArray[Any]) -> NDArray[Any]:
+    a.flags.writeable = False
+    return a
+
+
+_EMPTY_I: IntArray = _read_only(np.empty(0, dtype=np.int64))
+_EMPTY_F: FloatArray = _read_only(np.empty(0))
+_EMPTY_F2: FloatArray = _read_only(np.empty((0, 0)))
+_EMPTY_B2: NDArray[np.bool_] = _read_only(np.empty((0, 0), dtype=bool))
+
+
 class _Prep:
     """A validated stage table, pre-processed for the value update."""
 
     __slots__ = ('k', 'n_u', 'empty', 'two_d', 'J', 'c', 'u', 'umin', 'umax', 'groups', 'flat',
-                 'top', 'bot', 'cost2', 'U2', 'fin2', 'umax_row', 'umin_row', 'dx2', 'h')
+                 'top', 'bot', 'cost2', 'U2', 'fin2', 'umax_row', 'umin_row', 'dx2', 'h', 'kg')
 
     def __init__(self) -> None:
+        # (the empty arrays are shared, read-only placeholders: a step's preparation
+        # replaces the ones it uses)
         self.k = 0
         self.n_u = 0
         self.empty = False
         self.two_d = False
-        self.J: IntArray = np.empty(0, dtype=np.int64)
-        self.c: FloatArray = np.empty(0)
-        self.u: FloatArray = np.empty(0)
+        self.J: IntArray = _EMPTY_I
+        self.c: FloatArray = _EMPTY_F
+        self.u: FloatArray = _EMPTY_F
         self.umin = 0.0
         self.umax = 0.0
         self.groups: list[_Group] = []
         self.flat = False
-        self.top: IntArray = np.empty(0, dtype=np.int64)
-        self.bot: IntArray = np.empty(0, dtype=np.int64)
-        self.cost2: FloatArray = np.empty((0, 0))
-        self.U2: FloatArray = np.empty((0, 0))
-        self.fin2: NDArray[np.bool_] = np.empty((0, 0), dtype=bool)
-        self.umax_row: FloatArray = np.empty(0)
-        self.umin_row: FloatArray = np.empty(0)
-        self.dx2: FloatArray = np.empty((0, 0))
+        self.top: IntArray = _EMPTY_I
+        self.bot: IntArray = _EMPTY_I
+        self.cost2: FloatArray = _EMPTY_F2
+        self.U2: FloatArray = _EMPTY_F2
+        self.fin2: NDArray[np.bool_] = _EMPTY_B2
+        self.umax_row: FloatArray = _EMPTY_F
+        self.umin_row: FloatArray = _EMPTY_F
+        self.dx2: FloatArray = _EMPTY_F2
         self.h = 1.0
+        # the groups as the compiled kernel's layout (dp_kernel), instead of ``groups``
+        self.kg: dp_kernel.KernelGroups | None = None
 
 
 def _coerce_table(table: object, k: int | None) -> StageTable:
@@ -873,6 +889,13 @@ def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool) -> _Pr
             p.umax_row = np.where(fin, p.U2, -np.inf).max(axis=1)
             p.umin_row = p.U2.min(axis=1)
         return p
+    if dp_kernel.enabled():  # the same preparation in one compiled call
+        kind, p.J, p.c, p.u, p.umin, p.umax, p.top, p.bot, p.kg = dp_kernel.prepare_1d(
+            table.cost, table.dx, h, groups, _FLAT_MAX_CONTROLS, _MAX_GROUPS,
+            _BOUNDARY_CANDIDATE_TOL)
+        p.empty = kind == 0
+        p.flat = kind == 1
+        return p
     cost = table.cost
     fin = np.isfinite(cost)
     if bool(fin.all()):
@@ -895,6 +918,11 @@ def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool) -> _Pr
     if not groups or J.size <= _FLAT_MAX_CONTROLS:
         p.flat = True
         return p
+    gmin = _snapped_floor(umin)  # the snapped floor is monotone in u
+    gmax = _snapped_floor(umax)
+    if gmax - gmin + 1 > _MAX_GROUPS:
+        p.flat = True
+        return p
     # offset n = floor(u) and fraction f in {0} U (SNAP_TOL, 1 - SNAP_TOL)
     nf = np.floor(u)
     f = u - nf
@@ -903,11 +931,6 @@ def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool) -> _Pr
     if bool(hi_snap.any()):
         f[hi_snap] = 0.0
         nf[hi_snap] += 1.0
-    gmin = _snapped_floor(umin)  # the snapped floor is monotone in u
-    gmax = _snapped_floor(umax)
-    if gmax - gmin + 1 > _MAX_GROUPS:
-        p.flat = True
-        return p
     if gmin == gmax:
         p.groups.append(_Group(gmin, f, p.c, np.arange(J.size)))
     elif gmax == gmin + 1:
@@ -926,6 +949,37 @@ def _prepare(k: int, table: StageTable, h: float, n_x: int, groups: bool) -> _Pr
         cuts = (ns[1:] != ns[:-1]).nonzero()[0] + 1
         for sel in np.split(order, cuts):
             p.groups.append(_Group(int(n_int[sel[0]]), f[sel], p.c[sel], sel))
+    return p
+
+
+def _prepare_gathered(k: int, base: StageTable, idx: IntArray, h: float, n_x: int,
+                      groups: bool, slot: IntArray | None = None,
+                      extra_cost: FloatArray | None = None,
+                      extra_dx: FloatArray | None = None) -> _Prep:
+    """:func:`_prepare` of the sub-table of the controls ``idx`` of ``base`` plus, when
+    given, the prices ``extra_cost[slot[idx]]`` and ``extra_dx[slot[idx]]`` (one from-state
+    row of a compact discrete-state stage): the same result as preparing
+    ``StageTable(base.cost[idx] + extra_cost[slot[idx]], base.dx[idx] + extra_dx[slot[idx]])``,
+    the sub-table gathered inside the compiled kernel when it runs (one call instead of the
+    gathers, the sums and the preparation)."""
+    if (slot is None) != (extra_cost is None) or (extra_cost is None) != (extra_dx is None):
+        raise TableError('extra_cost', 'give slot, extra_cost and extra_dx together, or none')
+    if base.state_dependent or not dp_kernel.enabled():
+        if extra_cost is None or extra_dx is None or slot is None:
+            sub = StageTable._trusted(base.cost[..., idx], base.dx[..., idx])
+        else:
+            s_idx = slot[idx]
+            sub = StageTable._trusted(base.cost[..., idx] + extra_cost[s_idx],
+                                      base.dx[..., idx] + extra_dx[s_idx])
+        return _prepare(k, sub, h, n_x, groups)
+    p = _Prep()
+    p.k = k
+    p.n_u = int(idx.size)
+    kind, p.J, p.c, p.u, p.umin, p.umax, p.top, p.bot, p.kg = dp_kernel.prepare_1d_gathered(
+        base.cost, base.dx, idx, slot, extra_cost, extra_dx, h, groups, _FLAT_MAX_CONTROLS,
+        _MAX_GROUPS, _BOUNDARY_CANDIDATE_TOL)
+    p.empty = kind == 0
+    p.flat = kind == 1
     return p
 
 
@@ -993,6 +1047,8 @@ def _select_in_group(g: _Group, beta: FloatArray, st: _Stats) -> IntArray:
 
 
 def _apply_groups(p: _Prep, nodes: _Nodes, n_x: int, st: _Stats) -> tuple[FloatArray, IntArray]:
+    if p.kg is not None:  # prepared for the compiled kernel
+        return dp_kernel.apply_groups(p.kg, p.J, nodes.P, nodes.W, nodes.i_lo, n_x, st)
     best = np.full(n_x, np.inf)
     arg = np.full(n_x, -1, dtype=np.int64)
     P, W = nodes.P, nodes.W
@@ -1079,6 +1135,8 @@ def _map_local(p: _Prep, arg: IntArray) -> IntArray:
 
 
 def _apply_flat(p: _Prep, nodes: _Nodes, n_x: int) -> tuple[FloatArray, IntArray]:
+    if dp_kernel.enabled():
+        return dp_kernel.apply_flat(p.c, p.u, p.J, nodes.P, nodes.W, nodes.i_lo, n_x)
     best = np.full(n_x, np.inf)
     arg = np.full(n_x, -1, dtype=np.int64)
     rows = max(1, _CHUNK_ELEMENTS // p.u.size)
@@ -1177,7 +1235,12 @@ def _bellman_at(p: _Prep, nodes: _Nodes, q0: float, n_x: int,
                 if v < best:
                     best, arg = v, t
             return (int(p.J[arg]), best) if arg >= 0 else (-1, math.inf)
+        if dp_kernel.enabled():
+            return dp_kernel.bellman_1d(p.c, p.u, p.J, subset, nodes.P, nodes.W, nodes.i_lo,
+                                        q0)
         c, u, J = p.c[subset], p.u[subset], p.J[subset]
+    if subset is None and dp_kernel.enabled():
+        return dp_kernel.bellman_1d(p.c, p.u, p.J, None, nodes.P, nodes.W, nodes.i_lo, q0)
     vals = c + _interp(nodes, q0 + u)
     a = int(np.argmin(vals))
     v = float(vals[a])
@@ -1395,8 +1458,13 @@ def solve(stages: Stages, grid: DPGrid, terminal: TerminalWindow,
     prepared: OrderedDict[int, tuple[StageTable, bool, _Prep]] = OrderedDict()
     held = [0]
 
+    first = [True]
+
     def make(k: int) -> _Prep:
         table = get(k)
+        if first[0]:  # the compiled kernel, if the problem pays for loading it
+            first[0] = False
+            dp_kernel.consider(N, table.n_controls)
         groups = not light[0]
         hit = prepared.get(id(table))
         if hit is not None and hit[0] is table and hit[1] == groups:
