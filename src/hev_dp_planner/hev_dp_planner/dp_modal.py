@@ -55,6 +55,7 @@ from .dp_core import (
     _Nodes,
     _Prep,
     _prepare,
+    _prepare_gathered,
     _realised,
     _Stats,
 )
@@ -387,6 +388,17 @@ def _pairs_of(stage: ModalStage, k: int, h: float, n_x: int, groups: bool,
             cache.put(key, stage, pair)
         return pair
 
+    def gathered(key: tuple[int, int, int], idx: IntArray, d: int | None) -> _Pair:
+        # a compact stage's sub-table (with from-state d's prices), gathered in the kernel
+        pair = cache.get(key)
+        if pair is None:
+            assert base is not None and slot is not None and xc is not None and xd is not None
+            p = (_prepare_gathered(k, base, idx, h, n_x, groups) if d is None else
+                 _prepare_gathered(k, base, idx, h, n_x, groups, slot, xc[d], xd[d]))
+            pair = _Pair(idx, p)
+            cache.put(key, stage, pair)
+        return pair
+
     if not stage.compact:
         tables = stage.tables
         for d in want:
@@ -424,13 +436,9 @@ def _pairs_of(stage: ModalStage, k: int, h: float, n_x: int, groups: bool,
                 continue
             if shared[d, t]:
                 # the base table's controls plus one constant: prepared once for every d
-                pair = prepared((id(stage), t, -1), idx, lambda: StageTable._trusted(
-                    base.cost[..., idx], base.dx[..., idx]))
-                out[d][t] = (pair, float(c_lo[d, t]))
+                out[d][t] = (gathered((id(stage), t, -1), idx, None), float(c_lo[d, t]))
             else:
-                pair = prepared((id(stage), t, d), idx, lambda: StageTable._trusted(
-                    base.cost[..., idx] + xc[d][slot[idx]], base.dx[..., idx] + xd[d][slot[idx]]))
-                out[d][t] = (pair, 0.0)
+                out[d][t] = (gathered((id(stage), t, d), idx, d), 0.0)
         for (d, tt), (d0, c) in stage.aliases.items():
             if tt == t and d in need:
                 e = out[d0][t]

@@ -35,7 +35,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from .dp_core import SNAP_TOL, StageTable, _bellman_at, _Nodes, _Prep, _prepare
+from .dp_core import SNAP_TOL, StageTable, _bellman_at, _Nodes, _Prep, _prepare_gathered
 
 __all__ = ['interp_rows', 'shifted_groups', 'group_preps', 'step_shifted', 'lookup_shifted']
 
@@ -110,14 +110,28 @@ def group_preps(stage_id: int, base: StageTable, groups: _Groups, k: int, h: flo
                  get: Callable[[tuple[int, int, int]], object | None],
                  put: Callable[[tuple[int, int, int], _Prep], None]) -> list[_Prep]:
     out: list[_Prep] = []
+    finite = np.isfinite(base.cost)
     for g, idx in enumerate(groups.idx):
+        if not finite[idx].any():
+            out.append(_NO_CONTROL)           # (power-split off the bands' centres, ...)
+            continue
         key = (stage_id, g, -3)
         p = get(key)
         if p is None:
-            p = _prepare(k, StageTable._trusted(base.cost[idx], base.dx[idx]), h, n_x, True)
+            p = _prepare_gathered(k, base, idx, h, n_x, True)
             put(key, p)
         out.append(p)  # type: ignore[arg-type]
     return out
+
+
+def _no_control() -> _Prep:
+    p = _Prep()
+    p.empty = True
+    return p
+
+
+#: the preparation of a group without a feasible control
+_NO_CONTROL = _no_control()
 
 
 def step_shifted(preps: list[_Prep], groups: _Groups, extra_cost: FloatArray,
