@@ -530,6 +530,10 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
     cache = _PrepCache()
     rows_cache: OrderedDict[int, tuple[ModalStage, list[list[_Entry | None]]]] = OrderedDict()
     shifted_cache: OrderedDict[int, tuple[ModalStage, list[_Prep], object]] = OrderedDict()
+
+    def nodes_of(kk: int) -> list[_Nodes]:
+        return [_Nodes(node_lo[kk, t], v_lo[kk, t], node_hi[kk, t], v_hi[kk, t], V[kk, t])
+                for t in range(D)]
     for k in range(N - 1, -1, -1):
         stage = first if k == N - 1 else get(k)
         if not isinstance(stage, ModalStage):
@@ -549,12 +553,9 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
             preps, groups = _shifted_preps(stage, k, h, n_x, cache, shifted_cache)
             if all(p.empty for p in preps):
                 no_control.append(k)
-                infeasible_from = k
-                reason = (f'step {k} has no feasible control (all {stage.n_controls} controls '
-                          'have cost +inf in every discrete state): no trajectory can pass it')
+                infeasible_from, reason = k, _NO_CONTROL.format(k=k, n=stage.n_controls)
                 continue
-            nodes_next = [_Nodes(node_lo[k + 1, t], v_lo[k + 1, t], node_hi[k + 1, t],
-                                 v_hi[k + 1, t], V[k + 1, t]) for t in range(D)]
+            nodes_next = nodes_of(k + 1)
             assert stage.extra_cost is not None and stage.extra_dx is not None
             (V[k], pk, node_lo[k], node_hi[k], v_lo[k], v_hi[k]) = step_shifted(
                 preps, groups, stage.extra_cost, stage.extra_dx, h, n_x, nodes_next,
@@ -575,12 +576,9 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
                 rows_cache.popitem(last=False)
         if all(e is None or e[0].prep.empty for row in pairs for e in row):
             no_control.append(k)
-            infeasible_from = k
-            reason = (f'step {k} has no feasible control (all {stage.n_controls} controls have '
-                      'cost +inf in every discrete state): no trajectory can pass it')
+            infeasible_from, reason = k, _NO_CONTROL.format(k=k, n=stage.n_controls)
             continue
-        nodes_next = [_Nodes(node_lo[k + 1, t], v_lo[k + 1, t], node_hi[k + 1, t],
-                             v_hi[k + 1, t], V[k + 1, t]) for t in range(D)]
+        nodes_next = nodes_of(k + 1)
         done: dict[tuple[int, int], tuple[FloatArray, IntArray]] = {}
         for d in range(D):
             best = np.full(n_x, np.inf)
@@ -643,6 +641,8 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
     return sol
 
 
+_NO_CONTROL = ('step {k} has no feasible control (all {n} controls have cost +inf in every '
+               'discrete state): no trajectory can pass it')
 _UNREACHABLE = ('at step {k} no state in any discrete state reaches the terminal window (the '
                 'route needs more than the controls can give, or the window is too narrow)')
 

@@ -48,7 +48,7 @@ import math
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -192,32 +192,28 @@ class EcmsPolicy:
     # -------------------------------------------------------------- tables
     def stage(self, k: int) -> StageTable | ModalStage:
         """The DP's stage table of step k (a bounded cache keyed by (v(k), v(k+1)))."""
-        key = self.problem._key(k)
-        t = self._cache.get(key)
+        return self._cached(self._cache, self.problem._key(k), lambda: self.problem._stage(k))
+
+    def _cached(self, cache: OrderedDict[Any, Any], key: Any, build: Callable[[], Any]) -> Any:
+        """``cache[key]``, built (and counted in ``tables_built``) when missing; the least
+        recently used entry goes beyond ``cache_tables`` entries."""
+        t = cache.get(key)
         if t is None:
-            t = self.problem._stage(k)
+            t = build()
             self.tables_built += 1
-            self._cache[key] = t
-            if len(self._cache) > self._cache_size:
-                self._cache.popitem(last=False)
+            cache[key] = t
+            if len(cache) > self._cache_size:
+                cache.popitem(last=False)
         else:
-            self._cache.move_to_end(key)
+            cache.move_to_end(key)
         return t
 
     def _table(self, k: int, d: int) -> StageTable:
         """The table of step k in the from-state the vehicle is in: built for that state
         alone (:meth:`HevDpProblem.stage_from`: one switch-cost integration instead of
         three), cached by (v(k), v(k+1), d)."""
-        key = (*self.problem._key(k), int(d))
-        t = self._row_cache.get(key)
-        if t is None:
-            t = self.problem.stage_from(k, int(d))
-            self.tables_built += 1
-            self._row_cache[key] = t
-            if len(self._row_cache) > self._cache_size:
-                self._row_cache.popitem(last=False)
-        else:
-            self._row_cache.move_to_end(key)
+        t: StageTable = self._cached(self._row_cache, (*self.problem._key(k), int(d)),
+                                     lambda: self.problem.stage_from(k, int(d)))
         return t
 
     def _row(self, table: StageTable, soc: float) -> tuple[np.ndarray, np.ndarray]:
