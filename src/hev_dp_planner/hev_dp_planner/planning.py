@@ -21,7 +21,8 @@ from hev_sim_node.dynamics import Mode
 from hev_sim_node.params import VehicleParams
 
 from .dp_core import DPGrid, DPSolution, StageTable, TerminalWindow, forward, lookup, solve
-from .dp_modal import ModalSolution, ModalStage, forward_modal, lookup_modal, solve_modal
+from .dp_modal import (ModalSolution, ModalStage, _realised_modal, forward_modal, lookup_modal,
+                       solve_modal)
 from .errors import GridError, InfeasibleError
 from .feasibility import (INFEASIBLE_POLICIES, InfeasiblePolicy, SpeedDeficit,
                           achievable_route, infeasible_steps)
@@ -256,6 +257,11 @@ class PlanResult:
         state-dependent table, at the grid state nearest ``soc``)."""
         table = self._stages.stage(k)
         if isinstance(table, ModalStage):
+            if table.compact and not table.state_dependent:
+                # one entry of a compact stage, without materialising the from-state's table
+                cost, dx = _realised_modal(table, self.solution.grid, int(mode_before), j,
+                                           float(soc))
+                return cost if field == 'cost' else dx
             table = table.table(int(mode_before))
         values = getattr(table, field)
         if values.ndim == 1:
