@@ -55,9 +55,9 @@ def main(argv: list[str] | None = None) -> int:
     from hev_dp_planner.closed_loop import run_closed_loop
     from hev_dp_planner.gap_breakdown import gap_breakdown
     from hev_dp_planner.planning import plan_route
-    from hev_sim_node.battery import Battery
-    from hev_sim_node.cycles import get_cycle
-    from hev_sim_node.params import load_vehicle_params
+    from hev_sim_node.model.battery import Battery
+    from hev_sim_node.model.cycles import get_cycle
+    from hev_sim_node.model.params import load_vehicle_params
 
     params = load_vehicle_params(None)
     battery = Battery(params.battery, params.resolve('.'))

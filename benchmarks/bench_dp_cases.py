@@ -58,10 +58,10 @@ from hev_dp_planner.dp_core import DPGrid, TerminalWindow, solve
 from hev_dp_planner.dp_reference import reference_solve
 from hev_dp_planner.planning import TERMINAL_HALF_WIDTH, PlanResult, plan_route
 from hev_dp_planner.problem import CASES, HevDpProblem
-from hev_sim_node.cycles import DriveCycle, get_cycle
-from hev_sim_node.dynamics import Mode
-from hev_sim_node.params import VehicleParams, load_vehicle_params
-from hev_sim_node.reference_data import find_shared_data
+from hev_sim_node.model.cycles import DriveCycle, get_cycle
+from hev_sim_node.model.dynamics import Mode
+from hev_sim_node.model.params import VehicleParams, load_vehicle_params
+from hev_sim_node.model.reference_data import find_shared_data
 
 ROOT = Path(__file__).resolve().parents[1]
 SOC0 = 0.6

@@ -51,8 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     from hev_dp_planner.ecms_core import (DEFAULT_ECMS, TimedCore, hindsight_equivalence,
                                           make_ecms_core)
     from hev_dp_planner.planning import plan_route
-    from hev_sim_node.cycles import get_cycle
-    from hev_sim_node.params import load_vehicle_params
+    from hev_sim_node.model.cycles import get_cycle
+    from hev_sim_node.model.params import load_vehicle_params
 
     params = load_vehicle_params(None)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -24,7 +24,7 @@ import sys, time, rclpy
 from std_msgs.msg import Float64MultiArray
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 sys.path.insert(0, sys.argv[3])
-from hev_sim_node.ros_executor import make_executor
+from hev_sim_node.plant.ros_executor import make_executor
 kind, n = sys.argv[1], int(sys.argv[2])
 rclpy.init()
 node = rclpy.create_node('bench_executor_sub')

@@ -55,7 +55,7 @@ def _steps_in_process(plan, params, cycle):
     integrator alone), not timed."""
     from hev_dp_planner.planner_core import PlannerCore
     from hev_msgs_py.schemas import PlantState, records_from_rows
-    from hev_sim_node.plant_core import PlantCore
+    from hev_sim_node.plant.plant_core import PlantCore
 
     planner = PlannerCore(plan)
     core = PlantCore(params, cycle, 0.6, 1.0, 10)
@@ -82,8 +82,8 @@ def in_process_reference(route: str, case: int, runs: int = 3) -> dict[str, floa
     same steps with both methods, and its error against the reference."""
     from hev_dp_planner.closed_loop import run_closed_loop
     from hev_dp_planner.planning import plan_route
-    from hev_sim_node.cycles import get_cycle
-    from hev_sim_node.params import load_vehicle_params
+    from hev_sim_node.model.cycles import get_cycle
+    from hev_sim_node.model.params import load_vehicle_params
 
     params = load_vehicle_params(None)
     cycle = get_cycle(route, dt_s=1.0)

@@ -42,13 +42,13 @@ GOAL_MODAL_RATIO = 3.0
 
 
 def shared_cycle(name: str):
-    from hev_sim_node.cycles import get_cycle
+    from hev_sim_node.model.cycles import get_cycle
     return get_cycle(route_arg(name))
 
 
 def route(name: str):
     """nedc, udds, hwfet or synthetic-N."""
-    from hev_sim_node.cycles import get_cycle
+    from hev_sim_node.model.cycles import get_cycle
     from hev_dp_planner.synthetic_routes import synthetic_route
     if name == 'nedc':
         return get_cycle('nedc')
@@ -84,7 +84,7 @@ def route_csv(name: str, folder: Path) -> str:
 def run_one(name: str, formulation: str, case: int) -> dict[str, Any]:
     t_start = time.perf_counter()
     from hev_dp_planner.planning import plan_route
-    from hev_sim_node.params import load_vehicle_params
+    from hev_sim_node.model.params import load_vehicle_params
     t_import = time.perf_counter() - t_start
     params = load_vehicle_params()
     cycle = route(name)
@@ -158,8 +158,8 @@ def _sliced_problem(name: str, n_steps: int, case: int, formulation: str):
     terminal window around :data:`SOC0`."""
     from hev_dp_planner.dp_core import DPGrid, TerminalWindow
     from hev_dp_planner.problem import CASES, HevDpProblem
-    from hev_sim_node.cycles import DriveCycle
-    from hev_sim_node.params import load_vehicle_params
+    from hev_sim_node.model.cycles import DriveCycle
+    from hev_sim_node.model.params import load_vehicle_params
     c = route(name)
     cyc = DriveCycle(f'{name}[:{n_steps}]', c.time_s[:n_steps + 1].copy(),
                      c.speed_m_s[:n_steps + 1].copy())

@@ -64,8 +64,8 @@ from hev_bringup.graph import (
     wait_planner_done,
 )
 
-from hev_sim_node.bagio import read_bag
-from hev_sim_node.cycles import get_cycle
+from hev_sim_node.bag.bagio import read_bag
+from hev_sim_node.model.cycles import get_cycle
 
 PLANT_TOPICS = ('state', 'clock', 'soc', 'speed')
 

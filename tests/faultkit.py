@@ -55,7 +55,7 @@ def recovered_until_s(bag: Path, scratch: Path) -> float:
     """What a SIGKILL of the recorder would leave now: the last state time of the live bag
     ``bag`` as ``bagio recover`` gets it into ``scratch`` (the bag itself is only read);
     -1.0 while nothing is readable yet."""
-    from hev_sim_node.bagio import BagReadError, read_bag, recover_bag
+    from hev_sim_node.bag.bagio import BagReadError, read_bag, recover_bag
     try:
         recover_bag(bag, scratch, overwrite=True)
         t = read_bag(scratch, topics=['state'])['state'].column('time_s')

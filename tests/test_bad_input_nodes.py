@@ -11,8 +11,8 @@ import yaml
 
 from faultkit import env_for, executable
 
-from hev_sim_node.components import default_fits_path
-from hev_sim_node.params import default_vehicle_path
+from hev_sim_node.model.components import default_fits_path
+from hev_sim_node.model.params import default_vehicle_path
 
 
 def _route(tmp, name, text):

@@ -9,7 +9,7 @@ import numpy as np
 from faultkit import env_for
 
 from hev_bringup.graph import run_graph
-from hev_sim_node.bagio import read_bag
+from hev_sim_node.bag.bagio import read_bag
 
 
 def _write_route(path):

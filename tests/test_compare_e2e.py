@@ -18,8 +18,8 @@ import pytest
 from faultkit import env_for
 
 from hev_bringup.graph import executable, run_comparison
-from hev_sim_node.bagio import read_bag
-from hev_sim_node.cycles import get_cycle
+from hev_sim_node.bag.bagio import read_bag
+from hev_sim_node.model.cycles import get_cycle
 
 DOMAIN = 36
 NS = '/cmp'

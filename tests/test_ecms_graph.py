@@ -12,7 +12,7 @@ import pytest
 from faultkit import env_for
 
 from hev_bringup.graph import executable, run_graph, write_route
-from hev_sim_node.bagio import read_bag
+from hev_sim_node.bag.bagio import read_bag
 
 N_STEPS = 120
 
@@ -54,8 +54,8 @@ def test_ecms_node_drives_the_plant_and_everything_is_recorded(ecms_run):
 def test_ecms_commands_equal_the_in_process_core(ecms_run, route):
     """The node's commands are those of the pure core in the closed loop without ROS (the
     commands sent ahead were all hits, so the plant ran exactly the core's commands)."""
-    from hev_sim_node.cycles import get_cycle
-    from hev_sim_node.params import load_vehicle_params
+    from hev_sim_node.model.cycles import get_cycle
+    from hev_sim_node.model.params import load_vehicle_params
     from hev_dp_planner.closed_loop import run_closed_loop
     from hev_dp_planner.ecms_core import make_ecms_core
 

@@ -36,8 +36,8 @@ from faultkit import (
     write_route,
 )
 
-from hev_sim_node.bagio import BagReadError, read_bag  # noqa: E402
-from hev_sim_node.params import load_vehicle_params  # noqa: E402
+from hev_sim_node.bag.bagio import BagReadError, read_bag  # noqa: E402
+from hev_sim_node.model.params import load_vehicle_params  # noqa: E402
 
 SUBSTEPS = 10
 HOLD_TIMEOUT_S = 3.0
@@ -361,7 +361,7 @@ def test_recorder_killed_bag_recovers_up_to_1_s_before(tmp_path, storage, domain
         read_bag(spec.bag)
     # what a user does: the recover command, then any reader (here hev-compare)
     fixed = tmp_path / 'recovered'
-    rec = subprocess.run([sys.executable, '-m', 'hev_sim_node.bagio', 'recover', str(spec.bag),
+    rec = subprocess.run([sys.executable, '-m', 'hev_sim_node.bag.bagio', 'recover', str(spec.bag),
                           str(fixed)], env=env, capture_output=True, text=True, timeout=120)
     assert rec.returncode == 0, rec.stderr
     bag = read_bag(fixed)

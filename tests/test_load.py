@@ -25,7 +25,7 @@ from conftest import ROOT
 from faultkit import (GraphSpec, Watch, env_for, pause, read_json, resume, start_graph,
                       stop_all, wait_for, wait_planner_done, write_route)
 
-from hev_sim_node.bagio import read_bag  # noqa: E402
+from hev_sim_node.bag.bagio import read_bag  # noqa: E402
 
 DOMAIN = 38
 N_STEPS = 90

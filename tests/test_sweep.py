@@ -29,8 +29,8 @@ from hev_dp_planner.closed_loop import run_closed_loop
 from hev_dp_planner.planning import plan_route
 from hev_dp_planner.sweep import ROWS_FILE, run_sweep
 from hev_dp_planner.sweep_spec import SpecError, load_spec
-from hev_sim_node.cycles import get_cycle
-from hev_sim_node.params import load_vehicle_params
+from hev_sim_node.model.cycles import get_cycle
+from hev_sim_node.model.params import load_vehicle_params
 
 SWEEP = ROOT / 'install' / 'hev_dp_planner' / 'lib' / 'hev_dp_planner' / 'hev-sweep'
 TIMING = {'solve_seconds', 'loop_drive_seconds', 'job_seconds', 'job_cpu_seconds'}

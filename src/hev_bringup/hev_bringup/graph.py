@@ -379,7 +379,7 @@ def run_comparison(route: str = 'nedc', case: int = 2, pacing: str = 'lockstep',
     args = [str(runs[m].bag) for m in names] + ['--out', str(report_dir), '--route', route]
     if vehicle_file:
         args += ['--vehicle', str(Path(vehicle_file).resolve())]
-    from hev_sim_node.compare import main as compare_main
+    from hev_sim_node.analysis.compare import main as compare_main
     rc = compare_main(args)
     report = report_dir / 'report.md'
     return Comparison(runs, report_dir, report if rc == 0 and report.is_file() else None, rc)
@@ -392,7 +392,7 @@ def _summarise(out: Path, bag: Path, namespace: str) -> dict[str, Any]:
         if path.is_file():
             summary[name.split('_')[0]] = json.loads(path.read_text())
     try:
-        from hev_sim_node.bagio import read_bag
+        from hev_sim_node.bag.bagio import read_bag
         run = read_bag(bag)
         summary['bag'] = {'path': str(bag), 'counts': dict(run.counts),
                           'duration_s': run.duration_s}

@@ -18,9 +18,9 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from hev_sim_node.cycles import get_cycle
+from hev_sim_node.model.cycles import get_cycle
 from hev_sim_node.errors import HevModelError
-from hev_sim_node.params import load_vehicle_params
+from hev_sim_node.model.params import load_vehicle_params
 
 from .errors import DPError
 from .planning import PlanResult, plan_route

@@ -2,7 +2,7 @@
 
 The graph's lockstep loop (plant, planner; no recorder) with the same two classes the nodes
 wrap: :class:`~hev_dp_planner.planner_core.PlannerCore` answers every step-boundary state,
-:class:`~hev_sim_node.plant_core.PlantCore` takes the command and integrates the step. The
+:class:`~hev_sim_node.plant.plant_core.PlantCore` takes the command and integrates the step. The
 plant's state rows are built as the node builds them (not sent), so the last state is the
 one the graph would publish, and the graph gives the same fuel and SoC to the last digit.
 A step that cannot be integrated runs on the safe command, as the plant node does. Used by
@@ -20,11 +20,11 @@ import numpy as np
 
 from hev_msgs_py.schemas import (PlantState, PowertrainCommand, check_rows, records_from_rows,
                                  schema_of)
-from hev_sim_node.battery import Battery
-from hev_sim_node.cycles import DriveCycle
-from hev_sim_node.dynamics import Mode
-from hev_sim_node.params import VehicleParams
-from hev_sim_node.plant_core import PlantCore
+from hev_sim_node.model.battery import Battery
+from hev_sim_node.model.cycles import DriveCycle
+from hev_sim_node.model.dynamics import Mode
+from hev_sim_node.model.params import VehicleParams
+from hev_sim_node.plant.plant_core import PlantCore
 
 from .planner_core import PlannerCore
 from .planning import PlanResult

@@ -9,7 +9,7 @@ over the candidates of the DP's stage table of step k (:meth:`HevDpProblem.stage
 parallel torques, the power-split grid and, in the ``drivable`` formulation, EV braking with
 the friction brake alone and parallel with the fuel cut), from the table of the discrete
 state the vehicle is in (what the previous step did), so the switch costs of
-:mod:`hev_sim_node.switching` and the engine drag are those the DP prices. The stage table's
+:mod:`hev_sim_node.model.switching` and the engine drag are those the DP prices. The stage table's
 cost is eq. (33), fuel + Gamma_e E, so ``J_s = cost + (s - Gamma_e) E`` is read off the table
 and there is no second copy of the model. The table depends on the route's speeds at the
 start and the end of the step only (v(k), v(k+1)), the current state on the measured SoC and
@@ -53,9 +53,9 @@ from typing import Any, Callable
 import numpy as np
 
 from hev_msgs_py.schemas import PLAN_MODEL_CODES, PlantState, PowertrainCommand
-from hev_sim_node.cycles import DriveCycle
-from hev_sim_node.dynamics import Mode
-from hev_sim_node.params import VehicleParams
+from hev_sim_node.model.cycles import DriveCycle
+from hev_sim_node.model.dynamics import Mode
+from hev_sim_node.model.params import VehicleParams
 
 from .closed_loop import ClosedLoopResult, run_closed_loop
 from .dp_core import StageTable

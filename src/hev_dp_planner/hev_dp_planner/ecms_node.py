@@ -34,11 +34,11 @@ from typing import Any
 from rclpy.exceptions import ParameterException
 
 from hev_msgs_py.schemas import PlannedTrajectory
-from hev_sim_node.cycles import DriveCycle
+from hev_sim_node.model.cycles import DriveCycle
 from hev_sim_node.errors import HevModelError
-from hev_sim_node.node_params import NodeSpec
-from hev_sim_node.params import VehicleParams
-from hev_sim_node.ros_executor import run_node
+from hev_sim_node.plant.node_params import NodeSpec
+from hev_sim_node.model.params import VehicleParams
+from hev_sim_node.plant.ros_executor import run_node
 
 from .ecms_core import EcmsCore, EcmsParams, EcmsPolicy, ecms_forecast, \
     forecast_message, make_ecms_core

@@ -16,7 +16,7 @@ from typing import Literal
 
 import numpy as np
 
-from hev_sim_node.cycles import DriveCycle
+from hev_sim_node.model.cycles import DriveCycle
 
 from .problem import HevDpProblem
 

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from hev_msgs_py.schemas import PlantState, PowertrainCommand
-from hev_sim_node.battery import Battery
-from hev_sim_node.dynamics import Mode
+from hev_sim_node.model.battery import Battery
+from hev_sim_node.model.dynamics import Mode
 
 from .closed_loop import run_closed_loop
 from .planner_core import PlannerCore

@@ -17,8 +17,8 @@ import numpy as np
 
 from hev_msgs_py.schemas import PLAN_MODEL_CODES, PlannedTrajectory, PlantState, PowertrainCommand
 
-from hev_sim_node.dynamics import Mode
-from hev_sim_node.params import RPM_TO_RAD_S
+from hev_sim_node.model.dynamics import Mode
+from hev_sim_node.model.params import RPM_TO_RAD_S
 
 from .planning import PlannedControl, PlanResult
 

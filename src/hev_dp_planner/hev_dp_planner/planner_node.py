@@ -79,13 +79,13 @@ from hev_msgs_py.qos import COMMAND_QOS, LATCHED_QOS, PLAN_QOS, STATE_QOS
 from hev_msgs_py.schemas import PlannedTrajectory, PlantState, PowertrainCommand
 from hev_msgs_py.topics import DEFAULT_NAMESPACE, Topics
 
-from hev_sim_node.components import load_components
-from hev_sim_node.cycles import DriveCycle, get_cycle
+from hev_sim_node.model.components import load_components
+from hev_sim_node.model.cycles import DriveCycle, get_cycle
 from hev_sim_node.errors import HevModelError
-from hev_sim_node.node_params import NodeSpec
-from hev_sim_node.params import VehicleParams, load_vehicle_params
-from hev_sim_node.ros_executor import declare_parameters, node_topic_namespace, run_node
-from hev_sim_node.vehicle_check import check_components
+from hev_sim_node.plant.node_params import NodeSpec
+from hev_sim_node.model.params import VehicleParams, load_vehicle_params
+from hev_sim_node.plant.ros_executor import declare_parameters, node_topic_namespace, run_node
+from hev_sim_node.model.vehicle_check import check_components
 
 from .errors import DPError
 from .planner_core import PlannerCore, plan_message

@@ -1,9 +1,9 @@
 """The planner node's parameters (ROS-free): declared, validated and shown by ``--help``
-through :class:`hev_sim_node.node_params.NodeSpec`, like those of the other three nodes."""
+through :class:`hev_sim_node.plant.node_params.NodeSpec`, like those of the other three nodes."""
 
 from __future__ import annotations
 
-from hev_sim_node.node_params import NAMESPACE, ROUTE, VEHICLE_FILE, NodeSpec, ParamSpec
+from hev_sim_node.plant.node_params import NAMESPACE, ROUTE, VEHICLE_FILE, NodeSpec, ParamSpec
 
 from .feasibility import INFEASIBLE_POLICIES
 from .problem import DEFAULT_SPEED_BAND_RPM, FORMULATIONS

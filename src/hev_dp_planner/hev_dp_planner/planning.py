@@ -16,9 +16,9 @@ from typing import Callable
 import numpy as np
 
 from hev_msgs_py.schemas import PLAN_TERMINAL_HALF_WIDTH
-from hev_sim_node.cycles import DriveCycle
-from hev_sim_node.dynamics import Mode
-from hev_sim_node.params import VehicleParams
+from hev_sim_node.model.cycles import DriveCycle
+from hev_sim_node.model.dynamics import Mode
+from hev_sim_node.model.params import VehicleParams
 
 from .dp_core import DPGrid, DPSolution, StageTable, TerminalWindow, forward, lookup, solve
 from .dp_modal import (ModalSolution, ModalStage, _realised_modal, forward_modal, lookup_modal,

@@ -11,8 +11,8 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hev_sim_node.dynamics import Mode, clutches_of  # noqa: E402
-from hev_sim_node.params import RPM_TO_RAD_S  # noqa: E402
+from hev_sim_node.model.dynamics import Mode, clutches_of  # noqa: E402
+from hev_sim_node.model.params import RPM_TO_RAD_S  # noqa: E402
 
 from .planning import PlanResult  # noqa: E402
 

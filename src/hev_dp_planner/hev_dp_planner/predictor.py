@@ -1,7 +1,7 @@
 """The plant's next boundary state, predicted with the plant's own code (no ROS).
 
 The planner sends the command for step k + 1 as soon as it has answered step k: it runs
-:class:`hev_sim_node.plant_core.PlantCore` (the plant's command rules and integrator) from the
+:class:`hev_sim_node.plant.plant_core.PlantCore` (the plant's command rules and integrator) from the
 measured state at k with the command for k and asks the policy at the predicted state. The
 plant's integrator has no history (its result depends on the state, the command and the step
 only), so when the plant ran step k with that command the prediction is the plant's state to
@@ -18,12 +18,12 @@ from hev_msgs_py.errors import SchemaError
 from hev_msgs_py.schemas import PlantState as PlantStateMsg
 from hev_msgs_py.schemas import PowertrainCommand, records_from_rows
 
-from hev_sim_node.cycles import DriveCycle
-from hev_sim_node.dynamics import Mode
+from hev_sim_node.model.cycles import DriveCycle
+from hev_sim_node.model.dynamics import Mode
 from hev_sim_node.errors import HevModelError
-from hev_sim_node.params import VehicleParams
-from hev_sim_node.plant_core import PlantCore
-from hev_sim_node.simulation import PlantState
+from hev_sim_node.model.params import VehicleParams
+from hev_sim_node.plant.plant_core import PlantCore
+from hev_sim_node.model.simulation import PlantState
 
 __all__ = ['PlantPredictor', 'same_physical_state']
 

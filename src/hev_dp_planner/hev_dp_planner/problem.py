@@ -23,12 +23,12 @@ from typing import Literal
 
 import numpy as np
 
-from hev_sim_node.battery import Battery
-from hev_sim_node.components import Components, load_components
-from hev_sim_node.cycles import DriveCycle
-from hev_sim_node.dynamics import BaselineModel, Mode, PowertrainModel
-from hev_sim_node.params import RPM_TO_RAD_S, VehicleParams
-from hev_sim_node.switching import SwitchCosts
+from hev_sim_node.model.battery import Battery
+from hev_sim_node.model.components import Components, load_components
+from hev_sim_node.model.cycles import DriveCycle
+from hev_sim_node.model.dynamics import BaselineModel, Mode, PowertrainModel
+from hev_sim_node.model.params import RPM_TO_RAD_S, VehicleParams
+from hev_sim_node.model.switching import SwitchCosts
 
 from .dp_core import StageTable
 from .dp_modal import ModalStage
@@ -42,7 +42,7 @@ ModelKind = Literal['exact', 'baseline']
 Formulation = Literal['paper', 'drivable']
 #: ``paper``: problem (38)-(39) as printed (x = SoC, switches free, an unfuelled engine turns
 #: at no cost). ``drivable``: x = (SoC, mode of the previous step), the switch costs of
-#: :mod:`hev_sim_node.switching`, engine drag and fuel cut, friction-brake blending.
+#: :mod:`hev_sim_node.model.switching`, engine drag and fuel cut, friction-brake blending.
 FORMULATIONS: tuple[str, ...] = ('paper', 'drivable')
 #: discrete states of the drivable formulation (what the vehicle did in the previous step):
 #: the Mode codes EV 0, PARALLEL 1 (engine fuelled), SPLIT 2, and parallel with the engine
@@ -665,7 +665,7 @@ class HevDpProblem:
                      rows: tuple[int, ...] = tuple(range(N_MODES))) -> ModalStage:
         """Tables per discrete state (what the previous step did: EV, parallel fuelled,
         power-split, parallel unfuelled): the base table plus the cost and SoC change of
-        switching from there into each control (:mod:`hev_sim_node.switching`) and the
+        switching from there into each control (:mod:`hev_sim_node.model.switching`) and the
         drivability penalty per mode switch.
 
         ===============  =====================  ==================  ===================

@@ -17,7 +17,7 @@ pass of numpy per chunk of some 2^18 numbers instead of one per step:
   torque to the brake, which is decided exactly per (step, tau_e) from the extremes of
   MG1's power over omega_e; only those rows are evaluated on the whole grid;
 - MG1's loss on the grid is separable: two stacked matrix products per chunk;
-- the drivable formulation's switch costs (:class:`~hev_sim_node.switching.SwitchCosts`)
+- the drivable formulation's switch costs (:class:`~hev_sim_node.model.switching.SwitchCosts`)
   are integrated for many steps at once with the lead's own ``SwitchCosts._spin``; for the
   clutch impact from EV (engine at rest) the speeds after it are linear in v, so one
   impact at 1 m/s gives them for every step, and the energies follow from the model's
@@ -35,9 +35,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hev_sim_node.dynamics import Mode
-from hev_sim_node.params import RPM_TO_RAD_S
-from hev_sim_node.switching import SwitchCosts
+from hev_sim_node.model.dynamics import Mode
+from hev_sim_node.model.params import RPM_TO_RAD_S
+from hev_sim_node.model.switching import SwitchCosts
 
 from .dp_core import StageTable
 from .dp_modal import ModalStage

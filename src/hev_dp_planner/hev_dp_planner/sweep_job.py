@@ -50,7 +50,7 @@ def run_job(job: Any) -> dict[str, Any]:
     cost, battery energy, final SoC, engine starts, deficit steps, drive time, ...), the
     worker, and the job's wall and CPU time (its thread's).
     """
-    from hev_sim_node.params import default_vehicle_path, vehicle_params_from_dict
+    from hev_sim_node.model.params import default_vehicle_path, vehicle_params_from_dict
 
     from .closed_loop import run_closed_loop
     from .planning import plan_route

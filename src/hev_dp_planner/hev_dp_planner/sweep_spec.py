@@ -44,9 +44,9 @@ from typing import Any, Mapping
 
 import yaml
 
-from hev_sim_node.cycles import BUILTIN_CYCLES, CYCLE_ALIASES, DriveCycle, get_cycle
+from hev_sim_node.model.cycles import BUILTIN_CYCLES, CYCLE_ALIASES, DriveCycle, get_cycle
 from hev_sim_node.errors import HevModelError
-from hev_sim_node.params import default_vehicle_path, vehicle_params_from_dict
+from hev_sim_node.model.params import default_vehicle_path, vehicle_params_from_dict
 
 from .errors import DPError
 from .problem import CASES, GridSpec

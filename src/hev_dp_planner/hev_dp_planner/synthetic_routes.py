@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hev_sim_node.cycles import DriveCycle
+from hev_sim_node.model.cycles import DriveCycle
 
 from .errors import GridError
 

@@ -14,11 +14,11 @@ import pytest
 
 from hev_msgs_py.schemas import PlantState as PlantStateMsg
 from hev_msgs_py.schemas import records_from_rows
-from hev_sim_node.cycles import get_cycle
-from hev_sim_node.dynamics import Mode
-from hev_sim_node.params import load_vehicle_params
-from hev_sim_node.plant_core import PlantCore
-from hev_sim_node.reference_data import find_shared_data
+from hev_sim_node.model.cycles import get_cycle
+from hev_sim_node.model.dynamics import Mode
+from hev_sim_node.model.params import load_vehicle_params
+from hev_sim_node.plant.plant_core import PlantCore
+from hev_sim_node.model.reference_data import find_shared_data
 
 from hev_dp_planner.planner_core import PlannerCore
 from hev_dp_planner.planning import plan_route

@@ -134,7 +134,7 @@ def test_kernel_equals_numpy_modal():
 
 @pytest.fixture(scope='module')
 def hev_route():
-    from hev_sim_node.cycles import get_cycle
+    from hev_sim_node.model.cycles import get_cycle
     from hev_dp_planner.synthetic_routes import synthetic_route
     return synthetic_route([get_cycle('nedc'), get_cycle('japan_10_15')], 60, seed=3)
 
@@ -142,7 +142,7 @@ def hev_route():
 @pytest.mark.parametrize('formulation', ['paper', 'drivable'])
 @pytest.mark.parametrize('case', [2, 4])
 def test_kernel_equals_numpy_on_hev_tables(hev_route, formulation, case):
-    from hev_sim_node.params import load_vehicle_params
+    from hev_sim_node.model.params import load_vehicle_params
     from hev_dp_planner.problem import CASES, HevDpProblem
     spec = CASES[case]
     problem = HevDpProblem(load_vehicle_params(), hev_route, spec, formulation=formulation)

@@ -9,9 +9,9 @@ import json
 import numpy as np
 import pytest
 
-from hev_sim_node.cycles import DriveCycle, get_cycle
-from hev_sim_node.dynamics import Mode
-from hev_sim_node.params import load_vehicle_params
+from hev_sim_node.model.cycles import DriveCycle, get_cycle
+from hev_sim_node.model.dynamics import Mode
+from hev_sim_node.model.params import load_vehicle_params
 
 from hev_dp_planner.cli import main as hev_dp
 from hev_dp_planner.closed_loop import run_closed_loop

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from hev_sim_node.cycles import get_cycle
-from hev_sim_node.params import load_vehicle_params
+from hev_sim_node.model.cycles import get_cycle
+from hev_sim_node.model.params import load_vehicle_params
 
 from hev_dp_planner.closed_loop import run_closed_loop
 from hev_dp_planner.gap_breakdown import gap_breakdown

@@ -20,9 +20,9 @@ from hev_dp_planner.dp_reference import reference_solve
 from hev_dp_planner.errors import GridError
 from hev_dp_planner.planning import TERMINAL_HALF_WIDTH, PlanResult, plan_route
 from hev_dp_planner.problem import CASES, GridSpec, HevDpProblem
-from hev_sim_node.cycles import DriveCycle, get_cycle
-from hev_sim_node.dynamics import Mode
-from hev_sim_node.params import RPM_TO_RAD_S, VehicleParams, load_vehicle_params
+from hev_sim_node.model.cycles import DriveCycle, get_cycle
+from hev_sim_node.model.dynamics import Mode
+from hev_sim_node.model.params import RPM_TO_RAD_S, VehicleParams, load_vehicle_params
 
 pytestmark = pytest.mark.filterwarnings('error::RuntimeWarning')
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from hev_sim_node.node_params import (
+from hev_sim_node.plant.node_params import (
     PLANT,
     RECORDER,
     REPLAY,

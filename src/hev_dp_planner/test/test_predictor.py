@@ -8,9 +8,9 @@ from hev_dp_planner.planner_core import PlannerCore
 from hev_dp_planner.planning import plan_route
 from hev_dp_planner.predictor import PlantPredictor, same_physical_state
 from hev_msgs_py.schemas import PlantState, records_from_rows
-from hev_sim_node.cycles import get_cycle
-from hev_sim_node.params import load_vehicle_params
-from hev_sim_node.plant_core import PlantCore
+from hev_sim_node.model.cycles import get_cycle
+from hev_sim_node.model.params import load_vehicle_params
+from hev_sim_node.plant.plant_core import PlantCore
 
 
 def test_prediction_equals_the_plant_and_early_commands_change_nothing():

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hev_sim_node.cycles import get_cycle
-from hev_sim_node.dynamics import Mode
-from hev_sim_node.params import load_vehicle_params
-from hev_sim_node.simulation import Command, PlantState, Powertrain
-from hev_sim_node.switching import SwitchCosts
+from hev_sim_node.model.cycles import get_cycle
+from hev_sim_node.model.dynamics import Mode
+from hev_sim_node.model.params import load_vehicle_params
+from hev_sim_node.model.simulation import Command, PlantState, Powertrain
+from hev_sim_node.model.switching import SwitchCosts
 
 from hev_dp_planner.closed_loop import run_closed_loop
 from hev_dp_planner.errors import GridError

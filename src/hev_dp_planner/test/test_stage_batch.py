@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hev_sim_node.cycles import DriveCycle, get_cycle
-from hev_sim_node.params import load_vehicle_params
-from hev_sim_node.reference_data import find_shared_data
+from hev_sim_node.model.cycles import DriveCycle, get_cycle
+from hev_sim_node.model.params import load_vehicle_params
+from hev_sim_node.model.reference_data import find_shared_data
 
 from hev_dp_planner.dp_core import DPGrid, TerminalWindow
 from hev_dp_planner.dp_modal import ModalStage, solve_modal

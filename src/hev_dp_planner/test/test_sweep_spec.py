@@ -13,7 +13,7 @@ import yaml
 
 from hev_dp_planner import sweep
 from hev_dp_planner.sweep_spec import SpecError, load_spec, spec_from_dict
-from hev_sim_node.params import default_vehicle_path
+from hev_sim_node.model.params import default_vehicle_path
 
 
 def _route(path: Path, cruise_kmh: float = 40.0, duration_s: int = 40) -> Path:

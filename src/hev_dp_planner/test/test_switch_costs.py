@@ -1,15 +1,15 @@
 """The DP's price of an engine start, an engine stop and a clutch engagement against what the
-plant (hev_sim_node.simulation.Powertrain) measures for the same event at the same speeds."""
+plant (hev_sim_node.model.simulation.Powertrain) measures for the same event at the same speeds."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from hev_sim_node.dynamics import Mode
-from hev_sim_node.params import RPM_TO_RAD_S, load_vehicle_params
-from hev_sim_node.simulation import Command, PlantState, Powertrain
-from hev_sim_node.switching import SwitchCosts
+from hev_sim_node.model.dynamics import Mode
+from hev_sim_node.model.params import RPM_TO_RAD_S, load_vehicle_params
+from hev_sim_node.model.simulation import Command, PlantState, Powertrain
+from hev_sim_node.model.switching import SwitchCosts
 
 DT = 1.0
 _N_OUT = 100          # sub-steps at which the battery power is sampled (midpoint-like sum)

@@ -1,4 +1,4 @@
-"""hev_sim_node.bagio without ROS: write bags with rosbags, read them back, break them.
+"""hev_sim_node.bag.bagio without ROS: write bags with rosbags, read them back, break them.
 
 Pure (rosbags, numpy, hev_msgs_py); the one subprocess (a writer killed with SIGKILL) does not
 start rclpy either.
@@ -32,8 +32,8 @@ from hev_msgs_py.schemas import (
     clutches_of,
 )
 from hev_msgs_py.topics import Topics
-from hev_sim_node import bagio
-from hev_sim_node.bagio import (
+from hev_sim_node.bag import bagio
+from hev_sim_node.bag.bagio import (
     BOOL,
     CLOCK,
     FLOAT64,
@@ -444,7 +444,7 @@ def test_unknown_label_on_extra_topic(tmp_path: Path) -> None:
 
 _KILLED_WRITER = textwrap.dedent('''
     import os, signal, sys
-    from hev_sim_node import bagio
+    from hev_sim_node.bag import bagio
     from hev_msgs_py.schemas import Mode, PowertrainCommand
     path, storage, n_flushed, n_after, flush = sys.argv[1], sys.argv[2], *map(int, sys.argv[3:])
     bag = bagio.BagWriterSession(path, storage=storage).open()

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hev_sim_node.battery import Battery, battery_power_w
-from hev_sim_node.components import load_components
+from hev_sim_node.model.battery import Battery, battery_power_w
+from hev_sim_node.model.components import load_components
 from hev_sim_node.errors import BatteryPowerError, FitDataError, ParameterError
-from hev_sim_node.params import BatteryParams, load_vehicle_params
-from hev_sim_node.reference_data import find_shared_data
+from hev_sim_node.model.params import BatteryParams, load_vehicle_params
+from hev_sim_node.model.reference_data import find_shared_data
 
 PARAMS = load_vehicle_params()
 BAT = PARAMS.battery

@@ -2,7 +2,7 @@
 
 The runs are the closed loop of the node graph in pure Python: the DP planner
 (:func:`hev_dp_planner.planning.plan_route`, :class:`~hev_dp_planner.planner_core.PlannerCore`)
-and the plant (:class:`~hev_sim_node.plant_core.PlantCore`) exchange records as the nodes do,
+and the plant (:class:`~hev_sim_node.plant.plant_core.PlantCore`) exchange records as the nodes do,
 and every message the recorder would see is written with :class:`BagWriterSession`. Other
 bags are written record by record (known numbers), or broken on purpose.
 """
@@ -20,8 +20,9 @@ import pytest
 from hev_msgs_py.schemas import PLAN_COLUMNS, Mode, PlannedTrajectory, PlantState, clutches_of
 from hev_msgs_py.schemas import PowertrainCommand
 from hev_msgs_py.topics import Topics
-from hev_sim_node import bagio, compare
-from hev_sim_node.bagio import (
+from hev_sim_node.analysis import compare
+from hev_sim_node.bag import bagio
+from hev_sim_node.bag.bagio import (
     BOOL,
     CLOCK,
     FLOAT64,
@@ -31,10 +32,10 @@ from hev_sim_node.bagio import (
     record_cdr,
     value_cdr,
 )
-from hev_sim_node.cycles import DriveCycle, get_cycle
-from hev_sim_node.dynamics import BaselineModel, PowertrainModel
-from hev_sim_node.params import RPM_TO_RAD_S, load_vehicle_params
-from hev_sim_node.plant_core import PlantCore
+from hev_sim_node.model.cycles import DriveCycle, get_cycle
+from hev_sim_node.model.dynamics import BaselineModel, PowertrainModel
+from hev_sim_node.model.params import RPM_TO_RAD_S, load_vehicle_params
+from hev_sim_node.plant.plant_core import PlantCore
 
 NS = '/hev'
 T0_NS = 1_000_000_000
@@ -556,7 +557,7 @@ def test_compare_does_not_import_the_planner() -> None:
     import subprocess
     import sys
 
-    probe = ('import sys, hev_sim_node.compare; '
+    probe = ('import sys, hev_sim_node.analysis.compare; '
              'print(sorted(m for m in sys.modules if m.startswith("hev_dp_planner")))')
     out = subprocess.run([sys.executable, '-c', probe], check=True, capture_output=True,
                          text=True).stdout.strip()

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hev_sim_node import fitting
-from hev_sim_node.components import (component_fits_from_dict, default_fits_path,
+from hev_sim_node.model import fitting
+from hev_sim_node.model.components import (component_fits_from_dict, default_fits_path,
                                      load_component_fits)
-from hev_sim_node.reference_data import find_shared_data
+from hev_sim_node.model.reference_data import find_shared_data
 
 DATA = find_shared_data(required=False)
 pytestmark = pytest.mark.skipif(

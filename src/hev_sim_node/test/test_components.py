@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hev_sim_node.components import (Components, default_fits_path, load_component_fits,
+from hev_sim_node.model.components import (Components, default_fits_path, load_component_fits,
                                      load_components)
 from hev_sim_node.errors import FitDataError
-from hev_sim_node.params import RPM_TO_RAD_S, load_vehicle_params
+from hev_sim_node.model.params import RPM_TO_RAD_S, load_vehicle_params
 
 
 @pytest.fixture(scope='module')
@@ -261,8 +261,8 @@ def test_load_components_uses_params_fits_file(tmp_path: Path) -> None:
 
 def test_fast_loss_evaluations_equal_the_elementwise_formula():
     """loss_grid_w (separable) and loss_at_speed_w (1-D) are the same function as loss_w."""
-    from hev_sim_node.components import load_components
-    from hev_sim_node.params import load_vehicle_params
+    from hev_sim_node.model.components import load_components
+    from hev_sim_node.model.params import load_vehicle_params
     comps = load_components(load_vehicle_params())
     rng = np.random.default_rng(7)
     for machine in (comps.generator, comps.motor):

@@ -1,4 +1,4 @@
-"""Tests of hev_sim_node.cycles: DriveCycle, the CSV loader, the built-in modal cycles.
+"""Tests of hev_sim_node.model.cycles: DriveCycle, the CSV loader, the built-in modal cycles.
 
 The 1 Hz reference traces in shared/data/cycles (third-party: ADVISOR, FASTSim) are read
 here for comparison only; nothing of them is copied into the package.
@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hev_sim_node import cycles
-from hev_sim_node.cycles import (
+from hev_sim_node.model import cycles
+from hev_sim_node.model.cycles import (
     BUILTIN_CYCLES,
     ECE15_OPERATIONS,
     EUDC_OPERATIONS,
@@ -35,7 +35,7 @@ from hev_sim_node.cycles import (
     parse_cycle_csv,
 )
 from hev_sim_node.errors import CycleError, CycleFileError
-from hev_sim_node.reference_data import find_shared_data
+from hev_sim_node.model.reference_data import find_shared_data
 
 KMH = 1.0 / 3.6
 

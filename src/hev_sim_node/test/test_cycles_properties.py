@@ -1,6 +1,6 @@
 """Property tests of the drive-cycle CSV loader.
 
-Whatever the file holds, :func:`hev_sim_node.cycles.load_cycle_csv` either returns a valid
+Whatever the file holds, :func:`hev_sim_node.model.cycles.load_cycle_csv` either returns a valid
 :class:`DriveCycle` or raises :class:`CycleError`; it never lets another exception (IndexError,
 UnicodeDecodeError, csv.Error, a numpy warning, ...) escape.
 """
@@ -15,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from hev_sim_node.cycles import (
+from hev_sim_node.model.cycles import (
     MAX_DURATION_S,
     MAX_SPEED_M_S,
     SPEED_COLUMNS,

@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hev_sim_node.dynamics import BaselineModel, Mode, PowertrainModel, mode_from_clutches
+from hev_sim_node.model.dynamics import BaselineModel, Mode, PowertrainModel, mode_from_clutches
 from hev_sim_node.errors import ModeError
-from hev_sim_node.params import load_vehicle_params
+from hev_sim_node.model.params import load_vehicle_params
 
 RNG = np.random.default_rng(20261213)
 
@@ -225,7 +225,7 @@ def test_machine_speeds_have_one_function_each():
     copy = re.compile(r'\beps[12]\s*\*\s*[\w.]*g_rf\b')
     found = [f'{p.relative_to(src)}:{i}' for p in sorted(src.rglob('*.py')) if '/test/' not in
              str(p) for i, line in enumerate(p.read_text().splitlines(), 1) if copy.search(line)]
-    assert all(f.startswith('hev_sim_node/hev_sim_node/dynamics.py:') for f in found), found
+    assert all(f.startswith('hev_sim_node/hev_sim_node/model/dynamics.py:') for f in found), found
     assert len(found) == 2, found                          # the two functions themselves
 
 
@@ -236,7 +236,7 @@ def test_parallel_engine_speed_is_computed_once():
     import re
     from pathlib import Path
 
-    from hev_sim_node.simulation import Command, Powertrain
+    from hev_sim_node.model.simulation import Command, Powertrain
 
     params = load_vehicle_params()
     model = PowertrainModel(params)
@@ -259,7 +259,8 @@ def test_parallel_engine_speed_is_computed_once():
     found = [f'{p.relative_to(src)}:{i}' for p in sorted(src.rglob('*.py')) if '/test/' not in
              str(p) for i, line in enumerate(p.read_text().splitlines(), 1) if copy.search(line)
              and 'def parallel_engine_speed_rad_s' not in line]
-    assert found == ['hev_sim_node/hev_sim_node/dynamics.py:' + str(_line_of_the_function())], \
+    dynamics_py = 'hev_sim_node/hev_sim_node/model/dynamics.py:'
+    assert found == [dynamics_py + str(_line_of_the_function())], \
         f'k * g_rf * v written out again: {found}; call model.parallel_engine_speed_rad_s(v)'
 
 

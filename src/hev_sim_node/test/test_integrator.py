@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from hev_sim_node.cycles import get_cycle
-from hev_sim_node.demo import RuleController, run_rules
-from hev_sim_node.dynamics import Mode
-from hev_sim_node.params import load_vehicle_params
-from hev_sim_node.plant_core import PLANT_ATOL, PLANT_RTOL
-from hev_sim_node.simulation import Command, PlantState, Powertrain
+from hev_sim_node.model.cycles import get_cycle
+from hev_sim_node.model.demo import RuleController, run_rules
+from hev_sim_node.model.dynamics import Mode
+from hev_sim_node.model.params import load_vehicle_params
+from hev_sim_node.plant.plant_core import PLANT_ATOL, PLANT_RTOL
+from hev_sim_node.model.simulation import Command, PlantState, Powertrain
 
 #: solve_ivp (RK45) at this tolerance is the reference
 REF_RTOL = 1e-11

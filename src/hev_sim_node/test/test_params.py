@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from hev_sim_node.errors import ParameterError
-from hev_sim_node.params import default_vehicle_path, load_vehicle_params
+from hev_sim_node.model.params import default_vehicle_path, load_vehicle_params
 
 
 def test_paper_prototype_table_1():

@@ -9,11 +9,11 @@ import pytest
 from hev_msgs_py.errors import SchemaError
 from hev_msgs_py.schemas import PowertrainCommand, decode
 
-from hev_sim_node.cycles import get_cycle
-from hev_sim_node.dynamics import Mode
-from hev_sim_node.params import load_vehicle_params
-from hev_sim_node.plant_core import PLANT_ATOL, PlantCore
-from hev_sim_node.simulation import Powertrain
+from hev_sim_node.model.cycles import get_cycle
+from hev_sim_node.model.dynamics import Mode
+from hev_sim_node.model.params import load_vehicle_params
+from hev_sim_node.plant.plant_core import PLANT_ATOL, PlantCore
+from hev_sim_node.model.simulation import Powertrain
 
 
 @pytest.fixture()
@@ -289,7 +289,7 @@ def test_a_failed_step_runs_again_on_the_safe_command(core):
     """run_or_safe: the step that fails is run again at once on the safe command (counted),
     from the state it started from; a failure on the safe command too is raised, the state
     kept."""
-    from hev_sim_node.simulation import IntegrationError
+    from hev_sim_node.model.simulation import IntegrationError
     core.begin_step()
     start = core.state
     calls = []

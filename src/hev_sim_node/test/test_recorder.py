@@ -49,7 +49,7 @@ from hev_msgs_py.schemas import (  # noqa: E402
     clutches_of,
 )
 from hev_msgs_py.topics import Topics  # noqa: E402
-from hev_sim_node import bagio  # noqa: E402
+from hev_sim_node.bag import bagio  # noqa: E402
 
 N = 300
 DT_NS = 100_000_000
@@ -226,7 +226,7 @@ def record_run(
         published = dict.fromkeys(pubs, 0)
         pubs[topics.plan].publish(to_msg(make_plan()))  # latched, before the recorder runs
         published[topics.plan] = 1
-        args = ['hev_sim_node.recorder_node', '--ros-args', '-p', f'output:={bag}',
+        args = ['hev_sim_node.bag.recorder_node', '--ros-args', '-p', f'output:={bag}',
                 '-p', f'namespace:={ns}', '-p', f'storage:={storage}',
                 '-p', f'flush_period_s:={FLUSH_S}', '-p', 'discovery_period_s:=0.3',
                 *extra_args]
@@ -415,7 +415,7 @@ def test_replay_into_another_namespace(tmp_path: Path, monkeypatch: pytest.Monke
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
 
         log = tmp_path / 'replay.log'
-        args = ['hev_sim_node.replay_node', '--ros-args', '-p', f'bag:={run.bag}',
+        args = ['hev_sim_node.bag.replay_node', '--ros-args', '-p', f'bag:={run.bag}',
                 '-p', f'namespace:={target}', '-p', 'rate:=0.0',
                 '-p', 'wait_for_subscribers_s:=20.0']
         with started(args, domain_id, log) as proc:
@@ -437,7 +437,7 @@ def test_replay_into_another_namespace(tmp_path: Path, monkeypatch: pytest.Monke
         for v in got.values():
             v.clear()
         arrivals.clear()
-        args = ['hev_sim_node.replay_node', '--ros-args', '-p', f'bag:={run.bag}',
+        args = ['hev_sim_node.bag.replay_node', '--ros-args', '-p', f'bag:={run.bag}',
                 '-p', f'namespace:={target}', '-p', 'rate:=0.5', '-p', 'publish_clock:=false',
                 '-p', "topics:=['state']", '-p', 'wait_for_subscribers_s:=20.0']
         stamps = recorded['state'].stamps_ns
@@ -477,7 +477,7 @@ def test_bad_configuration_exits_2(tmp_path: Path) -> None:
     ]
     for args, message in cases:
         proc = subprocess.run(
-            [sys.executable, '-m', 'hev_sim_node.recorder_node', '--ros-args', *args],
+            [sys.executable, '-m', 'hev_sim_node.bag.recorder_node', '--ros-args', *args],
             env=ros_env(68), capture_output=True, text=True, timeout=60,
         )
         assert proc.returncode == 2, proc.stderr
@@ -485,7 +485,7 @@ def test_bad_configuration_exits_2(tmp_path: Path) -> None:
     assert (existing / 'keep.txt').read_text() == 'mine'
     assert sorted(p.name for p in tmp_path.iterdir()) == ['taken']
     proc = subprocess.run(
-        [sys.executable, '-m', 'hev_sim_node.replay_node', '--ros-args', '-p',
+        [sys.executable, '-m', 'hev_sim_node.bag.replay_node', '--ros-args', '-p',
          f'bag:={tmp_path / "nothing"}'],
         env=ros_env(68), capture_output=True, text=True, timeout=60,
     )
@@ -495,7 +495,7 @@ def test_bad_configuration_exits_2(tmp_path: Path) -> None:
 def test_sim_time_flush_rule() -> None:
     """Every 0.8 s of clock; a clock that went back restarts the count after 20 messages;
     two mixed clocks do not make it flush at every message."""
-    from hev_sim_node.recorder_node import SimTimeFlush, clock_cdr_ns
+    from hev_sim_node.bag.recorder_node import SimTimeFlush, clock_cdr_ns
 
     ms = 1_000_000
     rule = SimTimeFlush(800 * ms, back_messages=20)

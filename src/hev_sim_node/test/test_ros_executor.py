@@ -7,7 +7,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
-from hev_sim_node.ros_executor import EXECUTOR_ENV, make_executor
+from hev_sim_node.plant.ros_executor import EXECUTOR_ENV, make_executor
 
 
 @pytest.fixture()

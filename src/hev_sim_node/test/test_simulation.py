@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from hev_sim_node.cycles import get_cycle
-from hev_sim_node.demo import run_rules
-from hev_sim_node.dynamics import Mode
+from hev_sim_node.model.cycles import get_cycle
+from hev_sim_node.model.demo import run_rules
+from hev_sim_node.model.dynamics import Mode
 from hev_sim_node.errors import BatteryPowerError
-from hev_sim_node.params import load_vehicle_params
-from hev_sim_node.simulation import Command, PlantState, Powertrain
+from hev_sim_node.model.params import load_vehicle_params
+from hev_sim_node.model.simulation import Command, PlantState, Powertrain
 
 
 @pytest.fixture(scope='module')

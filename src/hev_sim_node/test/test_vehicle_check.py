@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hev_sim_node.components import default_fits_path, load_components
+from hev_sim_node.model.components import default_fits_path, load_components
 from hev_sim_node.errors import FitDataError
-from hev_sim_node.params import default_vehicle_path, load_vehicle_params
-from hev_sim_node.vehicle_check import check_components
+from hev_sim_node.model.params import default_vehicle_path, load_vehicle_params
+from hev_sim_node.model.vehicle_check import check_components
 
 
 def _vehicle_with_fits(tmp_path: Path, mutate) -> Path:

@@ -2,7 +2,7 @@
 header means (:data:`PLAN_MODEL_CODES`, :data:`PLAN_TERMINAL_HALF_WIDTH`).
 
 These constants belong to the message: the planner writes them, the analysis
-(``hev_sim_node.compare``) reads them, neither defines them.
+(``hev_sim_node.analysis.compare``) reads them, neither defines them.
 """
 
 from __future__ import annotations
