@@ -29,9 +29,12 @@ from hev_sim_node.bag.bagio import read_bag  # noqa: E402
 
 DOMAIN = 38
 N_STEPS = 90
+# not 'pending_max': how many commands the plant held at most is how far the planner's early
+# commands (sent from predicted states) ran ahead of the plant, a matter of timing (a plant
+# stopped for 1.5 s held 3 once, 1 in the undisturbed run); what they command is compared
 SAME = ('fuel_g', 'soc', 'clutch_loss_j', 'published', 'missed_commands', 'rejected_commands',
         'rejected', 'accepted_commands', 'clamped_commands', 'safe_steps', 'late_commands',
-        'pending_max', 'n_steps', 'substeps')
+        'n_steps', 'substeps')
 
 
 def _run(tmp_path, name: str, hogs: int) -> tuple[dict, list[int], str]:
