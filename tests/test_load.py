@@ -4,7 +4,8 @@ The same short route through the real graph (recorder, planner and plant as proc
 Fast DDS, localhost only), started by the launcher twice: once on the machine as it is, once
 under ``scripts/with_load.sh`` with a CPU hog on each core. The two bags hold the same number
 of messages on every topic and the same states, commands, plan, SoC, speed and ``/clock``
-values to the last bit; the plant's summaries agree in fuel, SoC and every counter. Only the
+values to the last bit; the plant's summaries agree in fuel, SoC and every counter but the depth
+of its command queue (timing, like the wall time). Only the
 wall time (and the recorder's receive stamps) may differ.
 """
 
