@@ -222,8 +222,10 @@ class SwitchCosts:
             (g) beyond the held step, and whether MG1 can hold the ramp's torque at both ends
             of the ramp and the battery its mean power.
         """
-        v, a, w0, w1, tau = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (
-            v_m_s, a_m_s2, omega_from_rad_s, omega_to_rad_s, tau_e_nm)))
+        # no broadcast up front: what the held step needs has no omega_from dimension
+        v, a, w0, w1, tau = (np.asarray(x, dtype=float) for x in (
+            v_m_s, a_m_s2, omega_from_rad_s, omega_to_rad_s, tau_e_nm))
+        v, a = np.broadcast_arrays(v, a)
         alpha = (w1 - w0) / dt_s
         c = self.model.split_matrix()
         e1, e2 = self._eps1, self._eps2
@@ -252,7 +254,9 @@ class SwitchCosts:
         bat = self.model.params.battery
         p_ramp = e_ramp / dt_s
         carried = (p_ramp <= bat.max_discharge_power_w) & (p_ramp >= -bat.max_charge_power_w)
-        return e_ramp - e_held, fuel, (np.abs(tau_g_r) <= lim + 1e-9) & carried
+        battery_j, fuel_g, ok = np.broadcast_arrays(e_ramp - e_held, fuel,
+                                                    (np.abs(tau_g_r) <= lim + 1e-9) & carried)
+        return battery_j, fuel_g, ok
 
     def _ev_motor_torque_array(self, v: FloatArray, a: FloatArray) -> FloatArray:
         dem = self.model.demand_torques(Mode.EV, v, a, moving=(v > 0.0) | (a > 0.0))
