@@ -59,7 +59,7 @@ from .dp_core import (
     _realised,
     _Stats,
 )
-from .dp_shifted import _Groups, group_preps, lookup_shifted, shifted_groups, step_shifted
+from .dp_shifted import _Groups, lookup_shifted, step_shifted
 from .errors import DPError, InfeasibleError, TableError
 
 __all__ = ['ModalStage', 'ModalStageProvider', 'ModalSolution', 'ModalTrajectory',
@@ -529,7 +529,7 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
     # pairs prepared once per stage object (steps with equal route speeds share stages)
     cache = _PrepCache()
     rows_cache: OrderedDict[int, tuple[ModalStage, list[list[_Entry | None]]]] = OrderedDict()
-    shifted_cache: OrderedDict[int, tuple[ModalStage, list[_Prep], object]] = OrderedDict()
+    shifted_cache: OrderedDict[int, tuple[ModalStage, list[_Prep], _Groups]] = OrderedDict()
 
     def nodes_of(kk: int) -> list[_Nodes]:
         return [_Nodes(node_lo[kk, t], v_lo[kk, t], node_hi[kk, t], v_hi[kk, t], V[kk, t])
@@ -550,7 +550,7 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
                 progress(N - k, N)
             continue
         if stage.shifted:
-            preps, groups = _shifted_preps(stage, k, h, n_x, cache, shifted_cache)
+            preps, groups = _shifted_preps(stage, k, h, n_x, shifted_cache)
             if all(p.empty for p in preps):
                 no_control.append(k)
                 infeasible_from, reason = k, _NO_CONTROL.format(k=k, n=stage.n_controls)
@@ -652,27 +652,35 @@ def _unreachable(v: FloatArray, v_lo: FloatArray, v_hi: FloatArray) -> bool:
     return not (np.isfinite(v).any() or np.isfinite(v_lo).any() or np.isfinite(v_hi).any())
 
 
-def _shifted_preps(stage: ModalStage, k: int, h: float, n_x: int, cache: _PrepCache,
-                   memo: OrderedDict[int, tuple[ModalStage, list[_Prep], object]]
+def _shifted_preps(stage: ModalStage, k: int, h: float, n_x: int,
+                   memo: OrderedDict[int, tuple[ModalStage, list[_Prep], _Groups]]
                    ) -> tuple[list[_Prep], _Groups]:
-    """The prepared groups of a shifted stage (once per stage object)."""
+    """The prepared (slot, to-state) groups of a shifted stage, once per stage object (the
+    steps that share a stage share them); a group without a feasible control (power-split
+    off the bands' centres, ...) is not prepared."""
     hit = memo.get(id(stage))
     if hit is not None and hit[0] is stage:
-        return hit[1], hit[2]  # type: ignore[return-value]
-    assert stage.base is not None and stage.slot is not None
-    groups = shifted_groups(stage.slot, stage.to_state, _static)
-
-    def get(key: tuple[int, int, int]) -> _Prep | None:
-        pair = cache.get(key)
-        return None if pair is None else pair.prep
-
-    def put(key: tuple[int, int, int], p: _Prep) -> None:
-        cache.put(key, stage, _Pair(groups.idx[key[1]], p))
-    preps = group_preps(id(stage), stage.base, groups, k, h, n_x, get, put)
+        return hit[1], hit[2]
+    base, slot, to = stage.base, stage.slot, stage.to_state
+    assert base is not None and slot is not None
+    groups: _Groups = _static((slot, to), lambda: _Groups(slot, to))  # type: ignore[assignment]
+    finite = np.isfinite(base.cost)
+    preps = [_prepare_gathered(k, base, idx, h, n_x, True) if finite[idx].any()
+             else _NO_FEASIBLE_CONTROL for idx in groups.idx]
     memo[id(stage)] = (stage, preps, groups)
     if len(memo) > 256:
         memo.popitem(last=False)
     return preps, groups
+
+
+def _no_feasible_control() -> _Prep:
+    p = _Prep()
+    p.empty = True
+    return p
+
+
+#: the preparation of a group without a feasible control
+_NO_FEASIBLE_CONTROL = _no_feasible_control()
 
 
 def _modal_boundary_value(row: list[_Entry | None], nodes_next: list[_Nodes], a: float,

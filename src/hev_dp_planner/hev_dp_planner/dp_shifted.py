@@ -35,9 +35,9 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from .dp_core import SNAP_TOL, StageTable, _bellman_at, _Nodes, _Prep, _prepare_gathered
+from .dp_core import SNAP_TOL, StageTable, _boundary_value, _Nodes, _Prep
 
-__all__ = ['interp_rows', 'shifted_groups', 'group_preps', 'step_shifted', 'lookup_shifted']
+__all__ = ['interp_rows', 'step_shifted', 'lookup_shifted']
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -99,41 +99,6 @@ class _Groups:
         self.to = np.array([int(to_state[i[0]]) for i in self.idx], dtype=np.int64)
 
 
-def shifted_groups(slot: IntArray, to_state: IntArray,
-                   cached: Callable[[tuple[object, ...], Callable[[], object]], object]
-                   ) -> _Groups:
-    """The groups of ``(slot, to_state)``, derived once per pair of shared arrays."""
-    return cached((slot, to_state), lambda: _Groups(slot, to_state))  # type: ignore[return-value]
-
-
-def group_preps(stage_id: int, base: StageTable, groups: _Groups, k: int, h: float, n_x: int,
-                 get: Callable[[tuple[int, int, int]], object | None],
-                 put: Callable[[tuple[int, int, int], _Prep], None]) -> list[_Prep]:
-    out: list[_Prep] = []
-    finite = np.isfinite(base.cost)
-    for g, idx in enumerate(groups.idx):
-        if not finite[idx].any():
-            out.append(_NO_CONTROL)           # (power-split off the bands' centres, ...)
-            continue
-        key = (stage_id, g, -3)
-        p = get(key)
-        if p is None:
-            p = _prepare_gathered(k, base, idx, h, n_x, True)
-            put(key, p)
-        out.append(p)  # type: ignore[arg-type]
-    return out
-
-
-def _no_control() -> _Prep:
-    p = _Prep()
-    p.empty = True
-    return p
-
-
-#: the preparation of a group without a feasible control
-_NO_CONTROL = _no_control()
-
-
 def step_shifted(preps: list[_Prep], groups: _Groups, extra_cost: FloatArray,
                  extra_dx: FloatArray, h: float, n_x: int, nodes_next: list[_Nodes],
                  lo_next: FloatArray, hi_next: FloatArray,
@@ -164,10 +129,10 @@ def step_shifted(preps: list[_Prep], groups: _Groups, extra_cost: FloatArray,
             continue
         if a > b - SNAP_TOL:
             a = b = 0.5 * (a + b)
-            va = vb = _end_value(p, nd, a, n_x, None, vk)
+            va = vb = _boundary_value(p, nd, a, vk, n_x, None)
         else:
-            va = _end_value(p, nd, a, n_x, p.top, vk)
-            vb = _end_value(p, nd, b, n_x, p.bot, vk)
+            va = _boundary_value(p, nd, a, vk, n_x, p.top)
+            vb = _boundary_value(p, nd, b, vk, n_x, p.bot)
         glo[g], ghi[g], gvlo[g], gvhi[g] = a, b, va, vb
     live = np.flatnonzero(np.isfinite(glo))
     W, J, glo, ghi, gvlo, gvhi = W[live], J[live], glo[live], ghi[live], gvlo[live], gvhi[live]
@@ -196,7 +161,8 @@ def step_shifted(preps: list[_Prep], groups: _Groups, extra_cost: FloatArray,
     hi_d = np.where(nonempty, hi_dg, -np.inf).max(axis=1)
     has = lo_d <= hi_d
     collapsed = has & (lo_d > hi_d - SNAP_TOL)
-    mid = np.where(has, 0.5 * (np.where(has, lo_d, 0.0) + np.where(has, hi_d, 0.0)), np.nan)
+    with np.errstate(invalid='ignore'):     # (inf - inf where no group is reachable)
+        mid = 0.5 * (lo_d + hi_d)
     lo_d = np.where(collapsed, mid, lo_d)
     hi_d = np.where(collapsed, mid, hi_d)
     rows2 = np.arange(G)[None, :]
@@ -213,7 +179,6 @@ def step_shifted(preps: list[_Prep], groups: _Groups, extra_cost: FloatArray,
         if on.any():
             ii = np.flatnonzero(on)
             arr[ii] = V[ii, e[ii].astype(np.int64)]
-    assert D == V.shape[0]
     return V, pol, node_lo, node_hi, ends[0], ends[1]
 
 
@@ -255,13 +220,6 @@ def _shifted_values(lo: FloatArray, vlo: FloatArray, hi: FloatArray, vhi: FloatA
         x = xs[valid]
         vals[dd, gg, x] = interp_rows(lo, vlo, hi, vhi, W, gg, x + sh[dd, gg])
     return vals
-
-
-def _end_value(p: _Prep, nd: _Nodes, a: float, n_x: int, subset: IntArray | None,
-               vk: FloatArray) -> float:
-    if a == math.floor(a) and 0 <= a <= n_x - 1:
-        return float(vk[int(a)])
-    return _bellman_at(p, nd, a, n_x, subset)[1]
 
 
 def lookup_shifted(base: StageTable, slot: IntArray, to_state: IntArray,

@@ -247,6 +247,7 @@ class HevDpProblem:
             self.band_of_column = np.zeros(w.size, dtype=np.int64)
             self.band_speed_rad_s = np.zeros(1)
             self.band_column = np.zeros(0, dtype=np.int64)
+            self.column_is_centre = np.zeros(w.size, dtype=bool)
             self.band_state = np.array([int(Mode.SPLIT)], dtype=np.int64)
             return
         idle = self.params.engine.idle_speed_rpm * RPM_TO_RAD_S
@@ -256,6 +257,7 @@ class HevDpProblem:
         centres = np.arange(first, int(cols[-1]) + 1, m)
         self.band_speed_rad_s = w[centres]
         self.band_column = centres
+        self.column_is_centre = np.isin(np.arange(w.size), centres)
         B = centres.size
         band = np.clip(np.rint((np.arange(w.size) - first) / m).astype(np.int64), 0, B - 1)
         self.band_of_column = band
@@ -458,8 +460,9 @@ class HevDpProblem:
         bands' centre speeds (what the stage tables offer)."""
         ok = self._limits_ok(c)
         if self.speed_state:
-            centre = np.isin(np.rint(c.omega_e_rad_s / (self.grid.domega_e_rpm * RPM_TO_RAD_S)),
-                             self.band_column)
+            col = np.rint(c.omega_e_rad_s / (self.grid.domega_e_rpm * RPM_TO_RAD_S))
+            centre = self.column_is_centre[np.clip(col.astype(np.int64), 0,
+                                                   self.column_is_centre.size - 1)]
             ok = ok & ((c.mode != Mode.SPLIT) | centre)
         return ok
 

@@ -252,7 +252,7 @@ class BatchTables:
                 # a power-split control leads to the band of its engine speed column
                 col = np.tile(i_w, n_tau)
                 mode[1 + n_tau:1 + n_tau + n_tau * n_w] = pr.band_state[pr.band_of_column[col]]
-                centre = np.isin(col, pr.band_column)
+                centre = pr.column_is_centre[col]
                 self.off_centre = np.flatnonzero(np.concatenate([
                     np.zeros(1 + n_tau, dtype=bool), ~centre, np.zeros(2, dtype=bool)]))
                 self._init_prices_per_band()
@@ -576,9 +576,7 @@ class BatchTables:
                              0.0, dt)
         for slot in (SLOT_EV, SLOT_EV_BRAKE):
             E[:, rows, slot] = e_stop
-        E[:, rows, SLOT_PAR] = 0.0
-        E[:, rows, SLOT_CUT] = 0.0
-        return E, F
+        return E, F                 # (into parallel: 0, as the arrays start)
 
     def _switch_prices(self, v0: np.ndarray, v1: np.ndarray):
         """``HevDpProblem._modal_stage``'s switch costs for every step: the cost and dx
@@ -628,12 +626,13 @@ class BatchTables:
         fuel[:, Mode.EV, SLOT_CUT] = np.where(is_cut, 0.0, start_fuel)
         fuel[:, STATE_PARALLEL_CUT, SLOT_PAR] = start_fuel
         fuel[:, STATE_PARALLEL_CUT, SLOT_CUT] = np.where(is_cut, 0.0, start_fuel)
-        # power-split -> EV: the engine spun down from idle
-        e_stop, _ = sw._spin(vc, ac, np.full((S, 1), self.idle), 0.0, dt)
-        e_j[:, Mode.SPLIT, SLOT_EV] = e_stop[:, 0]
-        e_j[:, Mode.SPLIT, SLOT_EV_BRAKE] = e_stop[:, 0]
         if self.speed_state:
             e_j, fuel = self._band_prices(v0, v1, e_j, fuel)
+        else:
+            # power-split -> EV: the engine spun down from idle
+            e_stop, _ = sw._spin(vc, ac, np.full((S, 1), self.idle), 0.0, dt)
+            e_j[:, Mode.SPLIT, SLOT_EV] = e_stop[:, 0]
+            e_j[:, Mode.SPLIT, SLOT_EV_BRAKE] = e_stop[:, 0]
         pen = pr.switch_penalty_g
         d_mode = pr.state_mode
         penalty = np.where(self.slot_mode[None, :] != d_mode[:, None], pen, 0.0)

@@ -280,7 +280,7 @@ def _held(table: StageTable, prep: _Prep) -> int:
 
 
 def _boundary_value(p: _Prep, nodes: _Nodes, a: float, Vk: FloatArray, n_x: int,
-                    subset: IntArray) -> float:
+                    subset: IntArray | None) -> float:
     """Cost-to-go at a boundary position (the grid value when it is a grid point)."""
     if a == math.floor(a) and 0 <= a <= n_x - 1:
         return float(Vk[int(a)])
