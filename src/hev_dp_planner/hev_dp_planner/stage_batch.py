@@ -84,8 +84,7 @@ class _ArraySwitchCosts(SwitchCosts):
         a = np.asarray(a, dtype=float)
         if v.ndim == 0 and a.ndim == 0:
             return super()._ev_motor_torque(float(v), float(a))
-        dem = self.model.demand_torques(Mode.EV, v, a, moving=(v > 0.0) | (a > 0.0))
-        return np.asarray(dem.tau_m_nm, dtype=float)
+        return self._ev_motor_torque_array(*np.broadcast_arrays(v, a))
 
 
 def _polyval_rows(x: np.ndarray, coef: np.ndarray) -> np.ndarray:

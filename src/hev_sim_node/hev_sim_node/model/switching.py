@@ -259,6 +259,7 @@ class SwitchCosts:
         return battery_j, fuel_g, ok
 
     def _ev_motor_torque_array(self, v: FloatArray, a: FloatArray) -> FloatArray:
+        """:meth:`_ev_motor_torque` on arrays of speeds and accelerations of one shape."""
         dem = self.model.demand_torques(Mode.EV, v, a, moving=(v > 0.0) | (a > 0.0))
         return np.broadcast_to(np.asarray(dem.tau_m_nm, dtype=float), v.shape)
 
