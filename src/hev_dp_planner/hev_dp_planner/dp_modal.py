@@ -759,13 +759,13 @@ def lookup_modal(solution: ModalSolution, stage: ModalStage, k: int, x: float,
         raise DPError(f'd = {d!r}: must be a discrete state in 0..{solution.n_discrete - 1}')
     if not math.isfinite(x):
         raise DPError(f'x = {x!r}: the state must be finite')
+    if outside_penalty is not None and not (math.isfinite(outside_penalty)
+                                            and outside_penalty > 0.0):
+        raise DPError(f'outside_penalty = {outside_penalty!r}: must be a positive number')
     g = solution.grid
     if stage.compact and stage.shifted:
         assert stage.base is not None and stage.slot is not None
         assert stage.extra_cost is not None and stage.extra_dx is not None
-        if outside_penalty is not None and not (math.isfinite(outside_penalty)
-                                                and outside_penalty > 0.0):
-            raise DPError(f'outside_penalty = {outside_penalty!r}: must be a positive number')
         return lookup_shifted(
             stage.base, stage.slot, stage.to_state, stage.extra_cost, stage.extra_dx, d,
             (x - g.x_min) / g.dx, g.dx, solution.node_low[k + 1], solution.value_low[k + 1],
@@ -776,8 +776,6 @@ def lookup_modal(solution: ModalSolution, stage: ModalStage, k: int, x: float,
     q0 = (x - g.x_min) / g.dx
     if outside_penalty is None:
         return _bellman_modal(row, nodes_next, q0, g.n)
-    if not (math.isfinite(outside_penalty) and outside_penalty > 0.0):
-        raise DPError(f'outside_penalty = {outside_penalty!r}: must be a positive number')
     best_j, best_v = -1, math.inf
     for t, e in enumerate(row):
         if e is None:
