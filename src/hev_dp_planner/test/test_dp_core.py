@@ -213,10 +213,12 @@ def test_fast_matches_reference_random_small(seed, n_x, n_u, N, h, scale, two_d,
 # ---------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize('kind', ['cloud', 'parabola', 'collinear', 'duplicates', 'one_f', 'two',
-                                  'big_cloud', 'big_parabola'])
-def test_lower_hull_minimises_every_slope(kind):
-    rng = np.random.default_rng(7)
+HULL_KINDS = ['cloud', 'parabola', 'collinear', 'duplicates', 'one_f', 'two', 'big_cloud',
+              'big_parabola']
+
+
+def hull_points(kind: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Points (f, c) of one offset group for the hull tests (also of test_dp_kernel)."""
     m = 3000 if kind.startswith('big') else 200
     f = rng.uniform(0.0, 0.999, m)
     if kind in ('cloud', 'big_cloud'):
@@ -233,6 +235,13 @@ def test_lower_hull_minimises_every_slope(kind):
         c = rng.uniform(1.0, 2.0, m)
     else:
         f, c = np.array([0.1, 0.7]), np.array([2.0, 1.0])
+    return f, c
+
+
+@pytest.mark.parametrize('kind', HULL_KINDS)
+def test_lower_hull_minimises_every_slope(kind):
+    rng = np.random.default_rng(7)
+    f, c = hull_points(kind, rng)
     hull = dp_core._lower_hull(f, c)
     assert np.all(np.diff(f[hull]) > 0.0)
     for s in np.concatenate((rng.normal(0.0, 5.0, 200), [0.0, 1.5, -1e6, 1e6])):

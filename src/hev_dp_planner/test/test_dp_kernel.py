@@ -17,7 +17,7 @@ from hev_dp_planner import dp_core, dp_kernel
 from hev_dp_planner.dp_core import DPGrid, StageTable, TerminalWindow, forward, solve
 from hev_dp_planner.dp_modal import ModalStage, forward_modal, solve_modal
 
-from test_dp_core import STATE_INDEPENDENT_CASES, grid_of, random_tables
+from test_dp_core import HULL_KINDS, STATE_INDEPENDENT_CASES, grid_of, hull_points, random_tables
 
 numba = pytest.importorskip('numba')
 
@@ -156,27 +156,11 @@ def test_kernel_equals_numpy_on_hev_tables(hev_route, formulation, case):
     _assert_same(a, b)
 
 
-@pytest.mark.parametrize('kind', ['cloud', 'parabola', 'collinear', 'duplicates', 'one_f', 'two',
-                                  'big_cloud', 'big_parabola'])
+@pytest.mark.parametrize('kind', HULL_KINDS)
 def test_kernel_hull_minimises_every_slope_and_matches_numpy(kind):
     from hev_dp_planner import dp_kernel_numba as kn
     rng = np.random.default_rng(7)
-    m = 3000 if kind.startswith('big') else 200
-    f = rng.uniform(0.0, 0.999, m)
-    if kind in ('cloud', 'big_cloud'):
-        c = 3.0 * (f - 0.4) ** 2 + rng.exponential(0.2, m)
-    elif kind in ('parabola', 'big_parabola'):
-        c = 5.0 * (f - 0.3) ** 2
-    elif kind == 'collinear':
-        c = 2.0 - 1.5 * f
-    elif kind == 'duplicates':
-        f = rng.choice(np.linspace(0.0, 0.9, 7), m)
-        c = rng.choice([1.0, 1.5, 2.0], m)
-    elif kind == 'one_f':
-        f = np.full(m, 0.25)
-        c = rng.uniform(1.0, 2.0, m)
-    else:
-        f, c = np.array([0.1, 0.7]), np.array([2.0, 1.0])
+    f, c = hull_points(kind, rng)
     HI = np.empty(f.size, dtype=np.int64)
     HS = np.empty(f.size)
     h = kn.lower_hull(f, c, 0, f.size, HI, HS)
