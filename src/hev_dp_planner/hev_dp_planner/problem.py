@@ -18,6 +18,7 @@ The DP core sees only (cost, dSoC) tables; this module keeps what each control m
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from itertools import chain
 from typing import Literal
 
@@ -721,6 +722,11 @@ class HevDpProblem:
             stop = sw.engine_stop(v, a, self.params.engine.idle_speed_rpm * RPM_TO_RAD_S, dt)
             e_j[Mode.SPLIT, ev] = float(stop.battery_j)
         pen = self.switch_penalty_g
+        # a switch's energy flows through the battery with the step's own power: its SoC
+        # change is the secant of eq. (37) at the power of the control's reference
+        p_ref = self.switch_reference_power_w(c, base)
+        soc = self.soc_grid[:, None] if base.state_dependent else 0.5
+        u_q_soc = self.battery.ocv_v(soc) * bat.capacity_c if base.state_dependent else u_q
         tables: list[StageTable] = []
         for d in range(N_MODES):
             if d not in rows:
@@ -728,17 +734,52 @@ class HevDpProblem:
                 continue
             mode_d = Mode.PARALLEL if d == STATE_PARALLEL_CUT else d
             penalty = np.where(mode != mode_d, pen, 0.0)
-            extra_cost = fuel[d] + gamma * e_j[d] + penalty
-            if not extra_cost.any() and not e_j[d].any():
+            if not (fuel[d] + penalty).any() and not e_j[d].any():
                 tables.append(base)
                 continue
-            dx = e_j[d] * (-1.0 / u_q)
-            if base.state_dependent:
-                tables.append(StageTable(base.cost + extra_cost[None, :],
-                                         base.dx + dx[None, :]))
-            else:
-                tables.append(StageTable(base.cost + extra_cost, base.dx + dx))
+            dx = self.battery.extra_soc_change(p_ref, e_j[d], soc, dt)
+            extra_cost = fuel[d] + penalty - gamma * u_q_soc * dx       # eq. (33), (36)
+            tables.append(StageTable(base.cost + extra_cost, base.dx + dx))
         return ModalStage(tuple(tables), to)
+
+    @cached_property
+    def lowest_bsfc_torque_index(self) -> np.ndarray:
+        """Per engine-speed column of the grid, the index of the torque with the lowest
+        brake-specific fuel consumption on the grid (-1 where the engine runs at no torque
+        there): the power-split control a switch into that column is priced at."""
+        n_tau, n_w = self.tau_e_grid_nm.size, self.omega_e_grid_rad_s.size
+        fuel = self._split_fuel.reshape(n_tau, n_w)
+        ok = self._split_engine_ok.reshape(n_tau, n_w)
+        tau = self.tau_e_grid_nm[:, None]
+        w = self.omega_e_grid_rad_s[None, :]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            bsfc = np.where(ok & (tau > 0.0), fuel / (tau * w), np.inf)
+        return np.where(np.isfinite(bsfc.min(axis=0)), np.argmin(bsfc, axis=0), -1)
+
+    def switch_reference_controls(self) -> np.ndarray:
+        """For every control of a step, the control whose battery power a switch into it is
+        priced at (:meth:`switch_reference_power_w`): EV, the brake-only EV and the unfuelled
+        parallel control themselves; parallel at EV's power (the motor carries the impact);
+        power-split at the lowest-BSFC torque of its engine-speed column."""
+        n_tau, n_w = self.tau_e_grid_nm.size, self.omega_e_grid_rad_s.size
+        best = self.lowest_bsfc_torque_index
+        col = np.arange(n_w)
+        split_ref = np.where(best >= 0, 1 + n_tau + np.maximum(best, 0) * n_w + col, 0)
+        ref = np.concatenate([[0], np.zeros(n_tau, dtype=np.int64), np.tile(split_ref, n_tau)])
+        if self.formulation == 'drivable':
+            ref = np.concatenate([ref, [self.n_controls_paper, self.n_controls_paper + 1]])
+        return ref.astype(np.int64)
+
+    def switch_reference_power_w(self, c: ControlSet, base: StageTable) -> np.ndarray:
+        """The battery power (W) a switch into each control is priced at: the power of its
+        reference control (:meth:`switch_reference_controls`) where that control is
+        feasible in this step, else 0. One number per class of controls, as the engine-speed
+        state's solver needs (:mod:`~hev_dp_planner.dp_shifted`)."""
+        ref = self.switch_reference_controls()
+        ok = np.isfinite(base.cost)
+        if ok.ndim == 2:
+            ok = ok.any(axis=0)
+        return np.where(ok[ref], np.asarray(c.p_batt_w, dtype=float)[ref], 0.0)
 
     def _base_table(self, c: ControlSet) -> StageTable:
         bat = self.params.battery

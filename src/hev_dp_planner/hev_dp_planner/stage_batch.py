@@ -242,6 +242,10 @@ class BatchTables:
                 SLOT_SPLIT0 + np.tile(np.arange(n_w), n_tau), [SLOT_EV_BRAKE, SLOT_CUT]]
             ).astype(np.int64)
             self.slot.setflags(write=False)
+            # the control whose battery power each slot's switch energy is priced at
+            self.slot_ref = np.zeros(SLOT_SPLIT0 + n_w, dtype=np.int64)
+            if not self.subgrid:
+                self.slot_ref[self.slot] = pr.switch_reference_controls()
             mode = np.concatenate([[Mode.EV], np.full(n_tau, Mode.PARALLEL),
                                    np.full(n_tau * n_w, Mode.SPLIT),
                                    [Mode.EV, Mode.PARALLEL]]).astype(np.int64)
@@ -320,17 +324,32 @@ class BatchTables:
             if not self.drivable:
                 out.extend(self._chunk(v0, v1))
                 continue
-            cost, dx = self._chunk(v0, v1, base_only=True)
+            cost, dx, p_b = self._chunk(v0, v1, base_only=True, with_power=True)
+            xc, xd = self._switch_soc_prices(cost, p_b, *(x[i:i + S] for x in prices[:2]))
+            is_cut = prices[2][i:i + S]                         # type: ignore[index]
             if self.speed_state:
                 # power-split runs at the bands' centre speeds only
                 cost[:, self.off_centre] = np.inf
                 dx[:, self.off_centre] = 0.0
-            xc, xd, is_cut = (x[i:i + S] for x in prices)        # type: ignore[union-attr]
             out.extend(ModalStage.switched(
                 StageTable._trusted(cost[s], dx[s]), self.to_state[bool(is_cut[s])],
                 self.slot, xc[s], xd[s], self.aliases, shifted=self.speed_state)
                 for s in range(v0.size))
         return out
+
+    def _switch_soc_prices(self, cost: np.ndarray, p_b: np.ndarray, fuel_g: np.ndarray,
+                           e_j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cost and SoC change per (step, from-state, slot) of the switch prices: the
+        switch energy e_j through the battery at its slot's reference power (the secant of
+        eq. 37, :meth:`Battery.extra_soc_change`), as ``HevDpProblem._modal_stage`` does."""
+        pr = self.p
+        ref = self.slot_ref
+        p_ref = np.where(np.isfinite(cost[:, ref]), p_b[:, ref], 0.0)       # (S, n_slots)
+        xd = pr.battery.extra_soc_change(p_ref[:, None, :], e_j, 0.5, pr.dt_s)
+        u_q = float(pr.battery.ocv_v(0.5)) * pr.params.battery.capacity_c
+        gamma = pr.params.cost.gamma_e_g_per_kj * 1e-3
+        xc = fuel_g - (gamma * u_q) * xd                                     # eq. (33), (36)
+        return xc, xd
 
     def pack(self, stage: ModalStage) -> tuple:
         """A compact modal stage without its shared arrays (for a table worker's pipe)."""
@@ -344,7 +363,8 @@ class BatchTables:
                                    self.slot, xc, xd, aliases, shifted=self.speed_state)
 
     # ------------------------------------------------------------------ controls
-    def _chunk(self, v0: np.ndarray, v1: np.ndarray, base_only: bool = False):
+    def _chunk(self, v0: np.ndarray, v1: np.ndarray, base_only: bool = False,
+               with_power: bool = False):
         pr = self.p
         p = pr.params
         model = pr.model
@@ -446,6 +466,8 @@ class BatchTables:
         lap('assembly (EV, parallel, extras; concatenation)')
         cost, dx = self._base(p_b, fuel, ok)
         lap('battery: SoC rate and cost (33)-(37)')
+        if with_power:
+            return cost, dx, p_b
         if base_only:
             return cost, dx
         if not self.drivable:
@@ -525,16 +547,8 @@ class BatchTables:
         torque each speed change is priced at (the engine's lowest-BSFC torque of the grid
         at the column it changes to)."""
         pr = self.p
-        n_tau_all = pr.tau_e_grid_nm.size
-        n_w_all = pr.omega_e_grid_rad_s.size
-        fuel = pr._split_fuel.reshape(n_tau_all, n_w_all)
-        ok = pr._split_engine_ok.reshape(n_tau_all, n_w_all)
-        tau = pr.tau_e_grid_nm[:, None]
-        w = pr.omega_e_grid_rad_s[None, :]
-        with np.errstate(divide='ignore', invalid='ignore'):
-            bsfc = np.where(ok & (tau > 0.0), fuel / (tau * w), np.inf)
-        best = np.argmin(bsfc, axis=0)
-        self.tau_ref = np.where(np.isfinite(bsfc.min(axis=0)), pr.tau_e_grid_nm[best], 0.0)
+        best = pr.lowest_bsfc_torque_index
+        self.tau_ref = np.where(best >= 0, pr.tau_e_grid_nm[np.maximum(best, 0)], 0.0)
 
     def _band_prices(self, v0: np.ndarray, v1: np.ndarray, e_j: np.ndarray,
                      fuel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -578,9 +592,10 @@ class BatchTables:
         return E, F                 # (into parallel: 0, as the arrays start)
 
     def _switch_prices(self, v0: np.ndarray, v1: np.ndarray):
-        """``HevDpProblem._modal_stage``'s switch costs for every step: the cost and dx
-        price per (from-state, slot), (S, N_MODES, n_slots) each, and whether the cut
-        control leads to the cut state."""
+        """``HevDpProblem._modal_stage``'s switch costs for every step: the fuel (with the
+        drivability penalty) and the battery energy per (from-state, slot), (S, N_MODES,
+        n_slots) each (:meth:`_switch_soc_prices` turns the energy into SoC at each chunk's
+        battery powers), and whether the cut control leads to the cut state."""
         from .problem import N_MODES, STATE_PARALLEL_CUT
         pr = self.p
         sw = self.sw
@@ -591,9 +606,6 @@ class BatchTables:
         tau_cut = -pr.components.engine.friction_torque_nm(w_par_mid)
         v = v0                          # the switch happens at the step's start
         vc, ac = v[:, None], a[:, None]
-        bat = pr.params.battery
-        u_q = float(pr.battery.ocv_v(0.5)) * bat.capacity_c
-        gamma = pr.params.cost.gamma_e_g_per_kj * 1e-3
         start_fuel = pr.params.engine.start_fuel_g
         n_slots = SLOT_SPLIT0 + self.n_w
         e_j = np.zeros((S, N_MODES, n_slots))
@@ -636,9 +648,7 @@ class BatchTables:
         d_mode = pr.state_mode
         penalty = np.where(self.slot_mode[None, :] != d_mode[:, None], pen, 0.0)
         # the cut control's class: the cut state, or parallel when its drag is 0
-        xc = fuel + gamma * e_j + penalty[None, :, :]
-        xd = e_j * (-1.0 / u_q)
-        return xc, xd, is_cut
+        return fuel + penalty[None, :, :], e_j, is_cut
 
 
 def decode(problem: HevDpProblem, steps: np.ndarray, j: np.ndarray):

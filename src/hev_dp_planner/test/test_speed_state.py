@@ -61,6 +61,29 @@ def test_speed_change_costs_what_the_plant_pays(plant, v, w0, w1, tau_e):
     assert float(fuel_g) == pytest.approx(f_ramp - f_held, abs=1e-3)
 
 
+@pytest.mark.parametrize('v, w0, w1, tau_e', [
+    (15.0, 150.0, 200.0, 10.0),      # speed-up while the battery drives the car (2.5 kW)
+    (20.0, 200.0, 150.0, 0.0),       # slow-down at 7 kW
+    (25.0, 230.0, 180.0, 0.0),       # slow-down at 11.5 kW
+])
+def test_speed_change_soc_is_priced_at_the_steps_battery_power(plant, v, w0, w1, tau_e):
+    """The SoC a speed change costs is the secant of eq. (37) at the step's own battery
+    power (:meth:`Battery.extra_soc_change`): the internal resistance's loss at that power
+    comes with it. Priced at the open-circuit voltage alone it misses by more than 10 %."""
+    costs = SwitchCosts(plant.model, plant.components, plant.params.engine.start_fuel_g)
+    _, _, after = _split_step(plant, v, w0, w1, tau_e)
+    e_held, _, held = _split_step(plant, v, w1, w1, tau_e)
+    assert e_held / DT > 2e3                        # the battery carries the drive
+    measured = after.soc - held.soc
+    battery_j, _, feasible = costs.split_speed_change(v, 0.0, w0, w1, tau_e, DT)
+    assert bool(feasible)
+    priced = float(plant.battery.extra_soc_change(e_held / DT, battery_j, 0.6, DT))
+    assert priced == pytest.approx(measured, rel=0.02)
+    at_ocv = -float(battery_j) / (plant.params.battery.open_circuit_voltage_v
+                                  * plant.params.battery.capacity_c)
+    assert abs(at_ocv - measured) > 0.1 * abs(measured)
+
+
 def test_speed_change_beyond_mg1_or_the_battery_is_infeasible(plant):
     costs = SwitchCosts(plant.model, plant.components, plant.params.engine.start_fuel_g)
     _, _, ok = costs.split_speed_change(15.0, 0.0, 270.0, 180.0, 100.0, DT)

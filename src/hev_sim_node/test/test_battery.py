@@ -67,6 +67,28 @@ def test_nan_and_error_above_max_power(battery: Battery) -> None:
     battery.check_power(np.array([-1e5, 0.0, P_MAX]), 0.5)      # no error
 
 
+def test_extra_soc_change_is_the_secant_of_eq37(battery: Battery) -> None:
+    # 5 kJ on top of a 6 kW step: the SoC of 11 kW minus that of 6 kW
+    dx = battery.extra_soc_change(6e3, 5e3, 0.6, 1.0)
+    assert dx == pytest.approx(battery.soc_rate_per_s(11e3, 0.6)
+                               - battery.soc_rate_per_s(6e3, 0.6), rel=1e-12)
+    # the internal resistance's loss at 6-11 kW: some 40 % more than 5 kJ at U_o
+    at_ocv = -5e3 / (U * Q)
+    assert 1.3 < dx / at_ocv < 1.6
+    # nothing extra changes nothing; on an idle step the price is close to U_o's
+    assert battery.extra_soc_change(6e3, 0.0, 0.6, 1.0) == 0.0
+    assert battery.extra_soc_change(0.0, 100.0, 0.6, 1.0) == pytest.approx(
+        -100.0 / (U * Q), rel=3e-3)
+    # energy given back while the step discharges saves more than at U_o
+    assert battery.extra_soc_change(10e3, -3e3, 0.6, 1.0) > 3e3 / (U * Q)
+    # beyond U_o^2 / (4 R_b) the sum is held just below it: finite
+    assert np.isfinite(battery.extra_soc_change(12e3, 10e3, 0.6, 1.0))
+    # arrays broadcast; a longer step spreads the energy over more time
+    both = battery.extra_soc_change(np.array([0.0, 6e3]), np.array([[5e3], [1e3]]), 0.6, 1.0)
+    assert both.shape == (2, 2)
+    assert abs(battery.extra_soc_change(6e3, 5e3, 0.6, 2.0)) < abs(dx)
+
+
 def test_power_limits(battery: Battery) -> None:
     dis, chg = battery.power_limits_w(np.array([0.2, 0.6]))
     np.testing.assert_allclose(dis, BAT.max_discharge_power_w)

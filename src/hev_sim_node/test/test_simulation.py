@@ -97,6 +97,32 @@ def test_inverter_power_limit_and_strict_battery_error(params):
         strict.rhs(0.0, x, u)
 
 
+def test_power_limit_does_not_jump_when_the_vehicle_leaves_rest(params):
+    """An engine spun up by MG1 at standstill beyond the battery's 12 kW: MG2, which holds
+    the ring against PG1's reaction, is scaled with MG1 whether the vehicle stands (MG2 at 0
+    rad/s) or has just started to roll. Before, it was scaled only once moving: at rest it
+    pushed the vehicle forward, rolling it pulled it back, and the step chattered on v = 0
+    until both integrators gave up (seen at UDDS launches under the DP's commands)."""
+    pt = Powertrain(params)
+    u = Command(0, 1, 0.0, 85.0, 11.41, 0.0)           # the planner's spin-up command
+    for w_e in (100.3, 101.0):
+        at_rest = pt.power_limited(np.array([w_e, 0.0, 0.57, 0.0]), u)
+        rolling = pt.power_limited(np.array([w_e, 1e-9, 0.57, 0.0]), u)
+        assert at_rest.tau_g_nm < 85.0                                  # the limit binds
+        assert at_rest.tau_m_nm == pytest.approx(rolling.tau_m_nm, rel=1e-6)
+        assert at_rest.tau_g_nm == pytest.approx(rolling.tau_g_nm, rel=1e-6)
+        # held at rest: no push forward that rolling would turn around
+        assert pt.flows(np.array([w_e, 0.0, 0.57, 0.0]), u).dv_m_s2 == 0.0
+    state = PlantState(0.0, Mode.SPLIT, 0.0, 0.0, 0.5737, 0.0)
+    ref = pt.step(state, u, 1.0, rtol=1e-10, atol=1e-12)
+    fast = pt.step(state, u, 1.0, rtol=1e-8, atol=np.array([1e-4, 1e-7, 1e-11, 1e-8,
+                                                            1e-2, 1e-2, 1e-2, 1e-2]),
+                   method='dopri5')
+    assert ref.state.v_m_s == 0.0 and ref.state.omega_e_rad_s > 115.0
+    assert fast.state.omega_e_rad_s == pytest.approx(ref.state.omega_e_rad_s, abs=1e-3)
+    assert fast.state.soc == pytest.approx(ref.state.soc, abs=1e-8)
+
+
 def test_demo_drives_all_modes_with_energy_balance():
     """The rule controller on NEDC, whose extra-urban part is fast enough for parallel mode
     (above 27 m/s; Japan 10-15 never is): EV, power-split and parallel each for more than 10

@@ -191,6 +191,25 @@ class Battery:
             self.check_power(p_b_w, soc)
         return -self.current_a(p_b_w, soc) / self.capacity_c                # eq. (37)
 
+    def extra_soc_change(self, p_base_w: npt.ArrayLike, e_extra_j: npt.ArrayLike,
+                         soc: npt.ArrayLike, dt_s: float) -> FloatArray:
+        """The SoC change that an extra battery energy ``e_extra_j`` (J, > 0 drawn) spread
+        over a step of ``dt_s`` adds to a step run at battery power ``p_base_w``: eq. (37) at
+        P_b + E/dt minus eq. (37) at P_b, times dt (the secant).
+
+        A switch's energy (a spin-up, a speed ramp, a clutch impact) flows through the
+        battery together with the step's own power, so it pays the internal resistance's loss
+        at that power: at 5-12 kW on the Prius-class pack the marginal loss is 20-70 % of
+        E / U_o, which pricing the energy at U_o alone leaves out. Above U_o^2 / (4 R_b) the
+        sum is held just below it (the plant's inverters keep far below: the discharge
+        limit).
+        """
+        p0 = np.asarray(p_base_w, dtype=float)
+        p1 = p0 + np.asarray(e_extra_j, dtype=float) / dt_s
+        soc_a = np.asarray(soc, dtype=float)
+        p1 = np.minimum(p1, (1.0 - 1e-9) * self.max_power_w(soc_a))
+        return (self.soc_rate_per_s(p1, soc_a) - self.soc_rate_per_s(p0, soc_a)) * dt_s
+
     def soc_rate_checked(self, p_b_w: float, soc: float) -> float:
         """Scalar eq. (37) that raises :class:`BatteryPowerError` above U_o^2 / (4 R_b).
 

@@ -303,8 +303,10 @@ class Powertrain:
             return value - p_dis if discharging else -p_chg - value
         # scale the machines whose mechanical power has the offending sign; if that is not
         # enough, scale both machines together
-        m_on = (tau_m_nm * w_m > 0.0) == discharging
-        g_on = (tau_g * w_g > 0.0) == discharging
+        # (a machine at standstill counts by its torque, as it would turning forward: the
+        # factor must not jump when the vehicle, or MG1, leaves rest)
+        m_on = (tau_m_nm * (w_m if w_m != 0.0 else 1.0) > 0.0) == discharging
+        g_on = (tau_g * (w_g if w_g != 0.0 else 1.0) > 0.0) == discharging
         if excess(0.0, m_on, g_on) > 0.0:
             m_on = g_on = True
         e0 = excess(0.0, m_on, g_on)
