@@ -18,6 +18,7 @@ import numpy as np
 from hev_msgs_py.schemas import PLAN_MODEL_CODES, PlannedTrajectory, PlantState, PowertrainCommand
 
 from hev_sim_node.model.dynamics import Mode
+from hev_sim_node.model.limited_demand import limited_demand
 from hev_sim_node.model.params import RPM_TO_RAD_S
 
 from .planning import PlannedControl, PlanResult
@@ -189,28 +190,17 @@ class PlannerCore:
                 tau_e, tau_e_cmd = min(ramp(w_e, target), -1e-3), 0.0
             else:
                 tau_e = tau_e_cmd = min(tau_e_plan, float(eng.max_torque_nm(w_e)))
-        d = p.driveline
-        w_m = self.exact.motor_speed_rad_s(v)
-        w_g = self.exact.generator_speed_rad_s(w_e, v) if mode == Mode.SPLIT else 0.0
-        m_lim = float(p.motor.max_torque_at(w_m))
-        g_lim = float(p.generator.max_torque_at(w_g))
         # the DP may brake with the friction brake alone (regeneration is optional): then no
         # charging at all
         charge_limit = 0.0 if brake_only and mode == Mode.EV else p.battery.max_charge_power_w
-        dem = self.model.demand_torques(mode, v, a, tau_e_nm=tau_e, omega_e_rad_s=w_e,
-                                        domega_ed_rad_s2=dwe, moving=moving,
-                                        charge_limit_w=charge_limit)
-        if mode == Mode.SPLIT and tau_e > 0.0 and float(dem.tau_g_nm) < -g_lim:
-            # MG1 cannot hold this engine torque at its speed: lower the engine torque to what
-            # the generator can react (first row of eq. 32 with tau_g = -g_lim), so the engine
-            # does not run away
-            c = self.exact.split_matrix()
-            tau_e = tau_e_cmd = max(0.0, c[0, 0] * dwe + c[0, 1] * a + (1 + d.eps1) * g_lim)
-            dem = self.model.demand_torques(mode, v, a, tau_e_nm=tau_e, omega_e_rad_s=w_e,
-                                            domega_ed_rad_s2=dwe, moving=moving,
-                                            charge_limit_w=p.battery.max_charge_power_w)
-        tau_m = float(np.clip(dem.tau_m_nm, -m_lim, m_lim))
-        tau_g = float(np.clip(dem.tau_g_nm, -g_lim, g_lim)) if mode == Mode.SPLIT else 0.0
+        # speeds, demand torques (30)-(32) and the machine limits in one place; MG1 unable to
+        # hold the engine torque at its speed lowers the engine torque to what it can react
+        ld = limited_demand(self.model, mode, v, a, tau_e_nm=tau_e, omega_e_rad_s=w_e,
+                            domega_e_rad_s2=dwe, moving=moving, charge_limit_w=charge_limit,
+                            engine_within_generator=True)
+        if ld.engine_limited:
+            tau_e_cmd = ld.tau_e_nm
         return PowertrainCommand.for_mode(
             mode, step_index=k, tau_e_nm=float(tau_e_cmd), omega_e_ref_rad_s=float(w_e_plan),
-            tau_g_nm=tau_g, tau_m_nm=tau_m, tau_b_nm=float(max(dem.tau_b_nm, 0.0)))
+            tau_g_nm=float(ld.tau_g_nm), tau_m_nm=float(ld.tau_m_nm),
+            tau_b_nm=float(ld.tau_b_nm))

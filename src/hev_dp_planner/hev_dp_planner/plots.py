@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hev_sim_node.model.dynamics import Mode, clutches_of  # noqa: E402
+from hev_sim_node.model.limited_demand import machine_speeds_rad_s  # noqa: E402
 from hev_sim_node.model.params import RPM_TO_RAD_S  # noqa: E402
 
 from .planning import PlanResult  # noqa: E402
@@ -62,9 +63,8 @@ def write_plan_figures(r: PlanResult, folder: Path) -> list[Path]:
     paths.append(_save(fig, folder / 'torques.png'))
 
     # Figure 7: speeds
-    model = r.problem.exact
-    w_m = model.motor_speed_rad_s(v)
-    w_g = np.where(r.mode == Mode.SPLIT, model.generator_speed_rad_s(r.omega_e_rad_s, v), 0.0)
+    # MG1 and MG2 as the limited demand takes them (eqs. 15-16 on the mode's constraints)
+    _, w_g, w_m = machine_speeds_rad_s(r.problem.exact, r.mode, r.omega_e_rad_s, v)
     fig, ax = plt.subplots(figsize=(10, 4.5))
     ax.plot(t, r.omega_e_rad_s / RPM_TO_RAD_S, label='engine')
     ax.plot(t, w_m / RPM_TO_RAD_S, label='motor')

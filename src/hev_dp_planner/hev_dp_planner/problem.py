@@ -27,6 +27,7 @@ from hev_sim_node.model.battery import Battery
 from hev_sim_node.model.components import Components, load_components
 from hev_sim_node.model.cycles import DriveCycle
 from hev_sim_node.model.dynamics import BaselineModel, Mode, PowertrainModel
+from hev_sim_node.model.limited_demand import limited_demand
 from hev_sim_node.model.params import RPM_TO_RAD_S, VehicleParams
 from hev_sim_node.model.switching import SwitchCosts
 
@@ -339,15 +340,18 @@ class HevDpProblem:
         eng = self.components.engine
         mot, gen = self.components.motor, self.components.generator
         charge = p.battery.max_charge_power_w
-        w_m = self.exact.motor_speed_rad_s(v)                                # eq. (15)
-        motor_speed_ok = abs(w_m) <= p.motor.max_speed_rad_s
+        # the limited demand (speeds, demand torques, machine limits) of every candidate: a
+        # control beyond a machine's torque limit is rejected (within_limits), so the
+        # torques of every control kept are the limited ones
         # EV
-        ev = self.model.demand_torques(Mode.EV, v, a, moving=moving, charge_limit_w=charge)
+        ev = limited_demand(self.model, Mode.EV, v, a, moving=moving, charge_limit_w=charge)
+        w_m = ev.omega_m_rad_s                                               # eq. (15)
+        motor_speed_ok = abs(w_m) <= p.motor.max_speed_rad_s
         # parallel: engine speed fixed by the vehicle speed, eq. (24)
         w_par = self.exact.parallel_engine_speed_rad_s(v)
         tau_par = cand.tau_par
-        par = self.model.demand_torques(Mode.PARALLEL, v, a, tau_e_nm=tau_par, moving=moving,
-                                        charge_limit_w=charge)
+        par = limited_demand(self.model, Mode.PARALLEL, v, a, tau_e_nm=tau_par, moving=moving,
+                             charge_limit_w=charge)
         idle = p.engine.idle_speed_rpm * RPM_TO_RAD_S
         if w_par >= idle:
             par_engine_ok = tau_par <= eng.max_torque_nm(np.full_like(tau_par, w_par)) + 1e-9
@@ -359,16 +363,16 @@ class HevDpProblem:
         # and only what needs both is evaluated on the whole grid
         tau_1d, w_e_1d = cand.tau_1d, cand.w_1d
         n_tau, n_w = tau_1d.size, w_e_1d.size
-        spl = self.model.demand_torques(Mode.SPLIT, v, a, tau_e_nm=tau_1d[:, None],
-                                        omega_e_rad_s=w_e_1d[None, :], domega_ed_rad_s2=0.0,
-                                        moving=moving, charge_limit_w=charge)
-        tau_g_1d = np.broadcast_to(spl.tau_g_nm, (n_tau, n_w))[:, 0]
-        w_g_1d = self.exact.generator_speed_rad_s(w_e_1d, v)                    # eq. (16)
+        spl = limited_demand(self.model, Mode.SPLIT, v, a, tau_e_nm=tau_1d[:, None],
+                             omega_e_rad_s=w_e_1d[None, :], domega_e_rad_s2=0.0,
+                             moving=moving, charge_limit_w=charge)
+        # MG1's demand (1-D in tau_e): where it is kept, within the limit, it is the limited
+        tau_g_1d = np.broadcast_to(spl.demand.tau_g_nm, (n_tau, n_w))[:, 0]
+        w_g_1d = spl.omega_g_rad_s[0]                                           # eq. (16)
         gen_ok_1d = ((np.abs(w_g_1d) <= p.generator.max_speed_rad_s)
                      & (w_e_1d <= p.engine.max_speed_rpm * RPM_TO_RAD_S + 1e-9))
-        spl_ok = (np.broadcast_to(spl.feasible, (n_tau, n_w))
+        spl_ok = (np.broadcast_to(spl.within_limits, (n_tau, n_w))
                   & cand.split_engine_ok
-                  & (np.abs(tau_g_1d)[:, None] <= gen.max_torque_nm(w_g_1d)[None, :] + 1e-9)
                   & gen_ok_1d[None, :])
         tau_m_spl = np.broadcast_to(spl.tau_m_nm, (n_tau, n_w))
         # battery power, eq. (35): MG1's loss on the 1-D grids (two small matrix products);
@@ -389,8 +393,8 @@ class HevDpProblem:
         omega_e = cand.omega_e_rad_s.copy()
         omega_e[1:1 + n_par] = w_par
         ok = np.concatenate([
-            np.atleast_1d(ev.feasible),
-            np.broadcast_to(par.feasible, n_par) & par_engine_ok
+            np.atleast_1d(ev.within_limits),
+            np.broadcast_to(par.within_limits, n_par) & par_engine_ok
             & (w_par <= p.engine.max_speed_rpm * RPM_TO_RAD_S + 1e-9),
             spl_ok.ravel()])
         if not motor_speed_ok:
@@ -480,15 +484,15 @@ class HevDpProblem:
         mot = self.components.motor
         eng = self.components.engine
         charge = p.battery.max_charge_power_w
-        ev = self.model.demand_torques(Mode.EV, v, a, moving=moving, charge_limit_w=charge)
+        ev = limited_demand(self.model, Mode.EV, v, a, moving=moving, charge_limit_w=charge)
         braking = float(ev.tau_m_nm) < 0.0
         # EV, brake only: no motor torque, the brake takes the whole (negative) demand
-        ev0 = self.model.demand_torques(Mode.EV, v, a, moving=moving, charge_limit_w=0.0)
-        brake_ok = braking and bool(ev0.feasible)
+        ev0 = limited_demand(self.model, Mode.EV, v, a, moving=moving, charge_limit_w=0.0)
+        brake_ok = braking and bool(ev0.within_limits)
         tau_cut = -float(eng.friction_torque_nm(w_par))
-        cut = self.model.demand_torques(Mode.PARALLEL, v, a, tau_e_nm=tau_cut, moving=moving,
-                                        charge_limit_w=charge)
-        cut_ok = (bool(cut.feasible) and w_par > 0.0
+        cut = limited_demand(self.model, Mode.PARALLEL, v, a, tau_e_nm=tau_cut, moving=moving,
+                             charge_limit_w=charge)
+        cut_ok = (bool(cut.within_limits) and w_par > 0.0
                   and w_par <= p.engine.max_speed_rpm * RPM_TO_RAD_S + 1e-9)
         tau_m = np.array([float(ev0.tau_m_nm), float(cut.tau_m_nm)])
         p_b = tau_m * w_m + mot.loss_at_speed_w(tau_m, w_m)

@@ -25,6 +25,7 @@ from .battery import battery_power_w
 from .cycles import get_cycle
 from .dynamics import Mode, clutches_of
 from ..errors import HevModelError
+from .limited_demand import limited_demand
 from .params import RPM_TO_RAD_S, load_vehicle_params
 from .simulation import Command, PlantState, Powertrain
 
@@ -68,15 +69,10 @@ class RuleController:
                                 self.max_domega_e_rad_s2))
             if w_e >= idle:
                 tau_e = min(self.split_tau_e_nm, float(pt.components.engine.max_torque_nm(w_e)))
-        dem = pt.model.demand_torques(mode, v, a, tau_e_nm=tau_e, omega_e_rad_s=w_e,
-                                      domega_ed_rad_s2=dwe,
-                                      charge_limit_w=p.battery.max_charge_power_w)
-        w_m = pt.model.motor_speed_rad_s(v)
-        tau_m = float(np.clip(dem.tau_m_nm, -p.motor.max_torque_at(w_m),
-                              p.motor.max_torque_at(w_m)))
-        w_g = pt.model.generator_speed_rad_s(w_e, v)
-        g_lim = float(p.generator.max_torque_at(w_g))
-        tau_g = float(np.clip(dem.tau_g_nm, -g_lim, g_lim)) if mode == Mode.SPLIT else 0.0
+        ld = limited_demand(pt.model, mode, v, a, tau_e_nm=tau_e, omega_e_rad_s=w_e,
+                            domega_e_rad_s2=dwe, charge_limit_w=p.battery.max_charge_power_w)
+        tau_m, tau_g = float(ld.tau_m_nm), float(ld.tau_g_nm)
+        w_m, w_g = float(ld.omega_m_rad_s), float(ld.omega_g_rad_s)
         if mode == Mode.SPLIT and tau_g * w_g > 0.0:
             # MG1 motoring (spinning the engine up): keep it within half the battery's limit
             half = 0.5 * float(pt.battery.power_limits_w(state.soc)[0])
@@ -84,10 +80,9 @@ class RuleController:
             mag = _bisect_to_limit(lambda t: float(t * abs(w_g) + gen.loss_w(t, abs(w_g))),
                                    abs(tau_g), half)
             tau_g = float(np.sign(tau_g)) * mag
-        tau_m = self._battery_limited_motor_torque(pt, tau_m, w_m, tau_g, w_g if mode == Mode.SPLIT
-                                                   else 0.0, state.soc)
+        tau_m = self._battery_limited_motor_torque(pt, tau_m, w_m, tau_g, w_g, state.soc)
         u_c1, u_c2 = clutches_of(mode)
-        return Command(u_c1, u_c2, tau_e, tau_g, tau_m, float(dem.tau_b_nm))
+        return Command(u_c1, u_c2, tau_e, tau_g, tau_m, float(ld.tau_b_nm))
 
     @staticmethod
     def _battery_limited_motor_torque(pt: Powertrain, tau_m: float, w_m: float, tau_g: float,

@@ -538,6 +538,11 @@ class BaselineModel:
         self.g_rf = self._exact.g_rf
         self.coefficients = 'baseline'
 
+    @property
+    def exact(self) -> PowertrainModel:
+        """The exact model whose kinematics, road load, efficiency and limits this one shares."""
+        return self._exact
+
     def road_load_n(self, v_m_s, moving=True) -> np.ndarray:
         return self._exact.road_load_n(v_m_s, moving)
 
