@@ -15,7 +15,10 @@ per-step tables and decoding, and the plots' speeds. It
    demand went beyond it (the DP rejects such a control, a controller sends the clipped one);
 4. optionally (``engine_within_generator``) lowers a power-split engine torque MG1 cannot
    react at its speed to the largest one it can (first row of eq. (32) with tau_g = -limit)
-   and inverts again, so that the engine does not run away.
+   and inverts again, so that the engine does not run away. The row is the exact model's,
+   for the baseline too (whose MG1 torque lacks the coupling a12 dv/dt, so that there the
+   lowered torque can exceed the asked one at a high acceleration): as the planner has
+   always done it.
 
 Python floats in, Python floats out, on a path without numpy temporaries beyond the demand
 inversion itself (the planner calls it every step); numpy arrays broadcast (the DP evaluates
