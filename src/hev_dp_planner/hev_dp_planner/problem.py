@@ -341,8 +341,9 @@ class HevDpProblem:
         mot, gen = self.components.motor, self.components.generator
         charge = p.battery.max_charge_power_w
         # the limited demand (speeds, demand torques, machine limits) of every candidate: a
-        # control beyond a machine's torque limit is rejected (within_limits), so the
-        # torques of every control kept are the limited ones
+        # control beyond a machine's torque limit is rejected (within_limits); the control
+        # set holds the inversion's torques (``.demand``), which for every control kept are
+        # the limited ones
         # EV
         ev = limited_demand(self.model, Mode.EV, v, a, moving=moving, charge_limit_w=charge)
         w_m = ev.omega_m_rad_s                                               # eq. (15)
@@ -366,7 +367,6 @@ class HevDpProblem:
         spl = limited_demand(self.model, Mode.SPLIT, v, a, tau_e_nm=tau_1d[:, None],
                              omega_e_rad_s=w_e_1d[None, :], domega_e_rad_s2=0.0,
                              moving=moving, charge_limit_w=charge)
-        # MG1's demand (1-D in tau_e): where it is kept, within the limit, it is the limited
         tau_g_1d = np.broadcast_to(spl.demand.tau_g_nm, (n_tau, n_w))[:, 0]
         w_g_1d = spl.omega_g_rad_s[0]                                           # eq. (16)
         gen_ok_1d = ((np.abs(w_g_1d) <= p.generator.max_speed_rad_s)
@@ -374,7 +374,7 @@ class HevDpProblem:
         spl_ok = (np.broadcast_to(spl.within_limits, (n_tau, n_w))
                   & cand.split_engine_ok
                   & gen_ok_1d[None, :])
-        tau_m_spl = np.broadcast_to(spl.tau_m_nm, (n_tau, n_w))
+        tau_m_spl = np.broadcast_to(spl.demand.tau_m_nm, (n_tau, n_w))
         # battery power, eq. (35): MG1's loss on the 1-D grids (two small matrix products);
         # MG2's loss depends on tau_e only unless the battery's charge limit moved part of
         # a braking torque to the brake, then on the whole grid
@@ -387,8 +387,8 @@ class HevDpProblem:
         p_b_spl += tau_m_spl * w_m
         # the candidate list: EV, parallel tau_e, power-split tau_e x omega_e
         n_par = tau_par.size
-        tau_m_front = np.concatenate([np.atleast_1d(ev.tau_m_nm),
-                                      np.broadcast_to(par.tau_m_nm, n_par)])
+        tau_m_front = np.concatenate([np.atleast_1d(ev.demand.tau_m_nm),
+                                      np.broadcast_to(par.demand.tau_m_nm, n_par)])
         p_b_front = tau_m_front * w_m + mot.loss_at_speed_w(tau_m_front, w_m)
         omega_e = cand.omega_e_rad_s.copy()
         omega_e[1:1 + n_par] = w_par
@@ -494,7 +494,7 @@ class HevDpProblem:
                              charge_limit_w=charge)
         cut_ok = (bool(cut.within_limits) and w_par > 0.0
                   and w_par <= p.engine.max_speed_rpm * RPM_TO_RAD_S + 1e-9)
-        tau_m = np.array([float(ev0.tau_m_nm), float(cut.tau_m_nm)])
+        tau_m = np.array([float(ev0.demand.tau_m_nm), float(cut.demand.tau_m_nm)])
         p_b = tau_m * w_m + mot.loss_at_speed_w(tau_m, w_m)
         return ControlSet(
             np.array([Mode.EV, Mode.PARALLEL], dtype=np.int8), np.array([0.0, tau_cut]),

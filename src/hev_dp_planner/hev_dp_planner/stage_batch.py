@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from hev_sim_node.model.dynamics import Mode
+from hev_sim_node.model.limited_demand import limited_demand
 from hev_sim_node.model.params import RPM_TO_RAD_S
 from hev_sim_node.model.switching import SwitchCosts
 
@@ -372,7 +373,9 @@ class BatchTables:
         par_fuel = eng.fuel_rate_g_s(np.broadcast_to(w_par[:, None], (S, self.n_par)),
                                      tau_par[None, :])
         # power-split, d omega_e/dt = 0: MG1's torque and MG2's without the charge limit
-        # are 1-D in tau_e, MG1's speed 1-D in omega_e
+        # are 1-D in tau_e, MG1's speed 1-D in omega_e (the model's limited_demand would
+        # evaluate the whole tau_e x omega_e grid per step; the per-step path, which uses it,
+        # is held equal to these tables by test_stage_batch)
         spl = model.demand_torques(Mode.SPLIT, vc, ac, tau_e_nm=self.tau_grid[None, :],
                                    omega_e_rad_s=0.0, domega_ed_rad_s2=0.0, moving=mc,
                                    charge_limit_w=None)
@@ -644,8 +647,10 @@ class BatchTables:
 def decode(problem: HevDpProblem, steps: np.ndarray, j: np.ndarray):
     """What control ``j[i]`` of step ``steps[i]`` does, for every i at once: the
     :class:`~hev_dp_planner.problem.ControlSet` of :meth:`HevDpProblem.chosen_controls`,
-    one entry per (step, control) pair, evaluated with the model's demand torques on arrays
-    of steps (mode by mode) instead of one step at a time."""
+    one entry per (step, control) pair, evaluated with the model's limited demand
+    (:func:`~hev_sim_node.model.limited_demand.limited_demand`, its inversion's torques as
+    the problem's control sets hold them) on arrays of steps (mode by mode) instead of one
+    step at a time."""
     from .problem import ControlSet
     pr = problem
     p = pr.params
@@ -676,7 +681,7 @@ def decode(problem: HevDpProblem, steps: np.ndarray, j: np.ndarray):
 
     def front(sel: np.ndarray, dem, tau_e: np.ndarray, w_e: np.ndarray, m: int,
               fuel: np.ndarray) -> None:
-        tm = np.asarray(dem.tau_m_nm, dtype=float)
+        tm = np.asarray(dem.demand.tau_m_nm, dtype=float)
         mode[sel] = m
         out['tau_e_nm'][sel] = tau_e
         out['omega_e_rad_s'][sel] = w_e
@@ -688,30 +693,30 @@ def decode(problem: HevDpProblem, steps: np.ndarray, j: np.ndarray):
     for sel, limit in ((is_ev & ~is_extra, charge), (is_ev & is_extra, 0.0)):
         s = np.flatnonzero(sel)
         if s.size:
-            dem = model.demand_torques(Mode.EV, v[s], a[s], moving=moving[s],
-                                       charge_limit_w=limit)
+            dem = limited_demand(model, Mode.EV, v[s], a[s], moving=moving[s],
+                                 charge_limit_w=limit)
             front(s, dem, np.zeros(s.size), np.zeros(s.size), Mode.EV, np.zeros(s.size))
     s = np.flatnonzero(is_par & ~is_extra)
     if s.size:
         tau_e = pr.tau_e_grid_nm[j[s] - 1]
-        dem = model.demand_torques(Mode.PARALLEL, v[s], a[s], tau_e_nm=tau_e, moving=moving[s],
-                                   charge_limit_w=charge)
+        dem = limited_demand(model, Mode.PARALLEL, v[s], a[s], tau_e_nm=tau_e, moving=moving[s],
+                             charge_limit_w=charge)
         front(s, dem, tau_e, w_par[s], Mode.PARALLEL, eng.fuel_rate_g_s(w_par[s], tau_e))
     s = np.flatnonzero(is_par & is_extra)
     if s.size:
         tau_e = -eng.friction_torque_nm(w_par[s])
-        dem = model.demand_torques(Mode.PARALLEL, v[s], a[s], tau_e_nm=tau_e, moving=moving[s],
-                                   charge_limit_w=charge)
+        dem = limited_demand(model, Mode.PARALLEL, v[s], a[s], tau_e_nm=tau_e, moving=moving[s],
+                             charge_limit_w=charge)
         front(s, dem, tau_e, w_par[s], Mode.PARALLEL, np.zeros(s.size))
     s = np.flatnonzero(is_split)
     if s.size:
         i = j[s] - 1 - n_par
         tau_e, w_e = pr._split_tau[i], pr._split_omega[i]
-        dem = model.demand_torques(Mode.SPLIT, v[s], a[s], tau_e_nm=tau_e, omega_e_rad_s=w_e,
-                                   domega_ed_rad_s2=0.0, moving=moving[s], charge_limit_w=charge)
-        tm = np.asarray(dem.tau_m_nm, dtype=float)
-        tg = np.asarray(dem.tau_g_nm, dtype=float)
-        w_g = pr.exact.generator_speed_rad_s(w_e, v[s])
+        dem = limited_demand(model, Mode.SPLIT, v[s], a[s], tau_e_nm=tau_e, omega_e_rad_s=w_e,
+                             domega_e_rad_s2=0.0, moving=moving[s], charge_limit_w=charge)
+        tm = np.asarray(dem.demand.tau_m_nm, dtype=float)
+        tg = np.asarray(dem.demand.tau_g_nm, dtype=float)
+        w_g = dem.omega_g_rad_s
         mode[s] = Mode.SPLIT
         out['tau_e_nm'][s] = tau_e
         out['omega_e_rad_s'][s] = w_e
