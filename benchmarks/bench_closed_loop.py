@@ -9,8 +9,8 @@ previous mode as state with switch costs, engine drag, brake blending) and plann
 (exact, baseline), and the drivable formulation without its engine-speed state
 ('drivable-mode', the mode alone): the DP's plan, then the plant following the planner in
 lockstep. By
-default the closed loop runs in one process (hev_dp_planner.closed_loop, the graph's lockstep
-loop without ROS, which gives the graph's fuel and SoC to the last digit); ``--graph`` runs
+default the closed loop runs in one process (hev_dp_planner.control.closed_loop, the graph's
+lockstep loop without ROS, which gives the graph's fuel and SoC to the last digit); ``--graph`` runs
 the drivable closed loops through the three ROS processes as well and prints both.
 
 Per route it prints: the plan's total cost (33) and the plant's fuel-equivalent cost (fuel
@@ -52,9 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--out', type=Path, default=Path('out/bench_closed_loop'))
     args = p.parse_args(argv)
 
-    from hev_dp_planner.closed_loop import run_closed_loop
-    from hev_dp_planner.gap_breakdown import gap_breakdown
-    from hev_dp_planner.planning import plan_route
+    from hev_dp_planner.control.closed_loop import run_closed_loop
+    from hev_dp_planner.control.gap_breakdown import gap_breakdown
+    from hev_dp_planner.plan.planning import plan_route
     from hev_sim_node.model.battery import Battery
     from hev_sim_node.model.cycles import get_cycle
     from hev_sim_node.model.params import load_vehicle_params

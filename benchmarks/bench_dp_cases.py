@@ -54,10 +54,10 @@ from typing import Any
 
 import numpy as np
 
-from hev_dp_planner.dp_core import DPGrid, TerminalWindow, solve
-from hev_dp_planner.dp_reference import reference_solve
-from hev_dp_planner.planning import TERMINAL_HALF_WIDTH, PlanResult, plan_route
-from hev_dp_planner.problem import CASES, HevDpProblem
+from hev_dp_planner.solver.dp_core import DPGrid, TerminalWindow, solve
+from hev_dp_planner.solver.dp_reference import reference_solve
+from hev_dp_planner.plan.planning import TERMINAL_HALF_WIDTH, PlanResult, plan_route
+from hev_dp_planner.plan.problem import CASES, HevDpProblem
 from hev_sim_node.model.cycles import DriveCycle, get_cycle
 from hev_sim_node.model.dynamics import Mode
 from hev_sim_node.model.params import VehicleParams, load_vehicle_params

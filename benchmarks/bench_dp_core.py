@@ -28,8 +28,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from hev_dp_planner.dp_core import DPGrid, StageTable, TerminalWindow, forward, lookup, solve
-from hev_dp_planner.dp_reference import reference_solve
+from hev_dp_planner.solver.dp_core import DPGrid, StageTable, TerminalWindow, forward, lookup, solve
+from hev_dp_planner.solver.dp_reference import reference_solve
 
 
 class SyntheticHEVStages:

@@ -6,18 +6,18 @@
 
 For every route (``udds`` and ``hwfet`` from the shared data folder, HEV_SHARED_DATA or
 ../shared/data beside the repository, as ``bench_closed_loop.py`` reads them), in one
-process without ROS (:func:`hev_dp_planner.closed_loop.run_closed_loop`, the graph's
+process without ROS (:func:`hev_dp_planner.control.closed_loop.run_closed_loop`, the graph's
 lockstep loop), from SoC 0.6:
 
 - the DP (drivable formulation, exact model) and its closed loop: the reference;
-- the adaptive ECMS with the default gains (:data:`hev_dp_planner.ecms_core.DEFAULT_ECMS`):
+- the adaptive ECMS with the default gains (:data:`hev_dp_planner.control.ecms_core.DEFAULT_ECMS`):
   the plant's fuel-equivalent cost (fuel plus Gamma_e times the battery energy drawn)
   against the DP's closed loop (expected: within 3-8 %), the final SoC, engine starts per
   km, the range of s, and the per-step compute time of the ECMS core (the command for a
   state, table included; target: under 5 ms at the case 2 grid), split into the steps that
   build their stage table (a pair of route speeds not met before) and the others;
 - the ECMS with hindsight: the constant s found by bisection so that the closed loop ends in
-  the terminal window (:func:`hev_dp_planner.ecms_core.hindsight_equivalence`), its cost,
+  the terminal window (:func:`hev_dp_planner.control.ecms_core.hindsight_equivalence`), its cost,
   final SoC and starts.
 
 Writes ``OUT/bench_ecms.json``; prints the machine's load average (2 shared cores here).
@@ -47,10 +47,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--out', type=Path, default=Path('out/bench_ecms'))
     args = p.parse_args(argv)
 
-    from hev_dp_planner.closed_loop import run_closed_loop
-    from hev_dp_planner.ecms_core import (DEFAULT_ECMS, TimedCore, hindsight_equivalence,
+    from hev_dp_planner.control.closed_loop import run_closed_loop
+    from hev_dp_planner.control.ecms_core import (DEFAULT_ECMS, TimedCore, hindsight_equivalence,
                                           make_ecms_core)
-    from hev_dp_planner.planning import plan_route
+    from hev_dp_planner.plan.planning import plan_route
     from hev_sim_node.model.cycles import get_cycle
     from hev_sim_node.model.params import load_vehicle_params
 

@@ -53,7 +53,7 @@ def _load() -> str:
 def _steps_in_process(plan, params, cycle):
     """The loop once more, recording each step's start state and applied command (for the
     integrator alone), not timed."""
-    from hev_dp_planner.planner_core import PlannerCore
+    from hev_dp_planner.control.planner_core import PlannerCore
     from hev_msgs_py.schemas import PlantState, records_from_rows
     from hev_sim_node.plant.plant_core import PlantCore
 
@@ -75,13 +75,13 @@ def _steps_in_process(plan, params, cycle):
 
 def in_process_reference(route: str, case: int, runs: int = 3) -> dict[str, float]:
     """The lockstep loop of the graph in this process, without ROS
-    (:func:`hev_dp_planner.closed_loop.run_closed_loop`: PlannerCore answers every boundary
+    (:func:`hev_dp_planner.control.closed_loop.run_closed_loop`: PlannerCore answers every boundary
     state, PlantCore integrates the step and builds and checks its state rows, not sent),
     ``runs`` times (the fastest counts: on a shared machine the others measure its
     neighbours): wall and CPU time, fuel and SoC; and the plant's integration alone on the
     same steps with both methods, and its error against the reference."""
-    from hev_dp_planner.closed_loop import run_closed_loop
-    from hev_dp_planner.planning import plan_route
+    from hev_dp_planner.control.closed_loop import run_closed_loop
+    from hev_dp_planner.plan.planning import plan_route
     from hev_sim_node.model.cycles import get_cycle
     from hev_sim_node.model.params import load_vehicle_params
 

@@ -4,7 +4,7 @@
     python benchmarks/bench_sweep.py [--workers N] [--out out/bench_sweep]
 
 The 16 jobs: Japan 10-15 (660 s) x cases 1, 2 x soc0 0.55, 0.6 x Gamma_e 0.0129, 0.05 x the
-exact and baseline planners, each the DP then the closed loop (hev_dp_planner.sweep_job).
+exact and baseline planners, each the DP then the closed loop (hev_dp_planner.studies.sweep_job).
 Serially: every job in this process, one after the other. On the cluster: a LocalCluster of
 ``--workers`` processes (default: the cores), the sweep through run_sweep as hev-sweep runs
 it (journal, tables, no plots). The two alternate ``--repeat`` times (the best of each
@@ -36,8 +36,8 @@ def _noop(i: int) -> int:
 
 
 def _import_package() -> bool:
-    import hev_dp_planner.sweep_job  # noqa: F401
-    import hev_dp_planner.closed_loop  # noqa: F401
+    import hev_dp_planner.studies.sweep_job  # noqa: F401
+    import hev_dp_planner.control.closed_loop  # noqa: F401
     return True
 
 
@@ -50,8 +50,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     from dask.distributed import Client, LocalCluster
 
-    from hev_dp_planner.sweep import run_serial, run_sweep
-    from hev_dp_planner.sweep_spec import spec_from_dict
+    from hev_dp_planner.studies.sweep import run_serial, run_sweep
+    from hev_dp_planner.studies.sweep_spec import spec_from_dict
 
     cores = os.cpu_count() or 1
     workers = args.workers or cores

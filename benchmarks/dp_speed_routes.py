@@ -3,7 +3,7 @@ that runs by default.
 
 Routes: NEDC (built in), UDDS and HWFET (shared data, read by the project's cycle loader),
 and seeded synthetic routes of 1800, 3600 and 7200 steps
-(:func:`hev_dp_planner.synthetic_routes.synthetic_route` over the trips of the three). Every
+(:func:`hev_dp_planner.studies.synthetic_routes.synthetic_route` over the trips of the three). Every
 (route, formulation, case) runs in a fresh Python process (``--one``), so its peak memory is
 its own: the DP (plan_route with the default table worker), then the figures. Then the whole
 ``hev-dp`` process (imports, tables, DP, forward pass, printing) is timed for the routes of
@@ -49,7 +49,7 @@ def shared_cycle(name: str):
 def route(name: str):
     """nedc, udds, hwfet or synthetic-N."""
     from hev_sim_node.model.cycles import get_cycle
-    from hev_dp_planner.synthetic_routes import synthetic_route
+    from hev_dp_planner.studies.synthetic_routes import synthetic_route
     if name == 'nedc':
         return get_cycle('nedc')
     if name in ('udds', 'hwfet'):
@@ -83,7 +83,7 @@ def route_csv(name: str, folder: Path) -> str:
 
 def run_one(name: str, formulation: str, case: int) -> dict[str, Any]:
     t_start = time.perf_counter()
-    from hev_dp_planner.planning import plan_route
+    from hev_dp_planner.plan.planning import plan_route
     from hev_sim_node.model.params import load_vehicle_params
     t_import = time.perf_counter() - t_start
     params = load_vehicle_params()
@@ -156,8 +156,8 @@ def cli_wall(name: str, formulation: str, case: int, folder: Path) -> dict[str, 
 def _sliced_problem(name: str, n_steps: int, case: int, formulation: str):
     """The first ``n_steps`` of route ``name`` as a DP problem, with its grid and the
     terminal window around :data:`SOC0`."""
-    from hev_dp_planner.dp_core import DPGrid, TerminalWindow
-    from hev_dp_planner.problem import CASES, HevDpProblem
+    from hev_dp_planner.solver.dp_core import DPGrid, TerminalWindow
+    from hev_dp_planner.plan.problem import CASES, HevDpProblem
     from hev_sim_node.model.cycles import DriveCycle
     from hev_sim_node.model.params import load_vehicle_params
     c = route(name)
@@ -179,8 +179,8 @@ def _value_agreement(fast: np.ndarray, ref: np.ndarray) -> tuple[float, bool]:
 
 
 def reference_speedup(name: str, n_steps: int, case: int) -> dict[str, Any]:
-    from hev_dp_planner.dp_core import solve
-    from hev_dp_planner.dp_reference import reference_solve
+    from hev_dp_planner.solver.dp_core import solve
+    from hev_dp_planner.solver.dp_reference import reference_solve
     problem, grid, window = _sliced_problem(name, n_steps, case, 'paper')
     tables = [problem.stage(k) for k in range(problem.n_steps)]
     fast_t = []
@@ -201,7 +201,7 @@ def reference_speedup(name: str, n_steps: int, case: int) -> dict[str, Any]:
 
 def modal_sharing_speedup(name: str, n_steps: int, case: int) -> dict[str, Any]:
     """solve_modal on the compact stages against the same stages as four full tables."""
-    from hev_dp_planner.dp_modal import ModalStage, solve_modal
+    from hev_dp_planner.solver.dp_modal import ModalStage, solve_modal
     problem, grid, window = _sliced_problem(name, n_steps, case, 'drivable')
     compact = [problem.stage(k) for k in range(problem.n_steps)]
     full = [ModalStage(s.tables, s.to_state) for s in compact]

@@ -10,7 +10,7 @@ Usage::
     python benchmarks/profile_dp_backward.py [--routes udds synthetic-1800]
         [--formulations paper drivable] [--cases 2 4] [--no-profile]
 
-``HEV_DP_KERNEL=numpy`` forces the pure-numpy path of :mod:`hev_dp_planner.dp_kernel`
+``HEV_DP_KERNEL=numpy`` forces the pure-numpy path of :mod:`hev_dp_planner.solver.dp_kernel`
 (also settable per run with ``--kernel numpy``); the kernel in use is printed.
 """
 
@@ -47,8 +47,8 @@ def _tables(name: str, formulation: str, case: int) -> tuple[Any, Any, Any, list
 
 
 def profile_one(name: str, formulation: str, case: int, profile: bool) -> dict[str, Any]:
-    from hev_dp_planner.dp_core import solve
-    from hev_dp_planner.dp_modal import solve_modal
+    from hev_dp_planner.solver.dp_core import solve
+    from hev_dp_planner.solver.dp_modal import solve_modal
     problem, grid, window, tables, t_tab = _tables(name, formulation, case)
     fn = solve_modal if formulation == 'drivable' else solve
     best_wall, best_cpu = float('inf'), float('inf')
@@ -93,7 +93,9 @@ def phases(route_csv: str, formulation: str, case: int) -> dict[str, float]:
     before the solve, the solve (tables and DP), the forward pass with the decoding, the
     output; run in a fresh process by ``--phases``."""
     t0 = time.perf_counter()
-    from hev_dp_planner import cli, dp_kernel, planning
+    from hev_dp_planner import cli
+    from hev_dp_planner.solver import dp_kernel
+    from hev_dp_planner.plan import planning
     t_import = time.perf_counter() - t0
     marks: dict[str, float] = {}
 
@@ -163,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
                         f'{k[:-2] if k.endswith("_s") else k} {v:.2f}' for k, v in r.items()))
         return 0
     try:
-        from hev_dp_planner import dp_kernel
+        from hev_dp_planner.solver import dp_kernel
         kern = dp_kernel.backend()
     except ImportError:
         kern = 'numpy (no dp_kernel module)'

@@ -56,8 +56,8 @@ def test_ecms_commands_equal_the_in_process_core(ecms_run, route):
     commands sent ahead were all hits, so the plant ran exactly the core's commands)."""
     from hev_sim_node.model.cycles import get_cycle
     from hev_sim_node.model.params import load_vehicle_params
-    from hev_dp_planner.closed_loop import run_closed_loop
-    from hev_dp_planner.ecms_core import make_ecms_core
+    from hev_dp_planner.control.closed_loop import run_closed_loop
+    from hev_dp_planner.control.ecms_core import make_ecms_core
 
     params = load_vehicle_params()
     cycle = get_cycle(str(route), dt_s=1.0)

@@ -25,10 +25,10 @@ from conftest import ROOT
 
 from hev_bringup.graph import write_route
 from hev_dp_planner import cli
-from hev_dp_planner.closed_loop import run_closed_loop
-from hev_dp_planner.planning import plan_route
-from hev_dp_planner.sweep import ROWS_FILE, run_sweep
-from hev_dp_planner.sweep_spec import SpecError, load_spec
+from hev_dp_planner.control.closed_loop import run_closed_loop
+from hev_dp_planner.plan.planning import plan_route
+from hev_dp_planner.studies.sweep import ROWS_FILE, run_sweep
+from hev_dp_planner.studies.sweep_spec import SpecError, load_spec
 from hev_sim_node.model.cycles import get_cycle
 from hev_sim_node.model.params import load_vehicle_params
 

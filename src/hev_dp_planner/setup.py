@@ -22,9 +22,9 @@ setup(
     entry_points={
         'console_scripts': [
             'hev-dp = hev_dp_planner.cli:main',
-            'hev-sweep = hev_dp_planner.sweep:main',
-            'planner = hev_dp_planner.planner_node:main',
-            'ecms = hev_dp_planner.ecms_node:main',
+            'hev-sweep = hev_dp_planner.studies.sweep:main',
+            'planner = hev_dp_planner.control.planner_node:main',
+            'ecms = hev_dp_planner.control.ecms_node:main',
         ],
     },
 )

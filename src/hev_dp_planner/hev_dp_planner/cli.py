@@ -22,10 +22,10 @@ from hev_sim_node.model.cycles import get_cycle
 from hev_sim_node.errors import HevModelError
 from hev_sim_node.model.params import load_vehicle_params
 
-from .errors import DPError
-from .planning import PlanResult, plan_route
-from .feasibility import INFEASIBLE_POLICIES
-from .problem import CASES, DEFAULT_SPEED_BAND_RPM, FORMULATIONS
+from hev_dp_planner.errors import DPError
+from hev_dp_planner.plan.planning import PlanResult, plan_route
+from hev_dp_planner.plan.feasibility import INFEASIBLE_POLICIES
+from hev_dp_planner.plan.problem import CASES, DEFAULT_SPEED_BAND_RPM, FORMULATIONS
 
 __all__ = ['main', 'build_parser']
 
@@ -146,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f'hev-dp: error: cannot write {args.json}: {exc.strerror}', file=sys.stderr)
             return 2
     if args.plots is not None:
-        from .plots import write_plan_figures
+        from hev_dp_planner.plots import write_plan_figures
         paths = write_plan_figures(result, args.plots)
         print(f'  figures: {", ".join(str(p) for p in paths)}')
     return 0

@@ -61,7 +61,7 @@ class InfeasibleError(DPError):
         step (int or None):
             The step from which (going backwards, down to step 0) the problem is infeasible.
         solution (object or None):
-            The (infeasible) :class:`~hev_dp_planner.dp_core.DPSolution`, when one was built;
+            The (infeasible) :class:`~hev_dp_planner.solver.dp_core.DPSolution`, when one was built;
             it carries the per-step report (``no_control_steps``, ``infeasible_from``, ...).
     """
 

@@ -15,7 +15,7 @@ from hev_sim_node.model.dynamics import Mode, clutches_of  # noqa: E402
 from hev_sim_node.model.limited_demand import machine_speeds_rad_s  # noqa: E402
 from hev_sim_node.model.params import RPM_TO_RAD_S  # noqa: E402
 
-from .planning import PlanResult  # noqa: E402
+from hev_dp_planner.plan.planning import PlanResult  # noqa: E402
 
 __all__ = ['write_plan_figures']
 

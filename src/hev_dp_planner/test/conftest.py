@@ -8,7 +8,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from hev_dp_planner import dp_kernel
+from hev_dp_planner.solver import dp_kernel
 
 BOTH_PATHS = {'test_dp_core', 'test_dp_modal'}
 

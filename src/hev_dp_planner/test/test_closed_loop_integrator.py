@@ -20,8 +20,8 @@ from hev_sim_node.model.params import load_vehicle_params
 from hev_sim_node.plant.plant_core import PlantCore
 from hev_sim_node.model.reference_data import find_shared_data
 
-from hev_dp_planner.planner_core import PlannerCore
-from hev_dp_planner.planning import plan_route
+from hev_dp_planner.control.planner_core import PlannerCore
+from hev_dp_planner.plan.planning import plan_route
 
 #: solve_ivp (RK45) at this tolerance is the reference (as in hev_sim_node's test)
 REF_RTOL = 1e-11

@@ -11,17 +11,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as hst
 
-from hev_dp_planner import dp_core
-from hev_dp_planner.dp_core import (
-    DPGrid,
-    DPSolution,
-    StageTable,
-    TerminalWindow,
-    forward,
-    lookup,
-    solve,
-)
-from hev_dp_planner.dp_reference import reference_nodes, reference_q_values, reference_solve
+from hev_dp_planner.solver import dp_core
+from hev_dp_planner.solver.dp_core import (DPGrid, DPSolution, StageTable, TerminalWindow, forward,
+                                           lookup, solve)
+from hev_dp_planner.solver.dp_reference import reference_nodes, reference_q_values, reference_solve
 from hev_dp_planner.errors import DPError, GridError, InfeasibleError, TableError
 
 pytestmark = pytest.mark.filterwarnings('error::RuntimeWarning')

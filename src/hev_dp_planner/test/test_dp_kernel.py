@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hev_dp_planner import dp_core, dp_kernel
-from hev_dp_planner.dp_core import DPGrid, StageTable, TerminalWindow, forward, solve
-from hev_dp_planner.dp_modal import ModalStage, forward_modal, solve_modal
+from hev_dp_planner.solver import dp_core, dp_kernel
+from hev_dp_planner.solver.dp_core import DPGrid, StageTable, TerminalWindow, forward, solve
+from hev_dp_planner.solver.dp_modal import ModalStage, forward_modal, solve_modal
 
 from test_dp_core import HULL_KINDS, STATE_INDEPENDENT_CASES, grid_of, hull_points, random_tables
 
@@ -135,7 +135,7 @@ def test_kernel_equals_numpy_modal():
 @pytest.fixture(scope='module')
 def hev_route():
     from hev_sim_node.model.cycles import get_cycle
-    from hev_dp_planner.synthetic_routes import synthetic_route
+    from hev_dp_planner.studies.synthetic_routes import synthetic_route
     return synthetic_route([get_cycle('nedc'), get_cycle('japan_10_15')], 60, seed=3)
 
 
@@ -143,7 +143,7 @@ def hev_route():
 @pytest.mark.parametrize('case', [2, 4])
 def test_kernel_equals_numpy_on_hev_tables(hev_route, formulation, case):
     from hev_sim_node.model.params import load_vehicle_params
-    from hev_dp_planner.problem import CASES, HevDpProblem
+    from hev_dp_planner.plan.problem import CASES, HevDpProblem
     spec = CASES[case]
     problem = HevDpProblem(load_vehicle_params(), hev_route, spec, formulation=formulation)
     stages = [problem.stage(k) for k in range(problem.n_steps)]
@@ -158,7 +158,7 @@ def test_kernel_equals_numpy_on_hev_tables(hev_route, formulation, case):
 
 @pytest.mark.parametrize('kind', HULL_KINDS)
 def test_kernel_hull_minimises_every_slope_and_matches_numpy(kind):
-    from hev_dp_planner import dp_kernel_numba as kn
+    from hev_dp_planner.solver import dp_kernel_numba as kn
     rng = np.random.default_rng(7)
     f, c = hull_points(kind, rng)
     HI = np.empty(f.size, dtype=np.int64)
@@ -190,7 +190,7 @@ def test_backend_choice_and_errors():
         dp_kernel.set_backend(before)
     # the environment variable, read at import; a bad value names itself
     env = dict(os.environ, HEV_DP_KERNEL='numpy')
-    code = 'from hev_dp_planner import dp_kernel; print(dp_kernel.backend())'
+    code = 'from hev_dp_planner.solver import dp_kernel; print(dp_kernel.backend())'
     out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True)
     assert out.stdout.strip() == 'numpy', out.stderr
     env['HEV_DP_KERNEL'] = 'gpu'
@@ -217,8 +217,8 @@ def test_auto_loads_numba_only_for_a_problem_that_pays_for_it():
     a big enough one loads the kernel, after which every problem uses it."""
     code = '\n'.join([
         'import sys, numpy as np',
-        'from hev_dp_planner import dp_kernel',
-        'from hev_dp_planner.dp_core import DPGrid, StageTable, TerminalWindow, solve',
+        'from hev_dp_planner.solver import dp_kernel',
+        'from hev_dp_planner.solver.dp_core import DPGrid, StageTable, TerminalWindow, solve',
         'rng = np.random.default_rng(1)',
         'd = rng.uniform(-0.02, 0.02, 400)',
         't = StageTable(1.0 + (d / 0.01) ** 2, d)',
@@ -282,7 +282,7 @@ def test_prepare_gathered_equals_preparing_the_gathered_sub_table(backend):
 def test_read_only_and_strided_tables_reuse_the_compiled_kernel():
     """Tables of read-only or strided arrays are copied for the kernel, not compiled for:
     the number of compiled versions stays, the solution is the numpy path's."""
-    from hev_dp_planner import dp_kernel_numba as kn
+    from hev_dp_planner.solver import dp_kernel_numba as kn
     rng = np.random.default_rng(6)
     tables = []
     for k in range(12):

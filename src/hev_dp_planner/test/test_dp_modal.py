@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from hev_dp_planner.dp_core import DPGrid, StageTable, TerminalWindow, solve
-from hev_dp_planner.dp_modal import ModalStage, forward_modal, lookup_modal, solve_modal
+from hev_dp_planner.solver.dp_core import DPGrid, StageTable, TerminalWindow, solve
+from hev_dp_planner.solver.dp_modal import ModalStage, forward_modal, lookup_modal, solve_modal
 from hev_dp_planner.errors import TableError
 
 

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from hev_dp_planner.dp_core import DPGrid, StageTable, TerminalWindow, _interp, _Nodes
-from hev_dp_planner.dp_modal import ModalStage, forward_modal, lookup_modal, solve_modal
-from hev_dp_planner.dp_shifted import _shifted_values, interp_rows
+from hev_dp_planner.solver.dp_core import DPGrid, StageTable, TerminalWindow, _interp, _Nodes
+from hev_dp_planner.solver.dp_modal import ModalStage, forward_modal, lookup_modal, solve_modal
+from hev_dp_planner.solver.dp_shifted import _shifted_values, interp_rows
 from hev_dp_planner.errors import TableError
 
 

@@ -1,4 +1,4 @@
-"""The adaptive ECMS (:mod:`hev_dp_planner.ecms_core`): against the DP where the DP's
+"""The adaptive ECMS (:mod:`hev_dp_planner.control.ecms_core`): against the DP where the DP's
 equivalence factor is known, its SoC feedback on NEDC, its parameters, its command path."""
 
 from __future__ import annotations
@@ -13,14 +13,14 @@ from hev_sim_node.model.cycles import DriveCycle, get_cycle
 from hev_sim_node.model.dynamics import Mode
 from hev_sim_node.model.params import load_vehicle_params
 
-from hev_dp_planner.closed_loop import run_closed_loop
-from hev_dp_planner.ecms_core import (DEFAULT_ECMS, EcmsParams, EcmsPolicy, ecms_forecast,
-                                      equivalence_from_costate, hindsight_equivalence,
-                                      make_ecms_core)
+from hev_dp_planner.control.closed_loop import run_closed_loop
+from hev_dp_planner.control.ecms_core import (DEFAULT_ECMS, EcmsParams, EcmsPolicy, ecms_forecast,
+                                              equivalence_from_costate, hindsight_equivalence,
+                                              make_ecms_core)
 from hev_dp_planner.errors import GridError
-from hev_dp_planner.planner_core import PlannerCore
-from hev_dp_planner.planning import plan_route
-from hev_dp_planner.problem import CASES, HevDpProblem
+from hev_dp_planner.control.planner_core import PlannerCore
+from hev_dp_planner.plan.planning import plan_route
+from hev_dp_planner.plan.problem import CASES, HevDpProblem
 
 PARAMS = load_vehicle_params()
 N_WAVE = 121

@@ -14,9 +14,9 @@ from hev_sim_node.model.dynamics import Mode
 from hev_sim_node.model.params import load_vehicle_params
 
 from hev_dp_planner.cli import main as hev_dp
-from hev_dp_planner.closed_loop import run_closed_loop
+from hev_dp_planner.control.closed_loop import run_closed_loop
 from hev_dp_planner.errors import GridError, InfeasibleError
-from hev_dp_planner.planning import plan_route
+from hev_dp_planner.plan.planning import plan_route
 
 
 @pytest.fixture(scope='module')

@@ -8,9 +8,9 @@ import pytest
 from hev_sim_node.model.cycles import get_cycle
 from hev_sim_node.model.params import load_vehicle_params
 
-from hev_dp_planner.closed_loop import run_closed_loop
-from hev_dp_planner.gap_breakdown import gap_breakdown
-from hev_dp_planner.planning import plan_route
+from hev_dp_planner.control.closed_loop import run_closed_loop
+from hev_dp_planner.control.gap_breakdown import gap_breakdown
+from hev_dp_planner.plan.planning import plan_route
 
 
 @pytest.fixture(scope='module')

@@ -1,6 +1,6 @@
 """Tests of the HEV problem (38)-(39) on top of the DP core: the stage tables of
-:class:`~hev_dp_planner.problem.HevDpProblem` against the reference solver, the constraints
-the tables encode, :func:`~hev_dp_planner.planning.plan_route` and the ``hev-dp`` command.
+:class:`~hev_dp_planner.plan.problem.HevDpProblem` against the reference solver, the constraints
+the tables encode, :func:`~hev_dp_planner.plan.planning.plan_route` and the ``hev-dp`` command.
 
 Short routes (slices of NEDC) and coarse grids keep the whole file at a few seconds.
 """
@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 from hev_dp_planner import cli
-from hev_dp_planner.dp_core import DPGrid, TerminalWindow, solve
-from hev_dp_planner.dp_reference import reference_solve
+from hev_dp_planner.solver.dp_core import DPGrid, TerminalWindow, solve
+from hev_dp_planner.solver.dp_reference import reference_solve
 from hev_dp_planner.errors import GridError
-from hev_dp_planner.planning import TERMINAL_HALF_WIDTH, PlanResult, plan_route
-from hev_dp_planner.problem import CASES, GridSpec, HevDpProblem
+from hev_dp_planner.plan.planning import TERMINAL_HALF_WIDTH, PlanResult, plan_route
+from hev_dp_planner.plan.problem import CASES, GridSpec, HevDpProblem
 from hev_sim_node.model.cycles import DriveCycle, get_cycle
 from hev_sim_node.model.dynamics import Mode
 from hev_sim_node.model.params import RPM_TO_RAD_S, VehicleParams, load_vehicle_params

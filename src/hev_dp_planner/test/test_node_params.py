@@ -5,18 +5,10 @@ from __future__ import annotations
 
 import pytest
 
-from hev_sim_node.plant.node_params import (
-    PLANT,
-    RECORDER,
-    REPLAY,
-    NodeParameterError,
-    ParamSpec,
-    substeps_of,
-    topic_namespace,
-    wants_help,
-)
+from hev_sim_node.plant.node_params import (PLANT, RECORDER, REPLAY, NodeParameterError, ParamSpec,
+                                            substeps_of, topic_namespace, wants_help)
 
-from hev_dp_planner.planner_params import PLANNER
+from hev_dp_planner.control.planner_params import PLANNER
 
 SPECS = (PLANT, PLANNER, RECORDER, REPLAY)
 

@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hev_dp_planner.planner_core import MODEL_CODES, plan_message
-from hev_dp_planner.planning import plan_route
-from hev_dp_planner.problem import GridSpec
+from hev_dp_planner.control.planner_core import MODEL_CODES, plan_message
+from hev_dp_planner.plan.planning import plan_route
+from hev_dp_planner.plan.problem import GridSpec
 from hev_msgs_py.schemas import PLAN_COLUMNS
 from hev_sim_node.model.cycles import DriveCycle
 from hev_sim_node.model.params import load_vehicle_params

@@ -12,8 +12,8 @@ from hev_sim_node.model.dynamics import Mode
 from hev_sim_node.model.params import load_vehicle_params
 from hev_sim_node.plant.plant_core import PlantCore
 
-from hev_dp_planner.planner_core import PlannerCore
-from hev_dp_planner.planning import plan_route
+from hev_dp_planner.control.planner_core import PlannerCore
+from hev_dp_planner.plan.planning import plan_route
 
 
 @pytest.fixture(scope='module')

@@ -19,9 +19,9 @@ from hev_sim_node.model.dynamics import Mode
 from hev_sim_node.model.limited_demand import limited_demand
 from hev_sim_node.model.params import load_vehicle_params
 
-from hev_dp_planner.closed_loop import run_closed_loop
-from hev_dp_planner.planner_core import PlannerCore
-from hev_dp_planner.planning import plan_route
+from hev_dp_planner.control.closed_loop import run_closed_loop
+from hev_dp_planner.control.planner_core import PlannerCore
+from hev_dp_planner.plan.planning import plan_route
 
 
 @pytest.fixture(scope='module')

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 
-from hev_dp_planner.planner_core import PlannerCore
-from hev_dp_planner.planning import plan_route
-from hev_dp_planner.predictor import PlantPredictor, same_physical_state
+from hev_dp_planner.control.planner_core import PlannerCore
+from hev_dp_planner.plan.planning import plan_route
+from hev_dp_planner.control.predictor import PlantPredictor, same_physical_state
 from hev_msgs_py.schemas import PlantState, records_from_rows
 from hev_sim_node.model.cycles import get_cycle
 from hev_sim_node.model.params import load_vehicle_params

@@ -12,10 +12,10 @@ from hev_sim_node.model.params import load_vehicle_params
 from hev_sim_node.model.simulation import Command, PlantState, Powertrain
 from hev_sim_node.model.switching import SwitchCosts
 
-from hev_dp_planner.closed_loop import run_closed_loop
+from hev_dp_planner.control.closed_loop import run_closed_loop
 from hev_dp_planner.errors import GridError
-from hev_dp_planner.planning import plan_route
-from hev_dp_planner.problem import CASES, HevDpProblem
+from hev_dp_planner.plan.planning import plan_route
+from hev_dp_planner.plan.problem import CASES, HevDpProblem
 
 DT = 1.0
 

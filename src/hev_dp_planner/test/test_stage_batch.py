@@ -10,12 +10,12 @@ from hev_sim_node.model.cycles import DriveCycle, get_cycle
 from hev_sim_node.model.params import load_vehicle_params
 from hev_sim_node.model.reference_data import find_shared_data
 
-from hev_dp_planner.dp_core import DPGrid, TerminalWindow
-from hev_dp_planner.dp_modal import ModalStage, solve_modal
+from hev_dp_planner.solver.dp_core import DPGrid, TerminalWindow
+from hev_dp_planner.solver.dp_modal import ModalStage, solve_modal
 from hev_dp_planner.errors import GridError
-from hev_dp_planner.planning import plan_route
-from hev_dp_planner.problem import CASES, HevDpProblem
-from hev_dp_planner.synthetic_routes import synthetic_route, trips_of
+from hev_dp_planner.plan.planning import plan_route
+from hev_dp_planner.plan.problem import CASES, HevDpProblem
+from hev_dp_planner.studies.synthetic_routes import synthetic_route, trips_of
 
 
 @pytest.fixture(scope='module')

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hev_dp_planner import sweep
-from hev_dp_planner.sweep_spec import SpecError, load_spec, spec_from_dict
+from hev_dp_planner.studies import sweep
+from hev_dp_planner.studies.sweep_spec import SpecError, load_spec, spec_from_dict
 from hev_sim_node.model.params import default_vehicle_path
 
 
@@ -154,7 +154,7 @@ def test_bad_options_exit_2(folder, capsys):
 def test_formulations_need_a_plan_route_that_takes_them(folder):
     import inspect
 
-    from hev_dp_planner.planning import plan_route
+    from hev_dp_planner.plan.planning import plan_route
     takes = 'formulation' in inspect.signature(plan_route).parameters
     data = {'routes': ['r.csv'], 'formulations': ['paper']}
     if takes:

@@ -8,10 +8,10 @@ import pytest
 from hev_sim_node.model.cycles import get_cycle
 from hev_sim_node.model.params import load_vehicle_params
 
-from hev_dp_planner.dp_core import StageTable
+from hev_dp_planner.solver.dp_core import StageTable
 from hev_dp_planner.errors import TableError
-from hev_dp_planner.planning import plan_route
-from hev_dp_planner.table_worker import WORKERS_ENV, TableWorker, workers_wanted
+from hev_dp_planner.plan.planning import plan_route
+from hev_dp_planner.plan.table_worker import WORKERS_ENV, TableWorker, workers_wanted
 
 
 def test_plan_with_worker_equals_plan_without():

@@ -1,7 +1,8 @@
 """``hev-compare`` on bags the suite records itself, without ROS.
 
 The runs are the closed loop of the node graph in pure Python: the DP planner
-(:func:`hev_dp_planner.planning.plan_route`, :class:`~hev_dp_planner.planner_core.PlannerCore`)
+(:func:`hev_dp_planner.plan.planning.plan_route`,
+:class:`~hev_dp_planner.control.planner_core.PlannerCore`)
 and the plant (:class:`~hev_sim_node.plant.plant_core.PlantCore`) exchange records as the nodes do,
 and every message the recorder would see is written with :class:`BagWriterSession`. Other
 bags are written record by record (known numbers), or broken on purpose.
@@ -61,8 +62,8 @@ def _publish_state(bag: BagWriterSession, msg: PlantState, ns: str = NS) -> None
 def simulate_to_bag(path: Path, cycle: DriveCycle, model: str, soc0: float = 0.6) -> None:
     """The node graph's closed loop on ``cycle`` without ROS, recorded as the recorder does:
     the plan once, then per step the command and the plant's ten sub-step states."""
-    from hev_dp_planner.planner_core import PlannerCore, plan_message
-    from hev_dp_planner.planning import plan_route
+    from hev_dp_planner.control.planner_core import PlannerCore, plan_message
+    from hev_dp_planner.plan.planning import plan_route
 
     params = load_vehicle_params()
     plan = plan_route(params, cycle, 2, model, soc0)

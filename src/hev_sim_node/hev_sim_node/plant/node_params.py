@@ -9,7 +9,7 @@ read-only ROS parameters with descriptors and ranges and validates through it;
 :class:`NodeParameterError` whose message names the parameter and the value.
 
 The specs of the plant, the recorder and replay are here; the planner's are in
-``hev_dp_planner.planner_params`` (they name the DP's formulations).
+``hev_dp_planner.control.planner_params`` (they name the DP's formulations).
 """
 
 from __future__ import annotations

@@ -1,0 +1,591 @@
+"""The numba-compiled functions of :mod:`hev_dp_planner.solver.dp_kernel` (imported by it on first
+use, never directly: importing this module imports numba).
+
+Every function repeats, state by state and control by control, the floating-point
+operations of the numpy path of :mod:`hev_dp_planner.solver.dp_core` in the same order (no fast
+math, so no reassociation or fused multiply-add), which is what makes the two paths agree
+to the bit wherever they pick the same hull vertices; see :mod:`dp_kernel` for the one
+place where they may differ (round-off ties between hull vertices).
+
+Compiled with ``cache=True``: the machine code is written beside this file (or to
+``NUMBA_CACHE_DIR``) by the first process and loaded by the next ones.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+SNAP_TOL = 1e-9  # dp_core.SNAP_TOL (a literal here: a global of the jitted functions)
+_DIRECT_MAX_STATES = 16  # dp_core._DIRECT_MAX_STATES
+_HULL_MIN_POINTS = 48  # dp_core._HULL_MIN_POINTS
+
+# stats slots (dp_kernel.STATS)
+_S_GROUPS, _S_HULLS, _S_HULL_POINTS, _S_HULL_Q, _S_DIRECT_Q, _S_BRUTE = 0, 1, 2, 3, 4, 5
+
+
+@njit(cache=True, nogil=True)
+def interp1(P, W, i_lo, q):  # type: ignore[no-untyped-def]
+    """dp_core._interp at one position (the same operations and rules)."""
+    n = P.size
+    if n == 0:
+        return math.inf
+    if n == 1:
+        return W[0] if abs(q - P[0]) <= SNAP_TOL else math.inf
+    m = n - 1
+    if not (q >= P[0] - SNAP_TOL and q <= P[m] + SNAP_TOL):
+        return math.inf
+    qc = min(max(q, P[0] - 1.0), P[m] + 1.0)
+    s = int(math.floor(qc)) + (1 - i_lo)
+    if s < 0:
+        s = 0
+    if s > m - 1:
+        s = m - 1
+    Pl = P[s]
+    Pr = P[s + 1]
+    Wl = W[s]
+    Wr = W[s + 1]
+    dl = qc - Pl
+    if dl <= SNAP_TOL:
+        return Wl
+    dr = Pr - qc
+    if dr <= SNAP_TOL:
+        return Wr
+    if math.isinf(Wl) or math.isinf(Wr):
+        return math.inf
+    return Wl + (dl / (Pr - Pl)) * (Wr - Wl)
+
+
+@njit(cache=True, nogil=True)
+def _search_right(P, x):  # type: ignore[no-untyped-def]
+    """np.searchsorted(P, x, side='right')."""
+    lo = 0
+    hi = P.size
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if P[mid] <= x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, nogil=True)
+def _search_left(a, n, x):  # type: ignore[no-untyped-def]
+    """np.searchsorted(a[:n], x, side='left')."""
+    lo = 0
+    hi = n
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if a[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, nogil=True)
+def apply_flat(c, u, J, P, W, i_lo, n_x, best, arg):  # type: ignore[no-untyped-def]
+    """dp_core._apply_flat: every state against every control; ``arg`` gets table indices."""
+    n_u = u.size
+    for i in range(n_x):
+        x = float(i)
+        b = math.inf
+        a = 0
+        for j in range(n_u):
+            v = interp1(P, W, i_lo, x + u[j]) + c[j]
+            if v < b:
+                b = v
+                a = j
+        best[i] = b
+        arg[i] = J[a] if b < math.inf else -1
+
+
+@njit(cache=True, nogil=True)
+def prepare_groups(u, gmin, n_slots, F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, c):  # type: ignore[no-untyped-def]
+    """The offset groups of dp_core._prepare (``n = floor(u)`` snapped, fraction ``f``), as
+    one layout: the points of group ``g`` are ``F[gstart[g]:gstart[g+1]]`` (fractions),
+    ``C`` (costs), ``LJ`` (indices into the feasible controls, increasing). Returns the
+    number of groups (the empty offsets are left out)."""
+    m = u.size
+    nf = np.empty(m, dtype=np.int64)
+    f = np.empty(m)
+    count = np.zeros(n_slots, dtype=np.int64)
+    for j in range(m):
+        fl = math.floor(u[j])
+        fr = u[j] - fl
+        if fr >= 1.0 - SNAP_TOL:
+            fr = 0.0
+            fl += 1.0
+        elif fr <= SNAP_TOL:
+            fr = 0.0
+        g = int(fl) - gmin
+        nf[j] = g
+        f[j] = fr
+        count[g] += 1
+    pos = np.empty(n_slots, dtype=np.int64)
+    G = 0
+    acc = 0
+    for s in range(n_slots):
+        pos[s] = acc
+        if count[s] > 0:
+            gn[G] = s + gmin
+            gstart[G] = acc
+            G += 1
+        acc += count[s]
+    gstart[G] = acc
+    for j in range(m):
+        s = nf[j]
+        t = pos[s]
+        pos[s] = t + 1
+        F[t] = f[j]
+        C[t] = c[j]
+        LJ[t] = j
+    for g in range(G):
+        lo = gstart[g]
+        hi = gstart[g + 1]
+        fmin = F[lo]
+        fmax = F[lo]
+        im = 0
+        for t in range(lo + 1, hi):
+            ft = F[t]
+            if ft < fmin or (ft == fmin and C[t] < C[lo + im]):
+                if ft < fmin:
+                    fmin = ft
+                im = t - lo
+            if ft > fmax:
+                fmax = ft
+        gfmin[g] = fmin
+        gfmax[g] = fmax
+        gifmin[g] = im
+    return G
+
+
+@njit(cache=True, nogil=True)
+def _cross_below(fA, cA, fB, cB, f, c):  # type: ignore[no-untyped-def]
+    """Depth of (f, c) below the line A-B (> 0: strictly below), as dp_core computes it."""
+    return (f - fA) * (cB - cA) - (c - cA) * (fB - fA)
+
+
+@njit(cache=True, nogil=True)
+def lower_hull(F, C, lo, hi, HI, HS):  # type: ignore[no-untyped-def]
+    """Vertices of the lower convex hull of the points ``lo..hi-1`` (local indices into
+    ``HI[0:h]``, by increasing f) and the edge slopes ``HS[0:h-1]``; returns ``h``.
+
+    Quickhull with the strict test of dp_core (a point on or above the chain is dropped;
+    among equal f the lowest cost, then the lowest index), then dp_core's round-off
+    clean-up (edge slopes strictly increasing)."""
+    m = hi - lo
+    iL = 0
+    iR = 0
+    for j in range(1, m):
+        fj = F[lo + j]
+        cj = C[lo + j]
+        if fj < F[lo + iL] or (fj == F[lo + iL] and cj < C[lo + iL]):
+            iL = j
+        if fj > F[lo + iR] or (fj == F[lo + iR] and cj < C[lo + iR]):
+            iR = j
+    if F[lo + iL] == F[lo + iR]:
+        HI[0] = iL
+        return 1
+    buf = np.empty(m, dtype=np.int64)
+    tmp = np.empty(m, dtype=np.int64)
+    fL = F[lo + iL]
+    cL = C[lo + iL]
+    fR = F[lo + iR]
+    cR = C[lo + iR]
+    nc = 0
+    for j in range(m):
+        if _cross_below(fL, cL, fR, cR, F[lo + j], C[lo + j]) > 0.0:
+            buf[nc] = j
+            nc += 1
+    verts = np.empty(m + 2, dtype=np.int64)
+    verts[0] = iL
+    verts[1] = iR
+    nv = 2
+    # stack of (A, B, start, end) over buf
+    stA = np.empty(m + 1, dtype=np.int64)
+    stB = np.empty(m + 1, dtype=np.int64)
+    st0 = np.empty(m + 1, dtype=np.int64)
+    st1 = np.empty(m + 1, dtype=np.int64)
+    sp = 0
+    if nc > 0:
+        stA[0] = iL
+        stB[0] = iR
+        st0[0] = 0
+        st1[0] = nc
+        sp = 1
+    while sp > 0:
+        sp -= 1
+        A = stA[sp]
+        B = stB[sp]
+        s0 = st0[sp]
+        s1 = st1[sp]
+        fA = F[lo + A]
+        cA = C[lo + A]
+        fB = F[lo + B]
+        cB = C[lo + B]
+        dbest = 0.0
+        Pk = -1
+        for t in range(s0, s1):
+            j = buf[t]
+            d = _cross_below(fA, cA, fB, cB, F[lo + j], C[lo + j])
+            if d > dbest:
+                dbest = d
+                Pk = j
+        if Pk < 0:
+            continue
+        verts[nv] = Pk
+        nv += 1
+        fP = F[lo + Pk]
+        cP = C[lo + Pk]
+        w = s0
+        nr = 0
+        for t in range(s0, s1):
+            j = buf[t]
+            if j == Pk:
+                continue
+            fj = F[lo + j]
+            cj = C[lo + j]
+            if _cross_below(fA, cA, fP, cP, fj, cj) > 0.0:
+                buf[w] = j
+                w += 1
+            elif _cross_below(fP, cP, fB, cB, fj, cj) > 0.0:
+                tmp[nr] = j
+                nr += 1
+        for t in range(nr):
+            buf[w + t] = tmp[t]
+        if w > s0:
+            stA[sp] = A
+            stB[sp] = Pk
+            st0[sp] = s0
+            st1[sp] = w
+            sp += 1
+        if nr > 0:
+            stA[sp] = Pk
+            stB[sp] = B
+            st0[sp] = w
+            st1[sp] = w + nr
+            sp += 1
+    # by increasing f (few vertices: insertion sort)
+    for a in range(1, nv):
+        v = verts[a]
+        fv = F[lo + v]
+        b = a - 1
+        while b >= 0 and F[lo + verts[b]] > fv:
+            verts[b + 1] = verts[b]
+            b -= 1
+        verts[b + 1] = v
+    # round-off clean-up, as dp_core._hull_sorted: edge slopes strictly increasing
+    h = nv
+    sig = np.empty(max(h - 1, 1))
+    keep = np.empty(h, dtype=np.bool_)
+    while h >= 3:
+        for t in range(h - 1):
+            sig[t] = ((C[lo + verts[t + 1]] - C[lo + verts[t]])
+                      / (F[lo + verts[t + 1]] - F[lo + verts[t]]))
+        anybad = False
+        keep[0] = True
+        keep[h - 1] = True
+        for t in range(h - 2):
+            bad = sig[t] >= sig[t + 1]
+            keep[t + 1] = not bad
+            if bad:
+                anybad = True
+        if not anybad:
+            break
+        w = 0
+        for t in range(h):
+            if keep[t]:
+                verts[w] = verts[t]
+                w += 1
+        h = w
+    for t in range(h):
+        HI[t] = verts[t]
+    for t in range(h - 1):
+        HS[t] = ((C[lo + verts[t + 1]] - C[lo + verts[t]])
+                 / (F[lo + verts[t + 1]] - F[lo + verts[t]]))
+    return h
+
+
+@njit(cache=True, nogil=True)
+def _update(best, arg, i, v, j):  # type: ignore[no-untyped-def]
+    b0 = best[i]
+    if v < b0 or (v == b0 and j < arg[i]):
+        best[i] = v
+        arg[i] = j
+
+
+@njit(cache=True, nogil=True)
+def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hoff, hlen, J,  # type: ignore[no-untyped-def]
+                 P, W, i_lo, n_x, best, arg, stats):
+    """dp_core._apply_groups for every group of a prepared table. A group's hull is built
+    on first use and kept for the next call in ``HI``/``HS[hoff[g]:hoff[g+1]]`` (vertices,
+    edge slopes; ``hlen[g] < 0``: not built yet, or more vertices than that room).
+    ``arg`` gets table indices (``J``), -1 where infeasible."""
+    for i in range(n_x):
+        best[i] = math.inf
+        arg[i] = -1
+    np1 = P.size
+    if np1 == 0:
+        return
+    m = np1 - 1
+    p_first = P[0] - SNAP_TOL
+    p_last = P[m] + SNAP_TOL
+    kind = np.empty(n_x, dtype=np.int8)  # 0 none, 1 hull/direct, 2 exact hit, 3 brute
+    seg = np.empty(n_x, dtype=np.int64)
+    big = 0
+    for g in range(G):
+        big = max(big, gstart[g + 1] - gstart[g])
+    qI = np.empty(big, dtype=np.int64)  # the hull of the group at hand, and its slopes
+    qS = np.empty(big)
+    for g in range(G):
+        stats[_S_GROUPS] += 1
+        lo = gstart[g]
+        hi = gstart[g + 1]
+        size = hi - lo
+        gnf = float(gn[g])
+        fmin = gfmin[g]
+        fmax = gfmax[g]
+        n_a = 0
+        for i in range(n_x):
+            cpos = float(i) + gnf
+            lo_q = cpos + fmin
+            hi_q = cpos + fmax
+            if not (hi_q >= p_first and lo_q <= p_last):
+                kind[i] = 0
+                continue
+            single = False
+            sc = 0
+            exact_hit = False
+            if m >= 1:
+                s = _search_right(P, lo_q) - 1
+                sc = min(max(s, 0), m - 1)
+                Ps = P[sc]
+                Ps1 = P[sc + 1]
+                exact_hit = (lo_q == Ps) and (fmin == 0.0)
+                single = ((s >= 0) and (s < m) and (exact_hit or lo_q > Ps + SNAP_TOL)
+                          and (hi_q < Ps1 - SNAP_TOL))
+            if single:
+                wl = W[sc]
+                wr = W[sc + 1]
+                if not (math.isinf(wl) or math.isinf(wr)):
+                    kind[i] = 1
+                    seg[i] = sc
+                    n_a += 1
+                elif (not math.isinf(wl)) and exact_hit:
+                    kind[i] = 2
+                    seg[i] = sc
+                else:
+                    kind[i] = 0
+            else:
+                kind[i] = 3
+        use_hull = n_a > _DIRECT_MAX_STATES and size >= _HULL_MIN_POINTS
+        h = 0
+        if use_hull:
+            h = hlen[g]
+            o = hoff[g]
+            if h >= 0:
+                for t in range(h):
+                    qI[t] = HI[o + t]
+                    qS[t] = HS[o + t]
+            else:
+                h = lower_hull(F, C, lo, hi, qI, qS)
+                if h <= hoff[g + 1] - o:
+                    for t in range(h):
+                        HI[o + t] = qI[t]
+                        HS[o + t] = qS[t]
+                    hlen[g] = h
+            stats[_S_HULLS] += 1
+            stats[_S_HULL_POINTS] += h
+            stats[_S_HULL_Q] += n_a
+        elif n_a > 0:
+            stats[_S_DIRECT_Q] += n_a
+        ifm = lo + gifmin[g]
+        for i in range(n_x):
+            k = kind[i]
+            if k == 0:
+                continue
+            cpos = float(i) + gnf
+            if k == 1:
+                sc = seg[i]
+                pl = P[sc]
+                pr = P[sc + 1]
+                wl = W[sc]
+                wr = W[sc + 1]
+                L = pr - pl
+                beta = (wr - wl) / L
+                if use_hull:
+                    if h == 1:
+                        loc = qI[0]
+                    else:
+                        ns = h - 1
+                        nb = -beta
+                        p = _search_left(qS, ns, nb)
+                        pc = min(p, ns - 1)
+                        if p < ns and qS[pc] == nb:
+                            alt = min(p + 1, h - 1)
+                            if LJ[lo + qI[alt]] < LJ[lo + qI[p]]:
+                                p = alt
+                        loc = qI[p]
+                else:
+                    vb = math.inf
+                    loc = 0
+                    for t in range(size):
+                        v = beta * F[lo + t] + C[lo + t]
+                        if v < vb:
+                            vb = v
+                            loc = t
+                q = cpos + F[lo + loc]
+                v = C[lo + loc] + (wl + ((q - pl) / L) * (wr - wl))
+                _update(best, arg, i, v, LJ[lo + loc])
+            elif k == 2:
+                _update(best, arg, i, C[ifm] + W[seg[i]], LJ[ifm])
+            else:
+                stats[_S_BRUTE] += 1
+                vb = math.inf
+                loc = 0
+                for t in range(size):
+                    v = interp1(P, W, i_lo, cpos + F[lo + t]) + C[lo + t]
+                    if v < vb:
+                        vb = v
+                        loc = t
+                _update(best, arg, i, vb, LJ[lo + loc])
+    for i in range(n_x):
+        if math.isinf(best[i]):
+            arg[i] = -1
+        else:
+            arg[i] = J[arg[i]]
+
+
+@njit(cache=True, nogil=True)
+def _snapped_floor(x):  # type: ignore[no-untyped-def]
+    n = math.floor(x)
+    return int(n) + 1 if x - n >= 1.0 - SNAP_TOL else int(n)
+
+
+@njit(cache=True, nogil=True)
+def prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b, cap):  # type: ignore[no-untyped-def]
+    """dp_core._prepare of a state-independent table in one pass: the feasible controls
+    ``J``, their costs ``c`` and position changes ``u = dx / h``, the extremes, the boundary
+    candidates ``top``/``bot`` and (``kind == 2``) the offset groups as
+    :func:`prepare_groups` lays them out, with room for ``min(size, cap)`` hull vertices per
+    group (offsets ``hoff``; ``hlen`` -1: not built). ``kind``: 0 no feasible control, 1 flat,
+    2 groups.
+    """
+    n = cost.size
+    m = 0
+    for j in range(n):
+        if cost[j] < math.inf:
+            m += 1
+    J = np.empty(m, dtype=np.int64)
+    c = np.empty(m)
+    u = np.empty(m)
+    t = 0
+    for j in range(n):
+        if cost[j] < math.inf:
+            J[t] = j
+            c[t] = cost[j]
+            u[t] = dx[j] / h
+            t += 1
+    e_i = np.empty(0, dtype=np.int64)
+    e_f = np.empty(0)
+    if m == 0:
+        return (0, J, c, u, 0.0, 0.0, e_i, e_i, e_f, e_f, e_i, e_i, e_i, e_f, e_f, e_i, 0,
+                e_i, e_i, e_f, e_i)
+    umin = u[0]
+    umax = u[0]
+    for j in range(1, m):
+        if u[j] < umin:
+            umin = u[j]
+        if u[j] > umax:
+            umax = u[j]
+    nt = 0
+    nb = 0
+    hi_b = umax - tol_b
+    lo_b = umin + tol_b
+    for j in range(m):
+        if u[j] >= hi_b:
+            nt += 1
+        if u[j] <= lo_b:
+            nb += 1
+    top = np.empty(nt, dtype=np.int64)
+    bot = np.empty(nb, dtype=np.int64)
+    nt = 0
+    nb = 0
+    for j in range(m):
+        if u[j] >= hi_b:
+            top[nt] = j
+            nt += 1
+        if u[j] <= lo_b:
+            bot[nb] = j
+            nb += 1
+    if not groups or m <= flat_max:
+        return (1, J, c, u, umin, umax, top, bot, e_f, e_f, e_i, e_i, e_i, e_f, e_f, e_i, 0,
+                e_i, e_i, e_f, e_i)
+    gmin = _snapped_floor(umin)
+    gmax = _snapped_floor(umax)
+    n_slots = gmax - gmin + 1
+    if n_slots > max_groups:
+        return (1, J, c, u, umin, umax, top, bot, e_f, e_f, e_i, e_i, e_i, e_f, e_f, e_i, 0,
+                e_i, e_i, e_f, e_i)
+    F = np.empty(m)
+    C = np.empty(m)
+    LJ = np.empty(m, dtype=np.int64)
+    gstart = np.empty(n_slots + 1, dtype=np.int64)
+    gn = np.empty(n_slots, dtype=np.int64)
+    gfmin = np.empty(n_slots)
+    gfmax = np.empty(n_slots)
+    gifmin = np.empty(n_slots, dtype=np.int64)
+    G = prepare_groups(u, gmin, n_slots, F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, c)
+    hoff = np.empty(G + 1, dtype=np.int64)
+    hoff[0] = 0
+    for g in range(G):
+        hoff[g + 1] = hoff[g] + min(gstart[g + 1] - gstart[g], cap)
+    HI = np.empty(hoff[G], dtype=np.int64)
+    HS = np.empty(hoff[G])
+    hlen = np.full(G, -1, dtype=np.int64)
+    return (2, J, c, u, umin, umax, top, bot, F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G,
+            hoff, HI, HS, hlen)
+
+
+@njit(cache=True, nogil=True)
+def bellman_1d(c, u, J, sub, use_sub, P, W, i_lo, q0):  # type: ignore[no-untyped-def]
+    """dp_core._bellman_at of a state-independent table at grid position ``q0`` over every
+    feasible control (or the local indices ``sub``): (table index, value), (-1, inf) when
+    none lands on a finite cost-to-go."""
+    n = sub.size if use_sub else u.size
+    vb = math.inf
+    a = -1
+    for t in range(n):
+        j = sub[t] if use_sub else t
+        v = c[j] + interp1(P, W, i_lo, q0 + u[j])
+        if v < vb:
+            vb = v
+            a = j
+    if a < 0:
+        return -1, math.inf
+    return J[a], vb
+
+
+@njit(cache=True, nogil=True)
+def prepare_1d_gathered(base_cost, base_dx, idx, slot, xc, xd, use_extra, h, groups,  # type: ignore[no-untyped-def]
+                        flat_max, max_groups, tol_b, cap):
+    """:func:`prepare_1d` of the sub-table ``base[idx]`` plus, with ``use_extra``, the
+    prices ``xc[slot[idx]]`` and ``xd[slot[idx]]`` (a discrete-state pair's controls), the
+    sub-table gathered here (the same sums as numpy's ``base.cost[idx] + xc[slot[idx]]``)."""
+    n = idx.size
+    cost = np.empty(n)
+    dx = np.empty(n)
+    for t in range(n):
+        j = idx[t]
+        if use_extra:
+            s = slot[j]
+            cost[t] = base_cost[j] + xc[s]
+            dx[t] = base_dx[j] + xd[s]
+        else:
+            cost[t] = base_cost[j]
+            dx[t] = base_dx[j]
+    return prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b, cap)
