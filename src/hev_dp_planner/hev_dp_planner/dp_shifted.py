@@ -35,6 +35,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from . import dp_kernel
 from .dp_core import SNAP_TOL, StageTable, _boundary_value, _Nodes, _Prep
 
 __all__ = ['interp_rows', 'step_shifted', 'lookup_shifted']
@@ -229,7 +230,16 @@ def lookup_shifted(base: StageTable, slot: IntArray, to_state: IntArray,
     """The exact minimum at grid position ``q0`` from ``d``: ``cost_j + c[d, s_j] +
     V_{k+1}(q0 + (dx_j + delta[d, s_j]) / h, t_j)`` over every control (the lowest index on
     ties); with ``outside_penalty`` (cost per grid step) a target outside ``V_{k+1}``'s
-    interval takes the value at its nearest end plus the penalty times the distance."""
+    interval takes the value at its nearest end plus the penalty times the distance.
+
+    Once the DP's kernel has loaded numba, the compiled loop of :mod:`dp_lookup_numba` gives
+    the same result (the same operations per control) in about a tenth of the time."""
+    compiled = _compiled_lookup()
+    if compiled is not None:
+        j, v = compiled(base.cost, base.dx, slot, to_state, extra_cost, extra_dx, d, q0, h,
+                        lo, vlo, hi, vhi, W, outside_penalty is not None,
+                        0.0 if outside_penalty is None else outside_penalty)
+        return int(j), float(v)
     cost = base.cost + extra_cost[d][slot]
     jump = q0 + extra_dx[d][slot] / h
     q = jump + base.dx / h
@@ -250,3 +260,12 @@ def lookup_shifted(base: StageTable, slot: IntArray, to_state: IntArray,
     v = float(vals[j])
     return (j, v) if v < math.inf else (-1, math.inf)
 
+
+
+def _compiled_lookup() -> Callable[..., tuple[int, float]] | None:
+    """:func:`dp_lookup_numba.lookup_shifted` when the DP's kernel has loaded numba (the
+    planner's process after its solve), else None: the numpy path."""
+    if dp_kernel._module is None or dp_kernel._requested == 'numpy':
+        return None
+    from . import dp_lookup_numba
+    return dp_lookup_numba.lookup_shifted  # type: ignore[no-any-return]
