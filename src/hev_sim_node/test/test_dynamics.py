@@ -269,3 +269,30 @@ def _line_of_the_function() -> int:
 
     lines, start = inspect.getsourcelines(PowertrainModel.parallel_engine_speed_rad_s)
     return start + next(i for i, x in enumerate(lines) if 'return self.k * self.g_rf' in x)
+
+
+@pytest.mark.parametrize('coefficients', ['consistent', 'paper'])
+@pytest.mark.parametrize('mode', list(Mode))
+def test_scalar_twins_equal_the_array_functions_to_the_bit(params, mode, coefficients):
+    """The plant's right-hand side calls the float versions (issue 12): the same operations
+    as speeds(), accelerations(moving=True), road_load_n() and driveline_loss_from_motion_w(),
+    so the same floats, in traction and in regeneration, moving and at rest."""
+    model = PowertrainModel(params, coefficients)
+    s = _random_state(400)
+    s['v'][:40] = 0.0
+    s['tau_m'][40:120] *= -1.0
+    s['tau_b'][120:200] = 0.0
+    dv = RNG.uniform(-4.0, 3.0, 400)
+    for i in range(400):
+        w_e, v = float(s['omega_e'][i]), float(s['v'][i])
+        taus = [float(s[k][i]) for k in ('tau_e', 'tau_g', 'tau_m', 'tau_b')]
+        want = model.accelerations(mode, w_e, v, *taus, moving=True)
+        assert model.accelerations_scalar(mode, w_e, v, *taus) == (float(want[0]),
+                                                                   float(want[1]))
+        sp = model.speeds(mode, w_e, v)
+        assert model.machine_speeds_scalar(mode, w_e, v) == (float(sp.omega_g_rad_s),
+                                                             float(sp.omega_m_rad_s))
+        a, tau_b = float(dv[i]), taus[3]
+        assert model.road_and_driveline_scalar(v, a, tau_b) == (
+            float(model.road_load_n(v, v > 0.0)) * v,
+            float(model.driveline_loss_from_motion_w(v, a, tau_b, v > 0.0)))

@@ -322,6 +322,68 @@ class PowertrainModel:
         use_t = x_t >= 0.0
         return _where(use_t, dwe_t, dwe_r), _where(use_t, dv_t, dv_r)
 
+    # ------------------------------------------------------------------ scalar twins
+    # The plant's right-hand side on Python floats (issue 12): the operations of
+    # speeds(), accelerations(), road_load_n() and driveline_loss_from_motion_w() above, in
+    # the same order, without their array handling, so the results are the same to the bit
+    # (test_dynamics.py compares them); the right-hand side calls them 16 000 times on NEDC.
+    def _scalar_constants(self) -> tuple[float, float, float, float, float, float, float]:
+        sc = self.__dict__.get('_sc')
+        if sc is None:
+            d = self.params.driveline
+            sc = self.__dict__['_sc'] = (float(self._f_roll_n), float(self._f_slope_n),
+                                         self._c_aero, -d.spin_loss_nm_per_m_s, d.g_f,
+                                         self.r_tire, self.params.body.mass_kg)
+        return sc  # type: ignore[no-any-return]
+
+    def machine_speeds_scalar(self, mode: Mode, omega_e_rad_s: float, v_m_s: float
+                              ) -> tuple[float, float]:
+        """(omega_g, omega_m) of :meth:`speeds` for floats (v >= 0)."""
+        d = self.params.driveline
+        w_r2 = self.g_rf * v_m_s
+        w_m = d.eps2 * w_r2
+        zero = 0.0 * v_m_s
+        if mode != Mode.SPLIT:
+            return zero, w_m
+        return (1 + d.eps1) * (omega_e_rad_s + zero) - d.eps1 * w_r2, w_m
+
+    def accelerations_scalar(self, mode: Mode, omega_e_rad_s: float, v_m_s: float,
+                             tau_e_nm: float, tau_g_nm: float, tau_m_nm: float,
+                             tau_b_nm: float) -> tuple[float, float]:
+        """:meth:`accelerations` for floats, ``moving=True`` (the regeneration solution only
+        computed when it is the one returned)."""
+        f_roll, f_slope, c_aero, neg_spin, g_f, r, mass = self._scalar_constants()
+        v = v_m_s
+        road = f_roll + f_slope + c_aero * v * abs(v)
+        a_eta = neg_spin * v
+        f_t = road - a_eta * g_f / r
+        dwe_t, dv_t = self._accel_with(self._traction, mode, tau_e_nm, tau_g_nm, tau_m_nm,
+                                       tau_b_nm, f_t)
+        if self.coefficients == 'paper' or (r * (mass * dv_t + road) + tau_b_nm) / g_f \
+                - a_eta >= 0.0:
+            return dwe_t, dv_t
+        return self._accel_with(self._regen, mode, tau_e_nm, tau_g_nm, tau_m_nm, tau_b_nm, f_t)
+
+    def road_and_driveline_scalar(self, v_m_s: float, dv_m_s2: float, tau_b_nm: float
+                                  ) -> tuple[float, float]:
+        """(road load power F(v) v, driveline loss) for floats with the rolling term while
+        v > 0: ``road_load_n(v, v > 0) * v`` and ``driveline_loss_from_motion_w(v, dv,
+        tau_b, v > 0)``."""
+        f_roll, f_slope, c_aero, neg_spin, g_f, r, mass = self._scalar_constants()
+        v = v_m_s
+        road = (f_roll if v > 0.0 else 0.0) + f_slope + c_aero * v * abs(v)
+        a_eta = neg_spin * v
+        x = (r * (mass * dv_m_s2 + road) + tau_b_nm) / g_f - a_eta
+        if self.coefficients == 'paper':
+            tau_pera = x / (self._traction.eta + 0.0 * x)
+            eta = self._traction.eta + 0.0 * tau_pera
+        else:
+            tau_pera = x / (self._traction.eta if x >= 0.0 else self._regen.eta)
+            eta = self._traction.eta if tau_pera >= 0.0 else self._regen.eta
+        tau_drive = g_f * (a_eta + eta * tau_pera)
+        w_t = g_f * v / r
+        return road * v, tau_pera * w_t - tau_drive * v / r
+
     def split_engine_held_accel(self, v_m_s, tau_g_nm, tau_m_nm, tau_b_nm, moving=True):
         """dv/dt in power-split with the engine held at rest (omega_e = 0, d omega_e/dt = 0).
 

@@ -202,7 +202,7 @@ class Powertrain:
         """Accelerations with the one-sided constraints v >= 0 and (power-split) omega_e >= 0
         (tau_e 0 in EV, tau_g 0 outside power-split)."""
         model = self.model
-        dwe_a, dv_a = model.accelerations(mode, w_e, v, tau_e, tau_g, tau_m, tau_b, moving=True)
+        dwe_a, dv_a = model.accelerations_scalar(mode, w_e, v, tau_e, tau_g, tau_m, tau_b)
         dwe, dv = float(dwe_a), float(dv_a)
         if mode == Mode.SPLIT and w_e <= 0.0 and dwe < 0.0:
             # the engine stands still: its friction takes the reaction (no work at rest)
@@ -373,8 +373,7 @@ class Powertrain:
             else:
                 # fuel cut (a negative request) or too slow to fire: the engine is dragged
                 tau_e = -eng.friction_torque_scalar_nm(w_e)
-        s = self.model.speeds(mode, w_e, v)
-        w_g, w_m = float(s.omega_g_rad_s), float(s.omega_m_rad_s)
+        w_g, w_m = self.model.machine_speeds_scalar(mode, w_e, v)
         c = self.components
         tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
         tau_m = u.tau_m_nm
@@ -397,10 +396,10 @@ class Powertrain:
             self._operating_point(x, u)
         dwe, dv = self._accel(mode, w_e, v, tau_e, tau_g, tau_m, tau_b)
         p_mach = tau_e * w_e + tau_g * w_g + tau_m * w_m
-        p_road = float(self.model.road_load_n(v, v > 0.0)) * v
         p_brake = tau_b * v / self.model.r_tire
-        # driveline loss of eq. (20) from the propeller-shaft torque the vehicle receives
-        p_loss = float(self.model.driveline_loss_from_motion_w(v, dv, tau_b, v > 0.0))
+        # road load power and the driveline loss of eq. (20) from the propeller-shaft
+        # torque the vehicle receives
+        p_road, p_loss = self.model.road_and_driveline_scalar(v, dv, tau_b)
         soc_rate = self.battery.soc_rate_checked(p_b, soc)                                # eq. (37)
         return PowerFlows(w_e, w_g, w_m, dwe, dv, p_mach, p_road, p_brake, p_loss, p_b,
                           soc_rate, fuel)
