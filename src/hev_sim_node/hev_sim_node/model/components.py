@@ -287,8 +287,11 @@ class MachineLossFit:
     def loss_scalar_w(self, tau: float, omega: float) -> float:
         """:meth:`loss_w` at one point with Python floats (same formula)."""
         abs_tau, abs_w = abs(tau), abs(omega)
-        cap = self.envelope_max_power_w / max(abs_w, self.envelope_max_power_w
-                                              / self.envelope_max_torque_nm)
+        corner = self.__dict__.get('_corner_rad_s')    # the envelope's corner speed
+        if corner is None:
+            corner = self.__dict__['_corner_rad_s'] = (self.envelope_max_power_w
+                                                       / self.envelope_max_torque_nm)
+        cap = self.envelope_max_power_w / max(abs_w, corner)
         tau_in = min(abs_tau, self.envelope_max_torque_nm, cap)
         t = tau_in / self.torque_scale
         w = min(abs_w, self.speed_domain_max_rad_s) / self.speed_scale
@@ -737,7 +740,17 @@ class ElectricMachine:
             np.asarray(omega_rad_s, dtype=float) / self.speed_scale)
 
     def electric_power_scalar_w(self, tau_nm: float, omega_rad_s: float) -> float:
-        """:meth:`electric_power_w` at one point with Python floats (the plant's rhs)."""
+        """:meth:`electric_power_w` at one point with Python floats (the plant's rhs). At
+        tau = omega = 0 (MG1 outside power-split, a machine at rest without torque) the
+        value is the one the formula gives there, computed once."""
+        if tau_nm == 0.0 and omega_rad_s == 0.0:
+            at_rest = self.__dict__.get('_at_rest_w')
+            if at_rest is None:
+                at_rest = self.__dict__['_at_rest_w'] = self._electric_power_scalar_w(0.0, 0.0)
+            return at_rest  # type: ignore[no-any-return]
+        return self._electric_power_scalar_w(tau_nm, omega_rad_s)
+
+    def _electric_power_scalar_w(self, tau_nm: float, omega_rad_s: float) -> float:
         ts, ss = self.torque_scale, self.speed_scale
         return tau_nm * omega_rad_s + ts * ss * self.fit.loss_scalar_w(tau_nm / ts,
                                                                         omega_rad_s / ss)

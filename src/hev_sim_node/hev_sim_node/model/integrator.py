@@ -73,16 +73,23 @@ def _dense_coeffs(ks: Sequence[Vec], h: float) -> list[tuple[float, float, float
     """Per component, the coefficients q1..q4 of y(s) = y0 + q1 s + q2 s^2 + q3 s^3 + q4 s^4."""
     k1, _k2, k3, k4, k5, k6, k7 = ks
     p1, _p2, p3, p4, p5, p6, p7 = _P
-    out = []
-    for a, c, d, e, f, g in zip(k1, k3, k4, k5, k6, k7):
-        out.append(tuple(h * (p1[j] * a + p3[j] * c + p4[j] * d + p5[j] * e + p6[j] * f
-                              + p7[j] * g) for j in range(4)))
-    return out  # type: ignore[return-value]
+    # the four powers written out (the same operations as a loop over them)
+    a0, a1, a2, a3 = p1
+    c0, c1, c2, c3 = p3
+    d0, d1, d2, d3 = p4
+    e0, e1, e2, e3 = p5
+    f0, f1, f2, f3 = p6
+    g0, g1, g2, g3 = p7
+    return [(h * (a0 * a + c0 * c + d0 * d + e0 * e + f0 * f + g0 * g),
+             h * (a1 * a + c1 * c + d1 * d + e1 * e + f1 * f + g1 * g),
+             h * (a2 * a + c2 * c + d2 * d + e2 * e + f2 * f + g2 * g),
+             h * (a3 * a + c3 * c + d3 * d + e3 * e + f3 * f + g3 * g))
+            for a, c, d, e, f, g in zip(k1, k3, k4, k5, k6, k7)]
 
 
 def _dense_eval(y0: Vec, q: list[tuple[float, float, float, float]], s: float) -> Vec:
-    return tuple(y + s * (q1 + s * (q2 + s * (q3 + s * q4)))
-                 for y, (q1, q2, q3, q4) in zip(y0, q))
+    return tuple([y + s * (q1 + s * (q2 + s * (q3 + s * q4)))
+                  for y, (q1, q2, q3, q4) in zip(y0, q)])
 
 
 def _crossing(y0c: float, qc: tuple[float, float, float, float], level: float) -> float:
@@ -192,21 +199,21 @@ def dopri5_step(rhs: Rhs, y0: Vec, dt: float, out_t: Sequence[float], rtol: floa
         if t + h > dt - _TIME_EPS or t + 1.01 * h > dt:
             h = dt - t
         # stages
-        y2 = tuple(a + h * _A21 * b for a, b in zip(y, k1))
+        y2 = tuple([a + h * _A21 * b for a, b in zip(y, k1)])
         k2, _ = rhs(y2)
-        y3 = tuple(a + h * (_A31 * b + _A32 * c) for a, b, c in zip(y, k1, k2))
+        y3 = tuple([a + h * (_A31 * b + _A32 * c) for a, b, c in zip(y, k1, k2)])
         k3, _ = rhs(y3)
-        y4 = tuple(a + h * (_A41 * b + _A42 * c + _A43 * d)
-                   for a, b, c, d in zip(y, k1, k2, k3))
+        y4 = tuple([a + h * (_A41 * b + _A42 * c + _A43 * d)
+                    for a, b, c, d in zip(y, k1, k2, k3)])
         k4, _ = rhs(y4)
-        y5 = tuple(a + h * (_A51 * b + _A52 * c + _A53 * d + _A54 * e)
-                   for a, b, c, d, e in zip(y, k1, k2, k3, k4))
+        y5 = tuple([a + h * (_A51 * b + _A52 * c + _A53 * d + _A54 * e)
+                    for a, b, c, d, e in zip(y, k1, k2, k3, k4)])
         k5, _ = rhs(y5)
-        y6 = tuple(a + h * (_A61 * b + _A62 * c + _A63 * d + _A64 * e + _A65 * f)
-                   for a, b, c, d, e, f in zip(y, k1, k2, k3, k4, k5))
+        y6 = tuple([a + h * (_A61 * b + _A62 * c + _A63 * d + _A64 * e + _A65 * f)
+                    for a, b, c, d, e, f in zip(y, k1, k2, k3, k4, k5)])
         k6, _ = rhs(y6)
-        y_new = tuple(a + h * (_B1 * b + _B3 * d + _B4 * e + _B5 * f + _B6 * g)
-                      for a, b, d, e, f, g in zip(y, k1, k3, k4, k5, k6))
+        y_new = tuple([a + h * (_B1 * b + _B3 * d + _B4 * e + _B5 * f + _B6 * g)
+                       for a, b, d, e, f, g in zip(y, k1, k3, k4, k5, k6)])
         k7, aux7 = rhs(y_new)
         n_rhs += 6
         lvl = _level_crossed(levels, y[0], y_new[0], 0.5 * _LEVEL_NUDGE) if levels else None
