@@ -286,18 +286,25 @@ class MachineLossFit:
 
     def loss_scalar_w(self, tau: float, omega: float) -> float:
         """:meth:`loss_w` at one point with Python floats (same formula)."""
+        # the constants and the two polynomials' Horner functions in one look-up (the
+        # plant's right-hand side calls this some 70 000 times per route)
+        fast = self.__dict__.get('_scalar_constants')
+        if fast is None:
+            fast = self.__dict__['_scalar_constants'] = (
+                self.envelope_max_power_w / self.envelope_max_torque_nm,   # corner speed
+                self.envelope_max_power_w, self.envelope_max_torque_nm, self.torque_scale,
+                self.speed_domain_max_rad_s, self.speed_scale,
+                getattr(self.symmetric, '_horner'),       # what PolyTerms.scalar calls
+                getattr(self.power_sign, '_horner'))
+        corner, p_max, t_max, t_scale, w_max, w_scale, symmetric, power_sign = fast
         abs_tau, abs_w = abs(tau), abs(omega)
-        corner = self.__dict__.get('_corner_rad_s')    # the envelope's corner speed
-        if corner is None:
-            corner = self.__dict__['_corner_rad_s'] = (self.envelope_max_power_w
-                                                       / self.envelope_max_torque_nm)
-        cap = self.envelope_max_power_w / max(abs_w, corner)
-        tau_in = min(abs_tau, self.envelope_max_torque_nm, cap)
-        t = tau_in / self.torque_scale
-        w = min(abs_w, self.speed_domain_max_rad_s) / self.speed_scale
+        cap = p_max / max(abs_w, corner)
+        tau_in = min(abs_tau, t_max, cap)
+        t = tau_in / t_scale
+        w = min(abs_w, w_max) / w_scale
         prod = tau * omega
         sign = (prod > 0) - (prod < 0)
-        loss = max(self.symmetric.scalar(t, w) + sign * self.power_sign.scalar(t, w), 0.0)
+        loss = max(symmetric(t, w) + sign * power_sign(t, w), 0.0)
         ratio = abs_tau / tau_in if tau_in > 0 else 1.0
         return loss * ratio * ratio
 
