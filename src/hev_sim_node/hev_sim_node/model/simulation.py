@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -86,9 +87,10 @@ class PlantState:
         return np.array([self.omega_e_rad_s, self.v_m_s, self.soc, self.fuel_g])
 
 
-@dataclass(frozen=True)
-class PowerFlows:
-    """Instantaneous powers (W) and rates at a state and input."""
+class PowerFlows(NamedTuple):
+    """Instantaneous powers (W) and rates at a state and input (immutable; a named tuple,
+    not a frozen dataclass: the right-hand side builds one per evaluation, and a frozen
+    dataclass's constructor cost 1.9 us against 0.5 us)."""
 
     omega_e_rad_s: float
     omega_g_rad_s: float
@@ -105,8 +107,7 @@ class PowerFlows:
     fuel_rate_g_s: float
 
 
-@dataclass(frozen=True)
-class SubstepFlows:
+class SubstepFlows(NamedTuple):
     """What a published state needs of the flows at a sub-step (the fast integrator's
     outputs inside a step): the same floats as the :class:`PowerFlows` there, without the
     accelerations and the road, brake and driveline powers that only the integration uses."""
