@@ -721,6 +721,7 @@ class ElectricMachine:
         self.speed_scale = params.map_speed_scale
         self.max_speed_rad_s = params.max_speed_rad_s
         self.base_speed_rad_s = params.base_speed_rad_s
+        self._at_rest_w: float | None = None   # electric_power_scalar_w at tau = omega = 0
 
     def loss_w(self, tau_nm: npt.ArrayLike, omega_rad_s: npt.ArrayLike) -> FloatArray:
         """Power loss P_loss(tau, omega) of eq. (35) in W (motor + inverter).
@@ -750,15 +751,12 @@ class ElectricMachine:
         """:meth:`electric_power_w` at one point with Python floats (the plant's rhs). At
         tau = omega = 0 (MG1 outside power-split, a machine at rest without torque) the
         value is the one the formula gives there, computed once."""
-        if tau_nm == 0.0 and omega_rad_s == 0.0:
-            at_rest = self.__dict__.get('_at_rest_w')
-            if at_rest is None:
-                at_rest = self.__dict__['_at_rest_w'] = self._electric_power_scalar_w(0.0, 0.0)
-            return at_rest  # type: ignore[no-any-return]
-        return self._electric_power_scalar_w(tau_nm, omega_rad_s)
-
-    def _electric_power_scalar_w(self, tau_nm: float, omega_rad_s: float) -> float:
         ts, ss = self.torque_scale, self.speed_scale
+        if tau_nm == 0.0 and omega_rad_s == 0.0:
+            if self._at_rest_w is None:
+                self._at_rest_w = 0.0 * 0.0 + ts * ss * self.fit.loss_scalar_w(0.0 / ts,
+                                                                                0.0 / ss)
+            return self._at_rest_w
         return tau_nm * omega_rad_s + ts * ss * self.fit.loss_scalar_w(tau_nm / ts,
                                                                         omega_rad_s / ss)
 

@@ -284,23 +284,20 @@ class Powertrain:
         if -p_chg <= power <= p_dis:
             return None
         tau_m_nm = tau_m
+        motor_w = c.motor.electric_power_scalar_w
+        generator_w = c.generator.electric_power_scalar_w
         # every battery power the search asks for, by the factors (the one at full torque is
-        # known: no evaluation is made twice)
+        # known: no evaluation is made twice); eq. (35) as battery_power_scalar_w sums it
         seen: dict[tuple[float, float], float] = {(1.0, 1.0): power}
-
-        def p_b(scale_m: float, scale_g: float) -> float:
-            key = (scale_m, scale_g)
-            value = seen.get(key)
-            if value is None:
-                value = seen[key] = battery_power_scalar_w(tau_m_nm * scale_m, w_m,
-                                                           tau_g * scale_g, w_g, c.motor,
-                                                           c.generator)
-            return value
         discharging = power > p_dis
 
         def excess(f: float, m_on: bool, g_on: bool) -> float:
             """Power beyond the limit (W, > 0 is too much) with the chosen machines scaled."""
-            value = p_b(f if m_on else 1.0, f if g_on else 1.0)
+            key = (f if m_on else 1.0, f if g_on else 1.0)
+            value = seen.get(key)
+            if value is None:
+                value = seen[key] = (motor_w(tau_m_nm * key[0], w_m)
+                                     + generator_w(tau_g * key[1], w_g))
             return value - p_dis if discharging else -p_chg - value
         # scale the machines whose mechanical power has the offending sign; if that is not
         # enough, scale both machines together
@@ -326,7 +323,14 @@ class Powertrain:
             else:
                 lo, hi, e_hi = f, 1.0, e1
             # the other point of the secant: the sample of the quadratic nearest to f
-            f_b, e_b = min(((0.0, e0), (0.5, e_half), (1.0, e1)), key=lambda p: abs(p[0] - f))
+            # (the first of them on a tie)
+            d0, d_half, d1 = abs(0.0 - f), abs(0.5 - f), abs(1.0 - f)
+            if d0 <= d_half and d0 <= d1:
+                f_b, e_b = 0.0, e0
+            elif d_half <= d1:
+                f_b, e_b = 0.5, e_half
+            else:
+                f_b, e_b = 1.0, e1
             f_a, e_a = f, e_f
             for _ in range(30):
                 if -tol <= e_a <= 0.0 or e_hi <= 0.0:
@@ -346,8 +350,11 @@ class Powertrain:
                 if hi - lo <= 1e-15:
                     break
             f = lo
-        scale_m, scale_g = (f if m_on else 1.0), (f if g_on else 1.0)
-        return scale_m, scale_g, p_b(scale_m, scale_g)
+        key = (f if m_on else 1.0, f if g_on else 1.0)
+        value = seen.get(key)      # evaluated above (f is a factor the search tried)
+        if value is None:
+            value = motor_w(tau_m_nm * key[0], w_m) + generator_w(tau_g * key[1], w_g)
+        return key[0], key[1], value
 
     def _operating_point(self, x: np.ndarray | tuple[float, ...], u: Command
                          ) -> tuple[float, float, float, float, float, float, float, float,
