@@ -199,3 +199,50 @@ def test_one_corrupted_value_is_named(record: Record, data: st.DataObject) -> No
         assert name in str(exc)
         return
     np.testing.assert_array_equal(np.asarray(encode(rec)[1]), np.asarray(values))
+
+
+# ---------------------------------------------------------------- the vectorised fast check
+def _field_ok(f: Field, x: float) -> bool:
+    """One field's rules written out, value by value (the reference of _rows_ok)."""
+    if not math.isfinite(x):
+        return False
+    if f.integer and x != math.floor(x):
+        return False
+    if f.allowed is not None and x not in [float(a) for a in f.allowed]:
+        return False
+    if f.exclusive_minimum is not None and not x > f.exclusive_minimum:
+        return False
+    if f.minimum is not None and x < f.minimum:
+        return False
+    return f.maximum is None or x <= f.maximum
+
+
+def test_fast_row_check_is_every_rule_written_out():
+    """_rows_ok folds the exclusive minima, finiteness and runs of allowed whole numbers into
+    two bound vectors (issue 12): on rows of boundary values (each bound, the next double
+    on either side of it, the special values) it says what the rules say one by one."""
+    from hev_msgs_py.schemas.validation import _rows_ok
+
+    rng = np.random.default_rng(12)
+    for sch in (PlantState.SCHEMA, PowertrainCommand.SCHEMA, PLAN_POINT):
+        fs = sch.fields
+        valid = 0
+        for _ in range(3000):
+            row = np.zeros(len(fs))
+            for _ in range(int(rng.integers(1, 4))):
+                j = int(rng.integers(len(fs)))
+                f = fs[j]
+                cands = SPECIAL + [v for v in (f.minimum, f.maximum, f.exclusive_minimum)
+                                   if v is not None]
+                v = float(cands[int(rng.integers(len(cands)))])
+                if rng.random() < 0.4 and math.isfinite(v):
+                    v = float(np.nextafter(v, math.inf if rng.random() < 0.5 else -math.inf))
+                row[j] = v
+            want = all(_field_ok(f, float(x)) for f, x in zip(fs, row))
+            if want:
+                cols = {f.name: np.array([row[i]]) for i, f in enumerate(fs)}
+                want = all(bool(np.all(chk.ok(*(cols[n] for n in chk.fields))))
+                           for chk in sch.checks)
+            assert _rows_ok(sch, row.reshape(1, -1)) == want, (sch.label, row)
+            valid += want
+        assert valid > 100, sch.label

@@ -27,34 +27,52 @@ _BOUNDS_CACHE: dict[int, tuple[Any, ...]] = {}
 
 
 def _bounds(schema: Schema[Any]) -> tuple[Any, ...]:
-    """Per-field bound vectors of a schema, built once (for the vectorised fast check)."""
+    """Per-field bound vectors of a schema, built once (for the vectorised fast check).
+
+    ``lo`` and ``hi`` fold in every rule a comparison can check: the exclusive minimum
+    (``x > ex`` is ``x >= nextafter(ex, inf)`` for doubles), finiteness (``-max <= x <= max``;
+    NaN fails every comparison) and an allowed set of an integer field that is a run of
+    whole numbers (``{0, 1, 2}``: integer and within its ends). The other allowed sets stay
+    in ``allowed``."""
     key = id(schema)
     cached = _BOUNDS_CACHE.get(key)
     if cached is None or cached[0] is not schema:
         fs = schema.fields
-        lo = np.array([-np.inf if f.minimum is None else f.minimum for f in fs])
-        hi = np.array([np.inf if f.maximum is None else f.maximum for f in fs])
+        big = np.finfo(np.float64).max
+        lo = np.array([-np.inf if f.minimum is None else f.minimum for f in fs], dtype=np.float64)
+        hi = np.array([np.inf if f.maximum is None else f.maximum for f in fs], dtype=np.float64)
         ex = np.array([-np.inf if f.exclusive_minimum is None else f.exclusive_minimum
-                       for f in fs])
-        integer = np.array([bool(f.integer) for f in fs])
-        allowed = [(j, np.asarray(f.allowed, dtype=np.float64)) for j, f in enumerate(fs)
-                   if f.allowed is not None]
+                       for f in fs], dtype=np.float64)
+        lo = np.maximum(np.maximum(lo, np.nextafter(ex, np.inf)), -big)
+        hi = np.minimum(hi, big)
+        allowed = []
+        for j, f in enumerate(fs):
+            if f.allowed is None:
+                continue
+            values = np.asarray(f.allowed, dtype=np.float64)
+            run = np.unique(values)
+            if (f.integer and run.size and np.all(np.isfinite(run))
+                    and np.array_equal(run, np.arange(run[0], run[0] + run.size))):
+                lo[j], hi[j] = max(lo[j], run[0]), min(hi[j], run[-1])
+            else:
+                allowed.append((j, values))
         checks = [(chk, [schema.index(n) for n in chk.fields]) for chk in schema.checks]
-        cached = (schema, lo, hi, ex, integer, allowed, checks)
+        ints = np.flatnonzero([bool(f.integer) for f in fs])
+        cached = (schema, lo, hi, ints if ints.size else None, allowed, checks)
         _BOUNDS_CACHE[key] = cached
     return cached
 
 
 def _rows_ok(schema: Schema[Any], arr: FloatArray) -> bool:
     """True when ``arr`` violates nothing (a few whole-array comparisons, no messages)."""
-    _, lo, hi, ex, integer, allowed, checks = _bounds(schema)
-    # NaN fails every comparison, so the bounds also reject non-finite values
-    if not ((arr >= lo).all() and (arr <= hi).all() and (arr > ex).all()
-            and np.isfinite(arr).all()):
+    _, lo, hi, ints, allowed, checks = _bounds(schema)
+    # the bounds, the exclusive minima, finiteness and the runs of allowed whole numbers
+    if not ((arr >= lo) & (arr <= hi)).all():
         return False
-    ints = arr[:, integer]
-    if not (ints == np.floor(ints)).all():
-        return False
+    if ints is not None:
+        col = arr[:, ints]
+        if not (col == np.floor(col)).all():
+            return False
     for j, values in allowed:
         if not (arr[:, j, None] == values).any(axis=1).all():
             return False
