@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -85,3 +86,18 @@ def test_unreadable_and_malformed_files(tmp_path):
     bad.write_text('- just\n- a list\n')
     with pytest.raises(ParameterError, match='mapping'):
         load_vehicle_params(bad)
+
+
+def test_machine_torque_limit_of_a_float_is_the_array_formula():
+    """max_torque_at takes a float path for the plant and the planner (issue 12): the same
+    value as the array formula at every speed, the base speed and its neighbours included."""
+    params = load_vehicle_params()
+    rng = np.random.default_rng(3)
+    for m in (params.motor, params.generator):
+        base = m.base_speed_rad_s
+        speeds = [*rng.uniform(-2.0 * m.max_speed_rad_s, 2.0 * m.max_speed_rad_s, 500),
+                  0.0, -0.0, base, -base, float(np.nextafter(base, np.inf)), 1e-13]
+        for w in speeds:
+            got = m.max_torque_at(float(w))
+            assert isinstance(got, float)
+            assert got == float(m.max_torque_at(np.array([w]))[0]), w

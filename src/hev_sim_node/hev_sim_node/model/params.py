@@ -115,7 +115,13 @@ class MachineParams:
     def max_torque_at(self, omega_rad_s: Any) -> Any:
         """Torque limit (Nm, >= 0) at a speed: max_torque up to base speed, then
         max_power / |omega|; the same in both directions and both quadrants. Speeds beyond
-        max_speed are not clipped here: check them with ``|omega| <= max_speed_rad_s``."""
+        max_speed are not clipped here: check them with ``|omega| <= max_speed_rad_s``. A
+        float speed gives a float (the same operations; the plant and the planner ask twice a
+        step)."""
+        if isinstance(omega_rad_s, float):
+            w = abs(omega_rad_s)
+            return (self.max_power_w / max(w, 1e-12) if w > self.base_speed_rad_s
+                    else self.max_torque_nm)
         w_abs = np.abs(np.asarray(omega_rad_s, dtype=float))
         return np.where(w_abs > self.base_speed_rad_s,
                         self.max_power_w / np.maximum(w_abs, 1e-12), self.max_torque_nm)
