@@ -268,4 +268,4 @@ def _compiled_lookup() -> Callable[..., tuple[int, float]] | None:
     if dp_kernel._module is None or dp_kernel._requested == 'numpy':
         return None
     from . import dp_lookup_numba
-    return dp_lookup_numba.lookup_shifted  # type: ignore[no-any-return]
+    return dp_lookup_numba.lookup_shifted
