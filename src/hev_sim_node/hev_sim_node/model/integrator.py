@@ -1,7 +1,7 @@
 """Dormand-Prince 5(4) for one plant step on Python floats: the plant's fast integrator.
 
 Within a step the input is held, so each mode's dynamics is a small ODE; what costs is the
-right-hand side (:meth:`hev_sim_node.model.simulation.Powertrain.flows`, about 20 us) and, with
+right-hand side (:meth:`hev_sim_node.model.simulation.Powertrain.flows`, about 15 us) and, with
 ``scipy.integrate.solve_ivp``, the solver's own overhead on 8-element arrays (about as much
 again). This is the same method as ``solve_ivp(method='RK45')`` (the Dormand-Prince pair,
 its error norm and step-size rule, its fourth-order dense output), written for tuples of
