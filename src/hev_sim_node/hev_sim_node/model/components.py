@@ -286,15 +286,25 @@ class MachineLossFit:
 
     def loss_scalar_w(self, tau: float, omega: float) -> float:
         """:meth:`loss_w` at one point with Python floats (same formula)."""
+        # the constants and the two polynomials' Horner functions in one look-up (the
+        # plant's right-hand side calls this some 70 000 times per route)
+        fast = self.__dict__.get('_scalar_constants')
+        if fast is None:
+            fast = self.__dict__['_scalar_constants'] = (
+                self.envelope_max_power_w / self.envelope_max_torque_nm,   # corner speed
+                self.envelope_max_power_w, self.envelope_max_torque_nm, self.torque_scale,
+                self.speed_domain_max_rad_s, self.speed_scale,
+                getattr(self.symmetric, '_horner'),       # what PolyTerms.scalar calls
+                getattr(self.power_sign, '_horner'))
+        corner, p_max, t_max, t_scale, w_max, w_scale, symmetric, power_sign = fast
         abs_tau, abs_w = abs(tau), abs(omega)
-        cap = self.envelope_max_power_w / max(abs_w, self.envelope_max_power_w
-                                              / self.envelope_max_torque_nm)
-        tau_in = min(abs_tau, self.envelope_max_torque_nm, cap)
-        t = tau_in / self.torque_scale
-        w = min(abs_w, self.speed_domain_max_rad_s) / self.speed_scale
+        cap = p_max / max(abs_w, corner)
+        tau_in = min(abs_tau, t_max, cap)
+        t = tau_in / t_scale
+        w = min(abs_w, w_max) / w_scale
         prod = tau * omega
         sign = (prod > 0) - (prod < 0)
-        loss = max(self.symmetric.scalar(t, w) + sign * self.power_sign.scalar(t, w), 0.0)
+        loss = max(symmetric(t, w) + sign * power_sign(t, w), 0.0)
         ratio = abs_tau / tau_in if tau_in > 0 else 1.0
         return loss * ratio * ratio
 
@@ -711,6 +721,7 @@ class ElectricMachine:
         self.speed_scale = params.map_speed_scale
         self.max_speed_rad_s = params.max_speed_rad_s
         self.base_speed_rad_s = params.base_speed_rad_s
+        self._at_rest_w: float | None = None   # electric_power_scalar_w at tau = omega = 0
 
     def loss_w(self, tau_nm: npt.ArrayLike, omega_rad_s: npt.ArrayLike) -> FloatArray:
         """Power loss P_loss(tau, omega) of eq. (35) in W (motor + inverter).
@@ -737,8 +748,15 @@ class ElectricMachine:
             np.asarray(omega_rad_s, dtype=float) / self.speed_scale)
 
     def electric_power_scalar_w(self, tau_nm: float, omega_rad_s: float) -> float:
-        """:meth:`electric_power_w` at one point with Python floats (the plant's rhs)."""
+        """:meth:`electric_power_w` at one point with Python floats (the plant's rhs). At
+        tau = omega = 0 (MG1 outside power-split, a machine at rest without torque) the
+        value is the one the formula gives there, computed once."""
         ts, ss = self.torque_scale, self.speed_scale
+        if tau_nm == 0.0 and omega_rad_s == 0.0:
+            if self._at_rest_w is None:
+                self._at_rest_w = 0.0 * 0.0 + ts * ss * self.fit.loss_scalar_w(0.0 / ts,
+                                                                                0.0 / ss)
+            return self._at_rest_w
         return tau_nm * omega_rad_s + ts * ss * self.fit.loss_scalar_w(tau_nm / ts,
                                                                         omega_rad_s / ss)
 

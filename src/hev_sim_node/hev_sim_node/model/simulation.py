@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -86,9 +87,10 @@ class PlantState:
         return np.array([self.omega_e_rad_s, self.v_m_s, self.soc, self.fuel_g])
 
 
-@dataclass(frozen=True)
-class PowerFlows:
-    """Instantaneous powers (W) and rates at a state and input."""
+class PowerFlows(NamedTuple):
+    """Instantaneous powers (W) and rates at a state and input (immutable; a named tuple,
+    not a frozen dataclass: the right-hand side builds one per evaluation, and a frozen
+    dataclass's constructor cost 1.9 us against 0.5 us)."""
 
     omega_e_rad_s: float
     omega_g_rad_s: float
@@ -105,8 +107,7 @@ class PowerFlows:
     fuel_rate_g_s: float
 
 
-@dataclass(frozen=True)
-class SubstepFlows:
+class SubstepFlows(NamedTuple):
     """What a published state needs of the flows at a sub-step (the fast integrator's
     outputs inside a step): the same floats as the :class:`PowerFlows` there, without the
     accelerations and the road, brake and driveline powers that only the integration uses."""
@@ -202,7 +203,7 @@ class Powertrain:
         """Accelerations with the one-sided constraints v >= 0 and (power-split) omega_e >= 0
         (tau_e 0 in EV, tau_g 0 outside power-split)."""
         model = self.model
-        dwe_a, dv_a = model.accelerations(mode, w_e, v, tau_e, tau_g, tau_m, tau_b, moving=True)
+        dwe_a, dv_a = model.accelerations_scalar(mode, w_e, v, tau_e, tau_g, tau_m, tau_b)
         dwe, dv = float(dwe_a), float(dv_a)
         if mode == Mode.SPLIT and w_e <= 0.0 and dwe < 0.0:
             # the engine stands still: its friction takes the reaction (no work at rest)
@@ -283,23 +284,20 @@ class Powertrain:
         if -p_chg <= power <= p_dis:
             return None
         tau_m_nm = tau_m
+        motor_w = c.motor.electric_power_scalar_w
+        generator_w = c.generator.electric_power_scalar_w
         # every battery power the search asks for, by the factors (the one at full torque is
-        # known: no evaluation is made twice)
+        # known: no evaluation is made twice); eq. (35) as battery_power_scalar_w sums it
         seen: dict[tuple[float, float], float] = {(1.0, 1.0): power}
-
-        def p_b(scale_m: float, scale_g: float) -> float:
-            key = (scale_m, scale_g)
-            value = seen.get(key)
-            if value is None:
-                value = seen[key] = battery_power_scalar_w(tau_m_nm * scale_m, w_m,
-                                                           tau_g * scale_g, w_g, c.motor,
-                                                           c.generator)
-            return value
         discharging = power > p_dis
 
         def excess(f: float, m_on: bool, g_on: bool) -> float:
             """Power beyond the limit (W, > 0 is too much) with the chosen machines scaled."""
-            value = p_b(f if m_on else 1.0, f if g_on else 1.0)
+            key = (f if m_on else 1.0, f if g_on else 1.0)
+            value = seen.get(key)
+            if value is None:
+                value = seen[key] = (motor_w(tau_m_nm * key[0], w_m)
+                                     + generator_w(tau_g * key[1], w_g))
             return value - p_dis if discharging else -p_chg - value
         # scale the machines whose mechanical power has the offending sign; if that is not
         # enough, scale both machines together
@@ -327,7 +325,14 @@ class Powertrain:
             else:
                 lo, hi, e_hi = f, 1.0, e1
             # the other point of the secant: the sample of the quadratic nearest to f
-            f_b, e_b = min(((0.0, e0), (0.5, e_half), (1.0, e1)), key=lambda p: abs(p[0] - f))
+            # (the first of them on a tie)
+            d0, d_half, d1 = abs(0.0 - f), abs(0.5 - f), abs(1.0 - f)
+            if d0 <= d_half and d0 <= d1:
+                f_b, e_b = 0.0, e0
+            elif d_half <= d1:
+                f_b, e_b = 0.5, e_half
+            else:
+                f_b, e_b = 1.0, e1
             f_a, e_a = f, e_f
             for _ in range(30):
                 if -tol <= e_a <= 0.0 or e_hi <= 0.0:
@@ -347,8 +352,11 @@ class Powertrain:
                 if hi - lo <= 1e-15:
                     break
             f = lo
-        scale_m, scale_g = (f if m_on else 1.0), (f if g_on else 1.0)
-        return scale_m, scale_g, p_b(scale_m, scale_g)
+        key = (f if m_on else 1.0, f if g_on else 1.0)
+        value = seen.get(key)      # evaluated above (f is a factor the search tried)
+        if value is None:
+            value = motor_w(tau_m_nm * key[0], w_m) + generator_w(tau_g * key[1], w_g)
+        return key[0], key[1], value
 
     def _operating_point(self, x: np.ndarray | tuple[float, ...], u: Command
                          ) -> tuple[float, float, float, float, float, float, float, float,
@@ -375,8 +383,7 @@ class Powertrain:
             else:
                 # fuel cut (a negative request) or too slow to fire: the engine is dragged
                 tau_e = -eng.friction_torque_scalar_nm(w_e)
-        s = self.model.speeds(mode, w_e, v)
-        w_g, w_m = float(s.omega_g_rad_s), float(s.omega_m_rad_s)
+        w_g, w_m = self.model.machine_speeds_scalar(mode, w_e, v)
         c = self.components
         tau_g = u.tau_g_nm if mode == Mode.SPLIT else 0.0
         tau_m = u.tau_m_nm
@@ -399,10 +406,10 @@ class Powertrain:
             self._operating_point(x, u)
         dwe, dv = self._accel(mode, w_e, v, tau_e, tau_g, tau_m, tau_b)
         p_mach = tau_e * w_e + tau_g * w_g + tau_m * w_m
-        p_road = float(self.model.road_load_n(v, v > 0.0)) * v
         p_brake = tau_b * v / self.model.r_tire
-        # driveline loss of eq. (20) from the propeller-shaft torque the vehicle receives
-        p_loss = float(self.model.driveline_loss_from_motion_w(v, dv, tau_b, v > 0.0))
+        # road load power and the driveline loss of eq. (20) from the propeller-shaft
+        # torque the vehicle receives
+        p_road, p_loss = self.model.road_and_driveline_scalar(v, dv, tau_b)
         soc_rate = self.battery.soc_rate_checked(p_b, soc)                                # eq. (37)
         return PowerFlows(w_e, w_g, w_m, dwe, dv, p_mach, p_road, p_brake, p_loss, p_b,
                           soc_rate, fuel)
