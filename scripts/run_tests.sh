@@ -11,7 +11,10 @@ cd "$root"
 # a DDS domain of this run's own, localhost discovery only
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ( $$ % 90 ) + 10 ))}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-echo "run_tests: ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE"
+# the tests that start nodes number their domains 1-101; this run shifts them all by one
+# number of its own (hev_msgs_py.domains), so that two runs on one machine do not meet
+export HEV_DOMAIN_SHIFT="${HEV_DOMAIN_SHIFT:-$(( $$ % 101 ))}"
+echo "run_tests: ROS_DOMAIN_ID=$ROS_DOMAIN_ID HEV_DOMAIN_SHIFT=$HEV_DOMAIN_SHIFT ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE"
 echo "run_tests: ruff check"
 ruff check "$root"
 echo "run_tests: mypy --strict"

@@ -17,6 +17,8 @@ import time
 from pathlib import Path
 from typing import Callable
 
+from hev_msgs_py.domains import run_domain
+
 from hev_bringup.graph import (  # noqa: F401
     GraphSpec, domain_env, executable, start_graph, start_node, stop_process, wait_planner_done,
     write_route)
@@ -32,9 +34,10 @@ I_TIME, I_V, I_MODE, I_STEP, I_MISSED = 0, 1, 13, 17, 19
 
 
 def env_for(domain: int, **extra: str) -> dict[str, str]:
-    """The test's environment on its own ROS domain, localhost discovery, ROS logs kept out
+    """The test's environment on its own ROS domain (test number ``domain``, shifted for
+    this run: :func:`hev_msgs_py.domains.run_domain`), localhost discovery, ROS logs kept out
     of the home folder."""
-    return domain_env(domain, PYTHONUNBUFFERED='1', **extra)
+    return domain_env(run_domain(domain), PYTHONUNBUFFERED='1', **extra)
 
 
 def wait_for(cond: Callable[[], bool], what: str, timeout_s: float,
@@ -85,7 +88,7 @@ class Watch:
     keep-last 1, so it never holds the plant up), spun in a background thread."""
 
     def __init__(self, domain: int, namespace: str) -> None:
-        self.domain = domain
+        self.domain = run_domain(domain)      # the test's number, as env_for shifts it
         self.namespace = namespace
         self.time_s = -1.0
         self.step = -1

@@ -31,6 +31,7 @@ from faultkit import (
     start_graph,
     start_node,
     stop_all,
+    stop_process,
     wait_for,
     wait_planner_done,
     write_route,
@@ -354,6 +355,8 @@ def test_recorder_killed_bag_recovers_up_to_1_s_before(tmp_path, storage, domain
             if procs['planner'].poll() is None:
                 resume(procs['planner'])
             codes = stop_all({k: v for k, v in procs.items() if k != 'recorder'})
+            if procs['recorder'].poll() is None:      # the test failed before its kill
+                stop_process(procs['recorder'])
     assert codes['planner'] == 0
     assert t_kill >= 100.0
     assert not (spec.bag / 'metadata.yaml').exists()

@@ -16,11 +16,13 @@ from pathlib import Path
 
 import pytest
 
+from hev_msgs_py.domains import run_domain
+
 from conftest import ROOT, sourced_env
 from faultkit import executable, stop_process
 
 PROFILE = ROOT / 'config' / 'fastdds_localhost.xml'
-DOMAIN = 89
+DOMAIN = run_domain(89)
 
 
 def _sockets(pid: int) -> dict[str, list[tuple[str, int, int, str]]]:
@@ -97,7 +99,7 @@ def test_node_receives_only_on_localhost(tmp_path):
         sender.close()
         # a socket that reads has the datagram taken off its queue by its receive thread,
         # one that never reads keeps it. Wait until the participant's own unicast receive
-        # sockets (the domain's ports 7400 + 250 * 89 + 10 ... + 249) have read theirs
+        # sockets (the domain's ports 7400 + 250 * DOMAIN + 10 ... + 249) have read theirs
         base = 7400 + 250 * DOMAIN
         unicast = {inode for _, port, _, inode in socks['udp'] if base + 10 <= port < base + 250}
         assert unicast, socks

@@ -154,7 +154,7 @@ def test_bad_commands_do_not_stop_the_plant(tmp_path):
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
     env = env_for(33)
-    os.environ['ROS_DOMAIN_ID'] = '33'
+    os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
     plant = subprocess.Popen(
         [str(executable('hev_sim_node', 'plant')), '--ros-args', '-p', 'namespace:=/bad',
          '-p', 'route:=japan_10_15', '-p', 'min_subscribers:=1', '-p', 'lockstep_timeout_s:=0.2',

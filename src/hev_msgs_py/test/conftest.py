@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from hev_msgs_py.domains import run_domain
 from hev_msgs_py.schemas import (
     Mode,
     PlannedTrajectory,
@@ -17,7 +18,7 @@ from hev_msgs_py.schemas import (
     clutches_of,
 )
 
-TEST_DOMAIN_ID = 77
+TEST_DOMAIN_ID = run_domain(77)
 """ROS_DOMAIN_ID of the live tests of this package (other packages pick their own)."""
 
 

@@ -1,7 +1,8 @@
 """Live: a PlantState and a latched plan cross a real topic (Fast DDS) in one process.
 
-Own ROS_DOMAIN_ID (77), localhost discovery, a namespace unique to this run, bounded waits,
-clean shutdown (destroy nodes, rclpy.try_shutdown on an own context).
+Own ROS_DOMAIN_ID (number 77, shifted per run: hev_msgs_py.domains), localhost discovery, a
+namespace unique to this run, bounded waits, clean shutdown (destroy nodes, rclpy.try_shutdown
+on an own context).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
-from conftest import sample_plan, sample_state
+from conftest import TEST_DOMAIN_ID, sample_plan, sample_state
 
 rclpy = pytest.importorskip('rclpy')
 
@@ -59,7 +60,7 @@ def _topics() -> Topics:
 
 def test_plant_state_over_a_topic(ros: Any) -> None:
     ctx, executor, nodes = ros
-    assert ctx.get_domain_id() == 77
+    assert ctx.get_domain_id() == TEST_DOMAIN_ID
     topics = _topics()
     pub_node = Node('hev_msgs_test_pub', context=ctx)
     sub_node = Node('hev_msgs_test_sub', context=ctx)

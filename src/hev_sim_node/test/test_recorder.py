@@ -1,8 +1,9 @@
 """Live: the recorder and the replay node as subprocesses, an in-test rclpy node (Fast DDS).
 
-Every test has its own ROS_DOMAIN_ID (60-69) and a namespace unique to the run, localhost
-discovery; waits are bounded; the subprocesses are stopped by PID (signal, wait with a timeout,
-kill as the last resort) and the in-test nodes destroyed, also when a test fails.
+Every test has its own ROS_DOMAIN_ID (numbers 60-69, shifted per run: hev_msgs_py.domains) and
+a namespace unique to the run, localhost discovery; waits are bounded; the subprocesses are
+stopped by PID (signal, wait with a timeout, kill as the last resort) and the in-test nodes
+destroyed, also when a test fails.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Bool, Float64, Float64MultiArray  # noqa: E402
 
 import hev_msgs_py  # noqa: E402
+from hev_msgs_py.domains import run_domain  # noqa: E402
 import hev_sim_node  # noqa: E402
 from hev_msgs_py.convert import bool_msg, float64_msg, from_msg, to_msg  # noqa: E402
 from hev_msgs_py.qos import qos_for  # noqa: E402
@@ -102,7 +104,7 @@ def ros_env(domain_id: int) -> dict[str, str]:
     env = dict(os.environ)
     roots = [str(Path(m.__file__).resolve().parents[1]) for m in (hev_sim_node, hev_msgs_py)]
     env['PYTHONPATH'] = os.pathsep.join([*roots, env.get('PYTHONPATH', '')])
-    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_DOMAIN_ID'] = str(run_domain(domain_id))
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env.pop('ROS_STATIC_PEERS', None)
     env['PYTHONUNBUFFERED'] = '1'
@@ -130,6 +132,7 @@ def started(args: list[str], domain_id: int, log: Path) -> Iterator[subprocess.P
 @contextmanager
 def ros_context(domain_id: int, monkeypatch: pytest.MonkeyPatch) -> Iterator[
         tuple[Context, SingleThreadedExecutor, list[Node]]]:
+    domain_id = run_domain(domain_id)
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     monkeypatch.delenv('ROS_STATIC_PEERS', raising=False)
