@@ -151,6 +151,11 @@ def _warm(mod: ModuleType) -> None:
     HI = np.empty(64, dtype=np.int64)
     HS = np.empty(64)
     mod.lower_hull(f, (f - 0.5) ** 2, 0, 64, HI, HS)
+    Wg = np.array([[0.0, 1.0, 0.5, np.inf], [2.0, 1.0, 0.0, 0.5]])
+    shifted_combine(Wg, np.zeros((2, 4), dtype=np.int64), np.array([0.0, 0.5]),
+                    np.array([2.5, 3.0]), np.array([0.0, 1.5]), np.array([0.25, 0.5]),
+                    np.array([0, 1], dtype=np.int64), np.array([[0.0, 1.0], [np.inf, 0.5]]),
+                    np.array([[0.0, 0.015], [0.0, -0.01]]), 0.01, 4, mod)
 
 
 def backend() -> str:
@@ -319,6 +324,26 @@ def apply_flat(c: FloatArray, u: FloatArray, J: IntArray, P: FloatArray, W: Floa
     arg = np.empty(n_x, dtype=np.int64)
     mod.apply_flat(_plain(c), _plain(u), _plain(J, np.int64), P, W, i_lo, n_x, best, arg)
     return best, arg
+
+
+def shifted_combine(W: FloatArray, J: IntArray, glo: FloatArray, ghi: FloatArray,
+                    gvlo: FloatArray, gvhi: FloatArray, gslot: IntArray, extra_cost: FloatArray,
+                    extra_dx: FloatArray, h: float, n_x: int, mod: ModuleType | None = None
+                    ) -> tuple[FloatArray, IntArray, FloatArray, FloatArray, FloatArray,
+                               FloatArray]:
+    """The combination of ``dp_shifted.step_shifted`` (after its groups' 1-D updates) in
+    one compiled call: ``(V, policy, node_lo, node_hi, value_lo, value_high)``."""
+    if mod is None:
+        mod = _load(required=True)
+    assert mod is not None
+    D = int(extra_cost.shape[0])
+    V = np.empty((D, n_x))
+    pol = np.empty((D, n_x), dtype=np.int64)
+    out = [np.empty(D) for _ in range(4)]
+    mod.shifted_combine(_plain(W), _plain(J, np.int64), _plain(glo), _plain(ghi), _plain(gvlo),
+                        _plain(gvhi), _plain(gslot, np.int64), _plain(extra_cost),
+                        _plain(extra_dx), float(h), int(n_x), V, pol, *out)
+    return V, pol, out[0], out[1], out[2], out[3]
 
 
 _requested = _check(os.environ.get('HEV_DP_KERNEL', 'auto').strip().lower() or 'auto')

@@ -589,3 +589,151 @@ def prepare_1d_gathered(base_cost, base_dx, idx, slot, xc, xd, use_extra, h, gro
             cost[t] = base_cost[j]
             dx[t] = base_dx[j]
     return prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b, cap)
+
+
+@njit(cache=True, nogil=True)
+def interp_row(lo, vlo, hi, vhi, W, r, q):  # type: ignore[no-untyped-def]
+    """dp_shifted.interp_rows at one (row, position) (the same operations and rules)."""
+    n = W.shape[1]
+    ok = math.isfinite(lo[r]) and math.isfinite(hi[r])
+    lo_r = lo[r] if ok else 0.0
+    hi_r = hi[r] if ok else -1.0
+    if not (q >= lo_r - SNAP_TOL and q <= hi_r + SNAP_TOL):
+        return math.inf
+    qc = min(max(q, lo_r), max(hi_r, lo_r))
+    s = int(math.floor(qc))
+    if s < 0:
+        s = 0
+    if s > max(n - 2, 0):
+        s = max(n - 2, 0)
+    lpos = float(s)
+    rpos = lpos + 1.0
+    lval = W[r, s]
+    rval = W[r, min(s + 1, n - 1)]
+    if lpos < lo_r + SNAP_TOL:
+        lpos = lo_r
+        lval = vlo[r]
+    if rpos > hi_r - SNAP_TOL:
+        rpos = hi_r
+        rval = vhi[r]
+    dl = qc - lpos
+    dr = rpos - qc
+    if dl <= SNAP_TOL:
+        return lval
+    if dr <= SNAP_TOL:
+        return rval
+    if not (math.isfinite(lval) and math.isfinite(rval)):
+        return math.inf
+    span = rpos - lpos if rpos - lpos > SNAP_TOL else 1.0
+    return lval + (dl / span) * (rval - lval)
+
+
+@njit(cache=True, nogil=True)
+def shifted_combine(W, J, glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x,  # type: ignore[no-untyped-def]
+                    V, pol, node_lo, node_hi, end_lo, end_hi):
+    """The combination of dp_shifted.step_shifted after the groups' 1-D updates:
+    ``V[d, x] = min_g c[d, g] + W_g(x + sh[d, g])`` (the lowest g on ties), the policy, the
+    boundary nodes and their values, with the operations of the numpy path (its
+    ``_shifted_values``, ``interp_rows`` and the boundary lines) state by state."""
+    G = W.shape[0]
+    D = xc.shape[0]
+    up_tol = 1.0 - SNAP_TOL
+    c = np.empty(G)
+    sh = np.empty(G)
+    i0 = np.empty(G, dtype=np.int64)
+    fr = np.empty(G)
+    cells = np.empty((G, 3), dtype=np.int64)
+    for g in range(G):
+        cells[g, 0] = int(math.floor(glo[g]))
+        cells[g, 1] = int(math.floor(ghi[g]))
+        cells[g, 2] = int(math.ceil(ghi[g]) - 1.0)
+    nx1 = float(n_x - 1)
+    for d in range(D):
+        for g in range(G):
+            cv = xc[d, gslot[g]]
+            sv = xd[d, gslot[g]] / h
+            if not (math.isfinite(cv) and math.isfinite(sv)):
+                cv = math.inf
+            if not math.isfinite(cv):
+                sv = 0.0
+            c[g] = cv
+            sh[g] = sv
+            fl = math.floor(sv)
+            f = sv - fl
+            up = f > up_tol
+            if up:
+                fl = fl + 1.0
+            if up or f < SNAP_TOL:
+                f = 0.0
+            i0[g] = int(fl)
+            fr[g] = f
+        for x in range(n_x):
+            best = math.inf
+            gb = 0
+            for g in range(G):
+                k = i0[g]
+                xl = x + k
+                if cells[g, 0] == xl or cells[g, 1] == xl or cells[g, 2] == xl:
+                    v = interp_row(glo, gvlo, ghi, gvhi, W, g, float(x) + sh[g])
+                else:
+                    left = W[g, xl] if 0 <= xl < n_x else math.inf
+                    f = fr[g]
+                    if f == 0.0:
+                        v = left
+                    else:
+                        right = W[g, xl + 1] if 0 <= xl + 1 < n_x else math.inf
+                        if math.isfinite(left) and math.isfinite(right):
+                            v = left + f * (right - left)
+                        else:
+                            v = math.inf
+                v = v + c[g]
+                if v < best or g == 0:
+                    best = v
+                    gb = g
+            V[d, x] = best
+            if math.isfinite(best):
+                q = np.rint(float(x) + sh[gb])
+                if q < 0.0:
+                    q = 0.0
+                if q > nx1:
+                    q = nx1
+                pol[d, x] = J[gb, int(q)]
+            else:
+                pol[d, x] = -1
+        # the boundary lines: the hull of every group's interval seen from d
+        lo_d = math.inf
+        hi_d = -math.inf
+        for g in range(G):
+            if not math.isfinite(c[g]):
+                continue
+            a = max(glo[g] - sh[g], 0.0)
+            b = min(ghi[g] - sh[g], nx1)
+            if a <= b + SNAP_TOL:
+                lo_d = min(lo_d, a)
+                hi_d = max(hi_d, b)
+        if not lo_d <= hi_d:
+            node_lo[d] = math.nan
+            node_hi[d] = math.nan
+            end_lo[d] = math.nan
+            end_hi[d] = math.nan
+            continue
+        if lo_d > hi_d - SNAP_TOL:
+            mid = 0.5 * (lo_d + hi_d)
+            lo_d = mid
+            hi_d = mid
+        node_lo[d] = lo_d
+        node_hi[d] = hi_d
+        for side in range(2):
+            e = lo_d if side == 0 else hi_d
+            if e == math.floor(e):
+                val = V[d, int(e)]
+            else:
+                val = math.inf
+                for g in range(G):
+                    v = interp_row(glo, gvlo, ghi, gvhi, W, g, e + sh[g]) + c[g]
+                    if v < val:
+                        val = v
+            if side == 0:
+                end_lo[d] = val
+            else:
+                end_hi[d] = val

@@ -35,6 +35,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from . import dp_kernel
 from .dp_core import SNAP_TOL, StageTable, _boundary_value, _Nodes, _Prep
 
 __all__ = ['interp_rows', 'step_shifted', 'lookup_shifted']
@@ -141,6 +142,9 @@ def step_shifted(preps: list[_Prep], groups: _Groups, extra_cost: FloatArray,
         nan = np.full(D, np.nan)
         return (np.full((D, n_x), np.inf), np.full((D, n_x), -1, dtype=np.int64), nan,
                 nan.copy(), nan.copy(), nan.copy())
+    if dp_kernel.enabled():     # the same operations, state by state, compiled
+        return dp_kernel.shifted_combine(W, J, glo, ghi, gvlo, gvhi, groups.slot[live],
+                                         extra_cost, extra_dx, h, n_x)
     c = extra_cost[:, groups.slot[live]]                            # (D, G)
     sh = extra_dx[:, groups.slot[live]] / h
     c = np.where(np.isfinite(c) & np.isfinite(sh), c, np.inf)

@@ -10,7 +10,7 @@ import pytest
 
 from hev_dp_planner import dp_kernel
 
-BOTH_PATHS = {'test_dp_core', 'test_dp_modal'}
+BOTH_PATHS = {'test_dp_core', 'test_dp_modal', 'test_dp_shifted'}
 
 
 def _has_numba() -> bool:

@@ -156,6 +156,54 @@ def test_kernel_equals_numpy_on_hev_tables(hev_route, formulation, case):
     _assert_same(a, b)
 
 
+@pytest.mark.parametrize('case', [2, 4])
+def test_kernel_equals_numpy_on_hev_engine_speed_stages(hev_route, case):
+    """The engine-speed discrete state (shifted stages, dp_shifted's combination compiled):
+    values, policies, boundary nodes to the bit, and the same plan forward."""
+    from hev_sim_node.model.params import load_vehicle_params
+    from hev_dp_planner.problem import CASES, DEFAULT_SPEED_BAND_RPM, HevDpProblem
+    spec = CASES[case]
+    problem = HevDpProblem(load_vehicle_params(), hev_route, spec, formulation='drivable',
+                           speed_band_rpm=DEFAULT_SPEED_BAND_RPM)
+    stages = [problem.stage(k) for k in range(problem.n_steps)]
+    assert all(s.shifted for s in stages)
+    grid = DPGrid(spec.soc_min, spec.soc_max, spec.dx_soc)
+    window = TerminalWindow.around(0.6, 0.005)
+    a, b = _both(lambda: solve_modal(stages, grid, window))
+    assert a.feasible
+    _assert_same(a, b)
+    ta, tb = _both(lambda: forward_modal(a, stages, 0.6, 0))
+    np.testing.assert_array_equal(ta.control, tb.control)
+    np.testing.assert_array_equal(ta.x, tb.x)
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_kernel_equals_numpy_on_random_shifted_stages(seed):
+    """Random shifted stages: jumps off the grid, within the snap tolerance of whole steps,
+    impossible switches (+inf), a jump off the grid's end."""
+    rng = np.random.default_rng(40 + seed)
+    grid = DPGrid(0.0, 1.0, 0.01)
+    window = TerminalWindow(0.4, 0.6)
+    n_u, D, n_slots = 60, 6, 7
+    slot = rng.integers(0, n_slots, n_u)
+    to = (slot % D).astype(np.int64)
+    stages = []
+    for _ in range(12):
+        cost = rng.uniform(0.0, 3.0, n_u)
+        cost[rng.random(n_u) < 0.1] = np.inf
+        dx = rng.uniform(-0.04, 0.04, n_u)
+        xc = rng.uniform(0.0, 1.0, (D, n_slots))
+        xc[rng.random((D, n_slots)) < 0.15] = np.inf
+        xd = rng.uniform(-0.03, 0.03, (D, n_slots))
+        xd[rng.random((D, n_slots)) < 0.3] = np.round(xd[0, 0] / grid.dx) * grid.dx + 1e-12
+        xd[1, 2] = 0.9
+        stages.append(ModalStage.switched(StageTable(cost, dx), to, slot, xc, xd,
+                                          shifted=True))
+    a, b = _both(lambda: solve_modal(stages, grid, window))
+    assert a.feasible
+    _assert_same(a, b)
+
+
 @pytest.mark.parametrize('kind', HULL_KINDS)
 def test_kernel_hull_minimises_every_slope_and_matches_numpy(kind):
     from hev_dp_planner import dp_kernel_numba as kn
