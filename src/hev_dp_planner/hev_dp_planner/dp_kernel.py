@@ -37,6 +37,7 @@ other not, and a state whose minimum is attained there then differs by round-off
 from __future__ import annotations
 
 import os
+import sys
 import time
 from types import ModuleType
 from typing import Any
@@ -107,16 +108,27 @@ def _load(required: bool) -> ModuleType | None:
     if _import_error is not None and not required:
         return None
     t0 = time.perf_counter()
+    # numba looks for a BLAS by importing scipy.linalg when it first types a function
+    # (0.15-0.3 s and 13 MiB of a process that has not imported scipy); the kernel uses no
+    # linear algebra, so that import is made to fail while the kernel loads (numba then
+    # only marks np.dot and np.linalg unsupported). A scipy imported before is left alone.
+    block_scipy = 'scipy' not in sys.modules
+    if block_scipy:
+        sys.modules['scipy'] = None  # type: ignore[assignment]
     try:
-        from . import dp_kernel_numba as mod
-    except ImportError as exc:  # numba not installed
-        _import_error = f'{type(exc).__name__}: {exc}'
-        if required:
-            raise ImportError(f'HEV_DP_KERNEL = numba, but numba cannot be imported '
-                              f'({_import_error}); install it (requirements.txt) or use '
-                              'HEV_DP_KERNEL=numpy') from exc
-        return None
-    _warm(mod)
+        try:
+            from . import dp_kernel_numba as mod
+        except ImportError as exc:  # numba not installed
+            _import_error = f'{type(exc).__name__}: {exc}'
+            if required:
+                raise ImportError(f'HEV_DP_KERNEL = numba, but numba cannot be imported '
+                                  f'({_import_error}); install it (requirements.txt) or use '
+                                  'HEV_DP_KERNEL=numpy') from exc
+            return None
+        _warm(mod)
+    finally:
+        if block_scipy and 'scipy' in sys.modules and sys.modules['scipy'] is None:
+            del sys.modules['scipy']
     _module = mod
     _jit_s = time.perf_counter() - t0
     return mod

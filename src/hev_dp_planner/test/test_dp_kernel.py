@@ -351,3 +351,25 @@ def test_read_only_and_strided_tables_reuse_the_compiled_kernel():
     _both(lambda: forward(b, tables, grid, window, 0.25))
     assert [len(f.signatures) for f in fns] == before
     _assert_same(a, b)
+
+
+def test_loading_the_kernel_leaves_scipy_unimported_and_importable():
+    """numba's BLAS check is kept from importing scipy while the kernel loads (the kernel
+    needs no linear algebra); scipy can be imported afterwards as usual."""
+    code = '\n'.join([
+        'import sys',
+        'from hev_dp_planner import dp_kernel',
+        "dp_kernel.set_backend('numba')",
+        "print('scipy' in sys.modules)",
+        'try:',
+        '    import scipy',
+        'except ImportError:',
+        "    print('absent')",
+        'else:',
+        "    print(scipy.__name__)",
+    ])
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    first, second = out.stdout.split()
+    assert first == 'False'
+    assert second in ('scipy', 'absent')
