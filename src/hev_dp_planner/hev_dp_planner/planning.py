@@ -64,7 +64,15 @@ class _CachedStages:
         if table is None:
             t0 = time.perf_counter()
             if self.worker is not None:
-                table = self.worker.get(self.problem._key(k))
+                key = self.problem._key(k)
+                # one copy of each table: the one built here (the pre-scan's, a chunk's)
+                # or the worker's, which the problem then memoises too
+                table = self.problem._tables.get(key)
+                if table is None:
+                    table = self.worker.get(key)
+                    self.problem._tables[key] = table
+                else:
+                    self.worker.forget(key)
             else:
                 table = self.problem.stage(k)
             self.build_seconds += time.perf_counter() - t0
@@ -72,12 +80,28 @@ class _CachedStages:
         return table
 
 
+def _worker_hooks(problem: HevDpProblem) -> tuple[Callable[[], None], Callable[[int], None]]:
+    """What the table worker lets go of (its memory counts beside this process's): the
+    tables it was forked with (this process has them) at its start, and each table once
+    sent. The keys stay memoised (as None), so that its chunks do not build them again."""
+    memo = problem._tables
+
+    def start() -> None:
+        for key in memo:
+            memo[key] = None
+
+    def sent(k: int) -> None:
+        memo[problem._key(k)] = None
+    return start, sent
+
+
 def _backward_order(problem: HevDpProblem) -> list[tuple[tuple[float, float], int]]:
-    """Distinct table keys with a step each, in the order the backward pass needs them."""
+    """Distinct table keys not built yet (by the feasibility pre-scan) with a step each, in
+    the order the backward pass needs them."""
     seen: dict[tuple[float, float], int] = {}
     for k in range(problem.n_steps - 1, -1, -1):
         seen.setdefault(problem._key(k), k)
-    return list(seen.items())
+    return [(key, k) for key, k in seen.items() if key not in problem._tables]
 
 
 @dataclass(frozen=True)
@@ -367,8 +391,8 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
     order = _backward_order(problem)
     use_worker = (workers_wanted() if workers is None else int(workers)) > 0 \
         and len(order) >= _MIN_TABLES_FOR_WORKER
-    worker = TableWorker(problem.stage, order, problem.pack_stage, problem.unpack_stage) \
-        if use_worker else None
+    worker = TableWorker(problem.stage, order, problem.pack_stage, problem.unpack_stage,
+                         *_worker_hooks(problem)) if use_worker else None
     stages = _CachedStages(problem, worker)
     modal = formulation == 'drivable'
     solution: DPSolution | ModalSolution

@@ -17,6 +17,7 @@ with ``HEV_DP_WORKERS=0``, tables are built in the main process as before.
 
 from __future__ import annotations
 
+import gc
 import multiprocessing as mp
 import os
 from typing import Any, Callable, Hashable
@@ -46,9 +47,13 @@ def workers_wanted() -> int:
 
 
 def _work(build: Callable[[int], StageTable], order: list[tuple[Hashable, int]],
-          ends: Any, conn: Any, pack: Callable[[Any], Any] | None = None) -> None:
+          ends: Any, conn: Any, pack: Callable[[Any], Any] | None = None,
+          start: Callable[[], None] | None = None,
+          sent: Callable[[int], None] | None = None) -> None:
     """Worker: claim the last unclaimed entry of ``order``, build it, send it; repeat."""
     try:
+        if start is not None:
+            start()
         while True:
             with ends.get_lock():
                 i = ends[1]
@@ -61,9 +66,22 @@ def _work(build: Callable[[int], StageTable], order: list[tuple[Hashable, int]],
                 conn.send((i, None, f'{type(exc).__name__}: {exc}'))
                 continue
             conn.send((i, table if pack is None else pack(table), ''))
+            del table
+            if sent is not None:
+                sent(order[i][1])
     finally:
         conn.send(None)
         conn.close()
+
+
+def _trim_heap() -> None:
+    """Give the C heap's free pages back to the system (glibc's ``malloc_trim``; nothing
+    elsewhere), so that the forked worker does not start with them in its memory."""
+    try:
+        import ctypes
+        ctypes.CDLL(None).malloc_trim(0)
+    except (OSError, AttributeError):   # not glibc
+        pass
 
 
 class TableWorker:
@@ -76,24 +94,36 @@ class TableWorker:
     Use :meth:`get` in that order; :meth:`close` (or the context manager) ends the worker.
     ``pack`` (run in the worker) and ``unpack`` (here) turn a table into what goes through
     the pipe and back, e.g. to leave out arrays both processes already share (a compact
-    modal stage's control classes).
+    modal stage's control classes). ``start()`` runs in the worker before it builds and
+    ``sent(step)`` after it has sent the table of ``step``: there the worker can let go of
+    what it holds and will not need (memoised tables; its memory is counted beside this
+    process's). :meth:`forget` drops a table this process has from elsewhere.
     """
 
     def __init__(self, build: Callable[[int], StageTable],
                  order: list[tuple[Hashable, int]],
                  pack: Callable[[Any], Any] | None = None,
-                 unpack: Callable[[Any], Any] | None = None) -> None:
+                 unpack: Callable[[Any], Any] | None = None,
+                 start: Callable[[], None] | None = None,
+                 sent: Callable[[int], None] | None = None) -> None:
         self._build = build
         self._unpack = unpack
         self._order = order
         self._index = {key: i for i, (key, _) in enumerate(order)}
         self._tables: dict[int, StageTable] = {}
+        self._done: set[int] = set()      # built here or had from elsewhere
+        #: tables of ``order`` built here through :meth:`get`, received from the worker, and
+        #: had from elsewhere (:meth:`forget`)
         self.built_here = 0
         self.built_by_worker = 0
+        self.from_elsewhere = 0
         ctx = mp.get_context('fork')
         self._ends = ctx.Array('l', [0, len(order) - 1])
         self._recv, send = ctx.Pipe(duplex=False)
-        self._proc = ctx.Process(target=_work, args=(build, order, self._ends, send, pack),
+        gc.collect()
+        _trim_heap()            # the worker's memory starts as a copy of this process's
+        self._proc = ctx.Process(target=_work,
+                                 args=(build, order, self._ends, send, pack, start, sent),
                                  name='hev-dp-tables', daemon=True)
         self._proc.start()
         send.close()
@@ -122,6 +152,7 @@ class TableWorker:
             table = self._build(self._order[i][1])
             self.built_here += 1
             self._tables[i] = table
+            self._done.add(i)
             return table
         while i not in self._tables:
             if not self._receive():
@@ -132,6 +163,18 @@ class TableWorker:
             self.built_here += 1
             self._tables[i] = table
         return table
+
+    def forget(self, key: Hashable) -> None:
+        """Drop the table of ``key`` (this process has it from elsewhere), now or when it
+        comes from the worker."""
+        i = self._index.get(key)
+        if i is not None and i not in self._done:
+            with self._ends.get_lock():   # claimed, so that the worker does not build it
+                if i <= self._ends[1]:
+                    self._ends[0] = max(self._ends[0], i + 1)
+            self._tables.pop(i, None)
+            self._done.add(i)
+            self.from_elsewhere += 1
 
     def _receive(self) -> bool:
         """Take one message from the worker; False once it has finished."""
@@ -146,8 +189,9 @@ class TableWorker:
             return False
         i, table, _error = item
         if table is not None:
-            self._tables[i] = table if self._unpack is None else self._unpack(table)
             self.built_by_worker += 1
+            if i not in self._done:
+                self._tables[i] = table if self._unpack is None else self._unpack(table)
         return True
 
     def close(self) -> None:

@@ -20,10 +20,18 @@ def test_plan_with_worker_equals_plan_without():
     b = plan_route(params, cycle, 2, workers=0)
     w = a._stages.worker
     assert w is not None and b._stages.worker is None
-    # both processes did build tables, and every distinct table was built exactly once
-    assert w.built_here > 0 and w.built_by_worker > 0
-    n_distinct = len({a.problem._key(k) for k in range(a.n_steps)})
-    assert w.built_here + w.built_by_worker == n_distinct
+    # both processes did build tables; the worker built what this process had not (the
+    # feasibility pre-scan's tables and a chunk's are this process's own), and this
+    # process keeps one table per distinct key
+    assert w.built_by_worker > 0
+    n_order = len(w._order)
+    assert 0 < n_order <= len({a.problem._key(k) for k in range(a.n_steps)})
+    assert w.built_here + w.built_by_worker + w.from_elsewhere >= n_order
+    assert w.built_here + w.from_elsewhere <= n_order
+    keys = {a.problem._key(k) for k in range(a.n_steps)}
+    assert len({id(a._stages.stage(k)) for k in range(a.n_steps)}) == len(keys)
+    assert all(a.problem._tables[key] is a._stages.stage(k)
+               for k in range(a.n_steps) for key in [a.problem._key(k)])
     np.testing.assert_array_equal(a.solution.value, b.solution.value)
     np.testing.assert_array_equal(a.solution.policy, b.solution.policy)
     assert a.total_cost_g == b.total_cost_g
@@ -49,6 +57,34 @@ def test_every_key_once_in_need_order_and_errors_reach_the_caller():
             got.append(float(worker.get(key).cost[0]))
     assert got == [float(k) for k in range(40) if k != 3]
     assert worker.built_here + worker.built_by_worker >= 39
+
+
+def test_worker_hooks_run_in_the_worker_and_forget_claims():
+    """``start`` runs once in the worker, ``sent`` after each table it sends; a key this
+    process has from elsewhere (:meth:`TableWorker.forget`) is claimed, not built there."""
+    import multiprocessing as mp
+    import os
+    calls = mp.get_context('fork').Array('l', [0, 0, 0])
+    parent = os.getpid()
+
+    def start() -> None:
+        calls[0] += 1
+        calls[2] = int(os.getpid() != parent)
+
+    def sent(k: int) -> None:
+        calls[1] += 1
+
+    order = [((k, k), k) for k in range(30) if k != 3]
+    with TableWorker(_build, order, start=start, sent=sent) as worker:
+        worker.forget(order[0][0])
+        got = [float(worker.get(key).cost[0]) for key, _ in order[1:]]
+    assert got == [float(k) for _, k in order[1:]]
+    assert calls[0] == 1 and calls[2] == 1
+    assert calls[1] == worker.built_by_worker
+    assert worker.from_elsewhere == 1
+    # (one more when the worker, racing ahead, had built the forgotten key already)
+    assert worker.built_here + worker.built_by_worker + worker.from_elsewhere in (
+        len(order), len(order) + 1)
 
 
 def test_workers_env(monkeypatch):
