@@ -643,6 +643,8 @@ def shifted_combine(W, J, glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x,  # type: 
     i0 = np.empty(G, dtype=np.int64)
     fr = np.empty(G)
     cells = np.empty((G, 3), dtype=np.int64)
+    best = np.empty(n_x)
+    gbest = np.empty(n_x, dtype=np.int64)
     for g in range(G):
         cells[g, 0] = int(math.floor(glo[g]))
         cells[g, 1] = int(math.floor(ghi[g]))
@@ -667,31 +669,55 @@ def shifted_combine(W, J, glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x,  # type: 
                 f = 0.0
             i0[g] = int(fl)
             fr[g] = f
+        # per group, its values at every state merged into the best so far (groups in
+        # increasing order and a strictly lower value to replace: np.argmin's first
+        # minimum); a state whose window leaves the grid, or a group the from-state cannot
+        # take (c = +inf), has +inf there and never replaces
         for x in range(n_x):
-            best = math.inf
-            gb = 0
-            for g in range(G):
-                k = i0[g]
+            best[x] = math.inf
+            gbest[x] = 0
+        for g in range(G):
+            cg = c[g]
+            if not math.isfinite(cg):
+                continue
+            k = i0[g]
+            f = fr[g]
+            c0, c1, c2 = cells[g, 0], cells[g, 1], cells[g, 2]
+            x_lo = max(0, -k)
+            x_hi = min(n_x, n_x - k) if f == 0.0 else min(n_x, n_x - 1 - k)
+            for x in range(x_lo, x_hi):
                 xl = x + k
-                if cells[g, 0] == xl or cells[g, 1] == xl or cells[g, 2] == xl:
-                    v = interp_row(glo, gvlo, ghi, gvhi, W, g, float(x) + sh[g])
+                if xl == c0 or xl == c1 or xl == c2:
+                    continue
+                left = W[g, xl]
+                if f == 0.0:
+                    v = left
                 else:
-                    left = W[g, xl] if 0 <= xl < n_x else math.inf
-                    f = fr[g]
-                    if f == 0.0:
-                        v = left
+                    right = W[g, xl + 1]
+                    if math.isfinite(left) and math.isfinite(right):
+                        v = left + f * (right - left)
                     else:
-                        right = W[g, xl + 1] if 0 <= xl + 1 < n_x else math.inf
-                        if math.isfinite(left) and math.isfinite(right):
-                            v = left + f * (right - left)
-                        else:
-                            v = math.inf
-                v = v + c[g]
-                if v < best or g == 0:
-                    best = v
-                    gb = g
-            V[d, x] = best
-            if math.isfinite(best):
+                        v = math.inf
+                v = v + cg
+                if v < best[x]:
+                    best[x] = v
+                    gbest[x] = g
+            # the cells that hold a boundary-line node: the exact rule there
+            for ci in range(3):
+                cell = cells[g, ci]
+                if (ci == 1 and cell == c0) or (ci == 2 and (cell == c0 or cell == c1)):
+                    continue
+                x = cell - k
+                if 0 <= x < n_x:
+                    v = interp_row(glo, gvlo, ghi, gvhi, W, g, float(x) + sh[g]) + cg
+                    if v < best[x]:
+                        best[x] = v
+                        gbest[x] = g
+        for x in range(n_x):
+            b = best[x]
+            V[d, x] = b
+            if math.isfinite(b):
+                gb = gbest[x]
                 q = np.rint(float(x) + sh[gb])
                 if q < 0.0:
                     q = 0.0

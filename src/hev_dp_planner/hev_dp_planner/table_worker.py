@@ -138,9 +138,7 @@ class TableWorker:
     def get(self, key: Hashable) -> StageTable:
         """The table of ``key``: already received, built here now, or waited for."""
         i = self._index[key]
-        # take what the worker has sent (its pipe must not fill up: it would block there)
-        while not self._worker_done and self._recv.poll(0):
-            self._receive()
+        self._drain()
         table = self._tables.get(i)
         if table is not None:
             return table
@@ -167,6 +165,7 @@ class TableWorker:
     def forget(self, key: Hashable) -> None:
         """Drop the table of ``key`` (this process has it from elsewhere), now or when it
         comes from the worker."""
+        self._drain()
         i = self._index.get(key)
         if i is not None and i not in self._done:
             with self._ends.get_lock():   # claimed, so that the worker does not build it
@@ -175,6 +174,11 @@ class TableWorker:
             self._tables.pop(i, None)
             self._done.add(i)
             self.from_elsewhere += 1
+
+    def _drain(self) -> None:
+        """Take what the worker has sent (its pipe must not fill up: it would block there)."""
+        while not self._worker_done and self._recv.poll(0):
+            self._receive()
 
     def _receive(self) -> bool:
         """Take one message from the worker; False once it has finished."""
