@@ -531,9 +531,10 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
     rows_cache: OrderedDict[int, tuple[ModalStage, list[list[_Entry | None]]]] = OrderedDict()
     shifted_cache: OrderedDict[int, tuple[ModalStage, list[_Prep], _Groups]] = OrderedDict()
 
-    def nodes_of(kk: int) -> list[_Nodes]:
+    def nodes_of(kk: int, used: set[int] | None = None) -> list[_Nodes]:
+        # (only the to-states ``used`` when given, the others empty)
         return [_Nodes(node_lo[kk, t], v_lo[kk, t], node_hi[kk, t], v_hi[kk, t], V[kk, t])
-                for t in range(D)]
+                if used is None or t in used else _NO_NODES for t in range(D)]
     for k in range(N - 1, -1, -1):
         stage = first if k == N - 1 else get(k)
         if not isinstance(stage, ModalStage):
@@ -555,7 +556,8 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
                 no_control.append(k)
                 infeasible_from, reason = k, _NO_CONTROL.format(k=k, n=stage.n_controls)
                 continue
-            nodes_next = nodes_of(k + 1)
+            nodes_next = nodes_of(k + 1, {int(groups.to[g]) for g, p in enumerate(preps)
+                                          if not p.empty})
             assert stage.extra_cost is not None and stage.extra_dx is not None
             (V[k], pk, node_lo[k], node_hi[k], v_lo[k], v_hi[k]) = step_shifted(
                 preps, groups, stage.extra_cost, stage.extra_dx, h, n_x, nodes_next,
@@ -664,13 +666,17 @@ def _shifted_preps(stage: ModalStage, k: int, h: float, n_x: int,
     base, slot, to = stage.base, stage.slot, stage.to_state
     assert base is not None and slot is not None
     groups: _Groups = _static((slot, to), lambda: _Groups(slot, to))  # type: ignore[assignment]
-    finite = np.isfinite(base.cost)
-    preps = [_prepare_gathered(k, base, idx, h, n_x, True) if finite[idx].any()
-             else _NO_FEASIBLE_CONTROL for idx in groups.idx]
+    live = groups.with_any(np.isfinite(base.cost))
+    preps = [_prepare_gathered(k, base, idx, h, n_x, True) if ok else _NO_FEASIBLE_CONTROL
+             for idx, ok in zip(groups.idx, live.tolist())]
     memo[id(stage)] = (stage, preps, groups)
     if len(memo) > 256:
         memo.popitem(last=False)
     return preps, groups
+
+
+#: the nodes of a to-state no control of a step leads to (never read)
+_NO_NODES = _Nodes(math.nan, math.nan, math.nan, math.nan, np.empty(0))
 
 
 def _no_feasible_control() -> _Prep:

@@ -88,7 +88,7 @@ def interp_rows(lo: FloatArray, vlo: FloatArray, hi: FloatArray, vhi: FloatArray
 class _Groups:
     """The (slot, to-state) groups of a stage's controls."""
 
-    __slots__ = ('slot', 'to', 'idx')
+    __slots__ = ('slot', 'to', 'idx', 'of')
 
     def __init__(self, slot: IntArray, to_state: IntArray) -> None:
         key = slot.astype(np.int64) * (int(to_state.max(initial=0)) + 1) + to_state
@@ -98,6 +98,12 @@ class _Groups:
         self.idx: list[IntArray] = [order[bounds[g]:bounds[g + 1]] for g in range(uniq.size)]
         self.slot = np.array([int(slot[i[0]]) for i in self.idx], dtype=np.int64)
         self.to = np.array([int(to_state[i[0]]) for i in self.idx], dtype=np.int64)
+        #: the group of every control
+        self.of: IntArray = inverse.reshape(-1).astype(np.int64)
+
+    def with_any(self, mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """Per group, whether some of its controls has ``mask`` set."""
+        return np.bincount(self.of[mask], minlength=len(self.idx)) > 0
 
 
 def step_shifted(preps: list[_Prep], groups: _Groups, extra_cost: FloatArray,
