@@ -163,6 +163,11 @@ def _warm(mod: ModuleType) -> None:
     HI = np.empty(64, dtype=np.int64)
     HS = np.empty(64)
     mod.lower_hull(f, (f - 0.5) ** 2, 0, 64, HI, HS)
+    for pen in (False, True):
+        mod.lookup_shifted(c, u, J, np.array([0, 1, 0, 1, 1], dtype=np.int64), c, u * 0.01,
+                           1.5, 0.01, np.array([0.5, 1.0]), np.array([0.0, 1.0]),
+                           np.array([3.0, 2.5]), np.array([1.0, 0.0]),
+                           np.array([[0.0, 1.0, 0.5, 2.0], [np.inf, 0.5, 1.0, 0.25]]), pen, 1.0)
     Wg = np.array([[0.0, 1.0, 0.5, np.inf], [2.0, 1.0, 0.0, 0.5]])
     shifted_combine(Wg, np.zeros((2, 4), dtype=np.int64), np.array([0.0, 0.5]),
                     np.array([2.5, 3.0]), np.array([0.0, 1.5]), np.array([0.25, 0.5]),
@@ -356,6 +361,22 @@ def shifted_combine(W: FloatArray, J: IntArray, glo: FloatArray, ghi: FloatArray
                         _plain(gvhi), _plain(gslot, np.int64), _plain(extra_cost),
                         _plain(extra_dx), float(h), int(n_x), V, pol, *out)
     return V, pol, out[0], out[1], out[2], out[3]
+
+
+def lookup_shifted(cost: FloatArray, dx: FloatArray, slot: IntArray, to_state: IntArray,
+                   xc: FloatArray, xd: FloatArray, q0: float, h: float, lo: FloatArray,
+                   vlo: FloatArray, hi: FloatArray, vhi: FloatArray, W: FloatArray,
+                   outside_penalty: float | None) -> tuple[int, float]:
+    """``dp_shifted.lookup_shifted`` from one from-state (its rows of the prices) in one
+    compiled call."""
+    mod = _load(required=True)
+    assert mod is not None
+    j, v = mod.lookup_shifted(
+        _plain(cost), _plain(dx), _plain(slot, np.int64), _plain(to_state, np.int64),
+        _plain(xc), _plain(xd), float(q0), float(h), _plain(lo), _plain(vlo), _plain(hi),
+        _plain(vhi), _plain(W), outside_penalty is not None,
+        0.0 if outside_penalty is None else float(outside_penalty))
+    return int(j), float(v)
 
 
 _requested = _check(os.environ.get('HEV_DP_KERNEL', 'auto').strip().lower() or 'auto')

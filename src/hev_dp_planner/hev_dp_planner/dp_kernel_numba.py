@@ -763,3 +763,37 @@ def shifted_combine(W, J, glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x,  # type: 
                 end_lo[d] = val
             else:
                 end_hi[d] = val
+
+
+@njit(cache=True, nogil=True)
+def lookup_shifted(cost, dx, slot, to, xc, xd, q0, h, lo, vlo, hi, vhi, W, use_pen, pen):  # type: ignore[no-untyped-def]
+    """dp_shifted.lookup_shifted from one from-state (its price rows ``xc``, ``xd``): the
+    lowest ``cost_j + xc[s_j] + V_{k+1}(q0 + (xd[s_j] + dx_j) / h, t_j)`` (the first
+    index on ties) with the same operations; ``(-1, inf)`` when none is finite."""
+    n = W.shape[1]
+    top = float(n - 1) + SNAP_TOL
+    best = math.inf
+    jb = 0
+    for j in range(cost.size):
+        s = slot[j]
+        c = cost[j] + xc[s]
+        if not math.isfinite(c):
+            continue
+        jump = q0 + xd[s] / h
+        if not (jump >= -SNAP_TOL and jump <= top):
+            continue
+        q = jump + dx[j] / h
+        t = to[j]
+        if use_pen:
+            if not (math.isfinite(lo[t]) and math.isfinite(hi[t])):
+                continue
+            qc = min(max(q, lo[t]), hi[t])
+            v = c + interp_row(lo, vlo, hi, vhi, W, t, qc) + pen * abs(q - qc)
+        else:
+            v = c + interp_row(lo, vlo, hi, vhi, W, t, q)
+        if v < best:
+            best = v
+            jb = j
+    if best < math.inf:
+        return jb, best
+    return -1, math.inf

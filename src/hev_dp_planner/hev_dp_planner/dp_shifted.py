@@ -240,6 +240,10 @@ def lookup_shifted(base: StageTable, slot: IntArray, to_state: IntArray,
     V_{k+1}(q0 + (dx_j + delta[d, s_j]) / h, t_j)`` over every control (the lowest index on
     ties); with ``outside_penalty`` (cost per grid step) a target outside ``V_{k+1}``'s
     interval takes the value at its nearest end plus the penalty times the distance."""
+    if dp_kernel.enabled():     # the same operations, control by control, compiled
+        return dp_kernel.lookup_shifted(base.cost, base.dx, slot, to_state, extra_cost[d],
+                                        extra_dx[d], q0, h, lo, vlo, hi, vhi, W,
+                                        outside_penalty)
     cost = base.cost + extra_cost[d][slot]
     jump = q0 + extra_dx[d][slot] / h
     q = jump + base.dx / h

@@ -175,6 +175,14 @@ def test_kernel_equals_numpy_on_hev_engine_speed_stages(hev_route, case):
     ta, tb = _both(lambda: forward_modal(a, stages, 0.6, 0))
     np.testing.assert_array_equal(ta.control, tb.control)
     np.testing.assert_array_equal(ta.x, tb.x)
+    # the soft look-up of the closed loop, inside and outside the feasible tube
+    from hev_dp_planner.dp_modal import lookup_modal
+    for k in (0, 17, 41):
+        for d in range(0, a.n_discrete, 5):
+            for x in (0.35, 0.58, 0.6, 0.62, 0.8):
+                for pen in (None, 1e4):
+                    ra, rb = _both(lambda: lookup_modal(a, stages[k], k, x, d, pen))
+                    assert ra == rb, (k, d, x, pen)
 
 
 @pytest.mark.parametrize('seed', range(4))
