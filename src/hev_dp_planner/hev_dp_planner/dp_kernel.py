@@ -163,6 +163,15 @@ def _warm(mod: ModuleType) -> None:
     HI = np.empty(64, dtype=np.int64)
     HS = np.empty(64)
     mod.lower_hull(f, (f - 0.5) ** 2, 0, 64, HI, HS)
+    i1, z1 = np.zeros(1, dtype=np.int64), np.zeros(1)
+    i2 = np.zeros(2, dtype=np.int64)
+    layout = (i1, i1, z1, z1, i1[:0], i2, i1[:0], z1[:0], z1[:0], i2, i1[:0], i2, i1[:0], i2,
+              z1[:0], z1[:0], i1[:0], i1, i1[:0], z1[:0], z1[:0], i1[:0], i2, i1, i1[:0],
+              z1[:0], i2, i1, i1[:0])
+    mod.step_shifted_all(*layout, np.zeros((1, 4)), z1, z1, z1, z1, i1, np.zeros((1, 1)),
+                         np.zeros((1, 1)), 0.01, 4, np.zeros((1, 4)),
+                         np.zeros((1, 4), dtype=np.int64), z1.copy(), z1.copy(), z1.copy(),
+                         z1.copy(), np.zeros(len(STATS), dtype=np.int64))
     for pen in (False, True):
         mod.lookup_shifted(c, u, J, np.array([0, 1, 0, 1, 1], dtype=np.int64), c, u * 0.01,
                            1.5, 0.01, np.array([0.5, 1.0]), np.array([0.0, 1.0]),
@@ -360,6 +369,30 @@ def shifted_combine(W: FloatArray, J: IntArray, glo: FloatArray, ghi: FloatArray
     mod.shifted_combine(_plain(W), _plain(J, np.int64), _plain(glo), _plain(ghi), _plain(gvlo),
                         _plain(gvhi), _plain(gslot, np.int64), _plain(extra_cost),
                         _plain(extra_dx), float(h), int(n_x), V, pol, *out)
+    return V, pol, out[0], out[1], out[2], out[3]
+
+
+def step_shifted_all(layout: tuple[Any, ...], V_next: FloatArray, lo_next: FloatArray,
+                     hi_next: FloatArray, vlo_next: FloatArray, vhi_next: FloatArray,
+                     gslot: IntArray, extra_cost: FloatArray, extra_dx: FloatArray, h: float,
+                     n_x: int, stats: Any) -> tuple[FloatArray, IntArray, FloatArray,
+                                                    FloatArray, FloatArray, FloatArray]:
+    """``dp_shifted.step_shifted`` in one compiled call (``layout``: the arrays of
+    ``dp_shifted._Layout``); ``stats`` (a ``dp_core._Stats`` or None) gets the counters."""
+    mod = _load(required=True)
+    assert mod is not None
+    D = int(extra_cost.shape[0])
+    V = np.full((D, n_x), np.inf)
+    pol = np.full((D, n_x), -1, dtype=np.int64)
+    out = [np.full(D, np.nan) for _ in range(4)]
+    st = np.zeros(len(STATS), dtype=np.int64)
+    mod.step_shifted_all(*layout, _plain(V_next), _plain(lo_next), _plain(hi_next),
+                         _plain(vlo_next), _plain(vhi_next), _plain(gslot, np.int64),
+                         _plain(extra_cost), _plain(extra_dx), float(h), int(n_x), V, pol,
+                         *out, st)
+    if stats is not None:
+        for name, v in zip(STATS, st.tolist()):
+            setattr(stats, name, getattr(stats, name) + int(v))
     return V, pol, out[0], out[1], out[2], out[3]
 
 

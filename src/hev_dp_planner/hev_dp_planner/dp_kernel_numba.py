@@ -797,3 +797,116 @@ def lookup_shifted(cost, dx, slot, to, xc, xd, q0, h, lo, vlo, hi, vhi, W, use_p
     if best < math.inf:
         return jb, best
     return -1, math.inf
+
+
+@njit(cache=True, nogil=True)
+def _bval(a, Wg, n_x, c, u, J, sub, use_sub, P, W, i_lo):  # type: ignore[no-untyped-def]
+    """dp_core._boundary_value of a 1-D prepared table (the grid value on a grid point)."""
+    if a == math.floor(a) and 0 <= a <= n_x - 1:
+        return Wg[int(a)]
+    return bellman_1d(c, u, J, sub, use_sub, P, W, i_lo, a)[1]
+
+
+@njit(cache=True, nogil=True)
+def step_shifted_all(kind, to, umin, umax, idx_all, ioff, J_all, c_all, u_all, joff,  # type: ignore[no-untyped-def]
+                     top_all, toff, bot_all, boff, F_all, C_all, LJ_all, gstart_all, gn_all,
+                     gfmin_all, gfmax_all, gifmin_all, soff, nG, HI_all, HS_all, hbase,
+                     hoff_all, hlen_all, Vn, lo_next, hi_next, vlo_next, vhi_next, gslot,
+                     xc, xd, h, n_x, V, pol, node_lo, node_hi, end_lo, end_hi, stats):
+    """dp_shifted.step_shifted in one call: every group's 1-D update (dp_core's
+    ``_apply_groups`` / ``_apply_flat`` on the nodes of its to-state), its boundary nodes
+    and values, then :func:`shifted_combine`. The prepared groups come as one layout
+    (``dp_shifted._Layout``). Returns the number of groups that reach the next step."""
+    Gall = kind.size
+    W = np.full((Gall, n_x), np.inf)
+    Jo = np.full((Gall, n_x), -1, dtype=np.int64)
+    glo = np.full(Gall, np.nan)
+    ghi = np.full(Gall, np.nan)
+    gvlo = np.full(Gall, np.inf)
+    gvhi = np.full(Gall, np.inf)
+    n_v = Vn.shape[1]
+    P = np.empty(n_v + 2)
+    Wn = np.empty(n_v + 2)
+    best = np.empty(n_x)
+    arg = np.empty(n_x, dtype=np.int64)
+    nx1 = float(n_x - 1)
+    for g in range(Gall):
+        kd = kind[g]
+        if kd == 0:
+            continue
+        t = to[g]
+        a1 = lo_next[t]
+        b1 = hi_next[t]
+        if not (a1 <= b1):          # the to-state's nodes are empty (also NaN)
+            continue
+        # dp_core._Nodes of the to-state
+        i_lo = max(int(math.floor(a1 + SNAP_TOL)) + 1, 0)
+        i_hi = min(int(math.ceil(b1 - SNAP_TOL)) - 1, n_v - 1)
+        P[0] = a1
+        Wn[0] = vlo_next[t]
+        m = 1
+        if b1 > a1:
+            for i in range(i_lo, i_hi + 1):
+                P[m] = float(i)
+                Wn[m] = Vn[t, i]
+                m += 1
+            P[m] = b1
+            Wn[m] = vhi_next[t]
+            m += 1
+        Pm = P[:m]
+        Wm = Wn[:m]
+        j0 = joff[g]
+        j1 = joff[g + 1]
+        Jg = J_all[j0:j1]
+        cg = c_all[j0:j1]
+        ug = u_all[j0:j1]
+        if kd == 1:
+            apply_flat(cg, ug, Jg, Pm, Wm, i_lo, n_x, best, arg)
+        else:
+            s0 = soff[g]
+            s1 = soff[g + 1]
+            apply_groups(F_all[j0:j1], C_all[j0:j1], LJ_all[j0:j1],
+                         gstart_all[s0 + g:s1 + g + 1], gn_all[s0:s1], gfmin_all[s0:s1],
+                         gfmax_all[s0:s1], gifmin_all[s0:s1], nG[g],
+                         HI_all[hbase[g]:hbase[g + 1]], HS_all[hbase[g]:hbase[g + 1]],
+                         hoff_all[s0 + g:s1 + g + 1], hlen_all[s0:s1], Jg, Pm, Wm, i_lo, n_x,
+                         best, arg, stats)
+        i0 = ioff[g]
+        for x in range(n_x):
+            W[g, x] = best[x]
+            loc = arg[x]
+            Jo[g, x] = idx_all[i0 + loc] if loc >= 0 else -1
+        a = max(a1 - umax[g], 0.0)
+        b = min(b1 - umin[g], nx1)
+        if not a <= b + SNAP_TOL:
+            continue
+        Wg = W[g]
+        if a > b - SNAP_TOL:
+            a = 0.5 * (a + b)
+            b = a
+            va = _bval(a, Wg, n_x, cg, ug, Jg, Jg, False, Pm, Wm, i_lo)
+            vb = va
+        else:
+            va = _bval(a, Wg, n_x, cg, ug, Jg, top_all[toff[g]:toff[g + 1]], True, Pm, Wm,
+                       i_lo)
+            vb = _bval(b, Wg, n_x, cg, ug, Jg, bot_all[boff[g]:boff[g + 1]], True, Pm, Wm,
+                       i_lo)
+        glo[g] = a
+        ghi[g] = b
+        gvlo[g] = va
+        gvhi[g] = vb
+    n_live = 0
+    for g in range(Gall):
+        if math.isfinite(glo[g]):
+            n_live += 1
+    if n_live == 0:
+        return 0
+    live = np.empty(n_live, dtype=np.int64)
+    n_live = 0
+    for g in range(Gall):
+        if math.isfinite(glo[g]):
+            live[n_live] = g
+            n_live += 1
+    shifted_combine(W[live], Jo[live], glo[live], ghi[live], gvlo[live], gvhi[live],
+                    gslot[live], xc, xd, h, n_x, V, pol, node_lo, node_hi, end_lo, end_hi)
+    return n_live

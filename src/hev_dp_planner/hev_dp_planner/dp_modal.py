@@ -37,6 +37,7 @@ from typing import Protocol, Union, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from . import dp_kernel
 from .dp_core import (
     _BOUNDARY_CANDIDATE_TOL,
     SNAP_TOL,
@@ -556,12 +557,14 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
                 no_control.append(k)
                 infeasible_from, reason = k, _NO_CONTROL.format(k=k, n=stage.n_controls)
                 continue
-            nodes_next = nodes_of(k + 1, {int(groups.to[g]) for g, p in enumerate(preps)
-                                          if not p.empty})
+            # (the compiled step builds the nodes itself)
+            nodes_next = [] if dp_kernel.enabled() else nodes_of(
+                k + 1, {int(groups.to[g]) for g, p in enumerate(preps) if not p.empty})
             assert stage.extra_cost is not None and stage.extra_dx is not None
             (V[k], pk, node_lo[k], node_hi[k], v_lo[k], v_hi[k]) = step_shifted(
                 preps, groups, stage.extra_cost, stage.extra_dx, h, n_x, nodes_next,
-                node_lo[k + 1], node_hi[k + 1], lambda p, nd: _apply(p, nd, n_x, st))
+                node_lo[k + 1], node_hi[k + 1], lambda p, nd: _apply(p, nd, n_x, st),
+                V[k + 1], v_lo[k + 1], v_hi[k + 1], st)
             pol[k] = pk.astype(np.int32)
             if _unreachable(V[k], v_lo[k], v_hi[k]):
                 infeasible_from, reason = k, _UNREACHABLE.format(k=k)
