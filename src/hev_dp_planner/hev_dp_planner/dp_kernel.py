@@ -172,6 +172,9 @@ def _warm(mod: ModuleType) -> None:
                          np.zeros((1, 1)), 0.01, 4, np.zeros((1, 4)),
                          np.zeros((1, 4), dtype=np.int64), z1.copy(), z1.copy(), z1.copy(),
                          z1.copy(), np.zeros(len(STATS), dtype=np.int64))
+    mod.prepare_stage(cost, dx, np.arange(cost.size, dtype=np.int64),
+                      np.array([0, 4, cost.size], dtype=np.int64), 0.01, 2, 64, 1.6e-8,
+                      HULL_CAP)
     for pen in (False, True):
         mod.lookup_shifted(c, u, J, np.array([0, 1, 0, 1, 1], dtype=np.int64), c, u * 0.01,
                            1.5, 0.01, np.array([0.5, 1.0]), np.array([0.0, 1.0]),
@@ -370,6 +373,19 @@ def shifted_combine(W: FloatArray, J: IntArray, glo: FloatArray, ghi: FloatArray
                         _plain(gvhi), _plain(gslot, np.int64), _plain(extra_cost),
                         _plain(extra_dx), float(h), int(n_x), V, pol, *out)
     return V, pol, out[0], out[1], out[2], out[3]
+
+
+def prepare_stage(base_cost: FloatArray, base_dx: FloatArray, idx_all: IntArray,
+                  ioff: IntArray, h: float) -> tuple[Any, ...]:
+    """Every group of a shifted stage prepared in one compiled call
+    (``dp_kernel_numba.prepare_stage``; the arguments of :func:`prepare_1d_gathered` are
+    dp_core's)."""
+    from .dp_core._base import _BOUNDARY_CANDIDATE_TOL, _FLAT_MAX_CONTROLS, _MAX_GROUPS
+    mod = _load(required=True)
+    assert mod is not None
+    return tuple(mod.prepare_stage(_plain(base_cost), _plain(base_dx), _plain(idx_all, np.int64),
+                                   _plain(ioff, np.int64), float(h), _FLAT_MAX_CONTROLS,
+                                   _MAX_GROUPS, _BOUNDARY_CANDIDATE_TOL, HULL_CAP))
 
 
 def step_shifted_all(layout: tuple[Any, ...], V_next: FloatArray, lo_next: FloatArray,

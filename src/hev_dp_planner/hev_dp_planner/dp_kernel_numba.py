@@ -910,3 +910,111 @@ def step_shifted_all(kind, to, umin, umax, idx_all, ioff, J_all, c_all, u_all, j
     shifted_combine(W[live], Jo[live], glo[live], ghi[live], gvlo[live], gvhi[live],
                     gslot[live], xc, xd, h, n_x, V, pol, node_lo, node_hi, end_lo, end_hi)
     return n_live
+
+
+@njit(cache=True, nogil=True)
+def prepare_stage(base_cost, base_dx, idx_all, ioff, h, flat_max, max_groups, tol_b, cap):  # type: ignore[no-untyped-def]
+    """Every (class, to-state) group of a shifted stage prepared (:func:`prepare_1d_gathered`
+    of ``base[idx_all[ioff[g]:ioff[g+1]]]``; a group without a finite cost is left empty)
+    and laid out as ``dp_shifted._Layout`` (its arrays but the to-states and the base-table
+    indices, which are the caller's)."""
+    G = ioff.size - 1
+    kind = np.zeros(G, dtype=np.int64)
+    umin = np.zeros(G)
+    umax = np.zeros(G)
+    nG = np.zeros(G, dtype=np.int64)
+    size = np.zeros((6, G), dtype=np.int64)
+    e_f = np.empty(0)
+    e_i = idx_all[:0]
+    res = []
+    for g in range(G):
+        i0 = ioff[g]
+        i1 = ioff[g + 1]
+        live = False
+        for t in range(i0, i1):
+            if math.isfinite(base_cost[idx_all[t]]):
+                live = True
+                break
+        if not live:
+            continue
+        r = prepare_1d_gathered(base_cost, base_dx, idx_all[i0:i1], e_i, e_f, e_f, False, h,
+                                True, flat_max, max_groups, tol_b, cap)
+        kind[g] = r[0]
+        umin[g] = r[4]
+        umax[g] = r[5]
+        size[1, g] = r[1].size
+        size[2, g] = r[6].size
+        size[3, g] = r[7].size
+        if r[0] == 2:
+            nG[g] = r[16]
+            size[4, g] = r[16]
+            size[5, g] = r[18].size
+        res.append((g, r))
+    off = np.zeros((6, G + 1), dtype=np.int64)
+    rows = np.zeros(G + 1, dtype=np.int64)
+    for g in range(G):
+        for q in range(6):
+            off[q, g + 1] = off[q, g] + size[q, g]
+        rows[g + 1] = rows[g] + size[4, g] + 1
+    m = off[1, G]
+    J = np.empty(m, dtype=np.int64)
+    c = np.empty(m)
+    u = np.empty(m)
+    F = np.empty(m)
+    C = np.empty(m)
+    LJ = np.empty(m, dtype=np.int64)
+    top = np.empty(off[2, G], dtype=np.int64)
+    bot = np.empty(off[3, G], dtype=np.int64)
+    ns = off[4, G]
+    gn = np.empty(ns, dtype=np.int64)
+    gfmin = np.empty(ns)
+    gfmax = np.empty(ns)
+    gifmin = np.empty(ns, dtype=np.int64)
+    hlen = np.empty(ns, dtype=np.int64)
+    gstart = np.zeros(rows[G], dtype=np.int64)
+    hoff = np.zeros(rows[G], dtype=np.int64)
+    HI = np.empty(off[5, G], dtype=np.int64)
+    HS = np.empty(off[5, G])
+    for item in res:
+        g = item[0]
+        r = item[1]
+        j0 = off[1, g]
+        for t in range(r[1].size):
+            J[j0 + t] = r[1][t]
+            c[j0 + t] = r[2][t]
+            u[j0 + t] = r[3][t]
+        t0 = off[2, g]
+        for t in range(r[6].size):
+            top[t0 + t] = r[6][t]
+        b0 = off[3, g]
+        for t in range(r[7].size):
+            bot[b0 + t] = r[7][t]
+        if r[0] == 2:
+            for t in range(r[1].size):      # (F, C, LJ have the feasible controls' size)
+                F[j0 + t] = r[8][t]
+                C[j0 + t] = r[9][t]
+                LJ[j0 + t] = r[10][t]
+            Gk = r[16]
+            s0 = off[4, g]
+            w0 = rows[g]
+            for t in range(Gk + 1):
+                gstart[w0 + t] = r[11][t]
+                hoff[w0 + t] = r[17][t]
+            for t in range(Gk):
+                gn[s0 + t] = r[12][t]
+                gfmin[s0 + t] = r[13][t]
+                gfmax[s0 + t] = r[14][t]
+                gifmin[s0 + t] = r[15][t]
+                hlen[s0 + t] = r[20][t]
+            h0 = off[5, g]
+            for t in range(r[18].size):
+                HI[h0 + t] = r[18][t]
+                HS[h0 + t] = r[19][t]
+        else:                               # flat: F, C, LJ keep the J offsets aligned
+            for t in range(r[1].size):
+                F[j0 + t] = r[3][t]
+                C[j0 + t] = r[2][t]
+                LJ[j0 + t] = r[1][t]
+    return (kind, umin, umax, J, c, u, off[1].copy(), top, off[2].copy(), bot, off[3].copy(),
+            F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, off[4].copy(), nG, HI, HS,
+            off[5].copy(), hoff, hlen)

@@ -60,7 +60,8 @@ from .dp_core import (
     _realised,
     _Stats,
 )
-from .dp_shifted import _Groups, lookup_shifted, step_shifted
+from .dp_shifted import (_Groups, _Layout, lookup_shifted, no_feasible_control,
+                         step_shifted)
 from .errors import DPError, InfeasibleError, TableError
 
 __all__ = ['ModalStage', 'ModalStageProvider', 'ModalSolution', 'ModalTrajectory',
@@ -530,7 +531,8 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
     # pairs prepared once per stage object (steps with equal route speeds share stages)
     cache = _PrepCache()
     rows_cache: OrderedDict[int, tuple[ModalStage, list[list[_Entry | None]]]] = OrderedDict()
-    shifted_cache: OrderedDict[int, tuple[ModalStage, list[_Prep], _Groups]] = OrderedDict()
+    shifted_cache: OrderedDict[int, tuple[ModalStage, list[_Prep] | _Layout, _Groups]] = \
+        OrderedDict()
 
     def nodes_of(kk: int, used: set[int] | None = None) -> list[_Nodes]:
         # (only the to-states ``used`` when given, the others empty)
@@ -553,7 +555,7 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
             continue
         if stage.shifted:
             preps, groups = _shifted_preps(stage, k, h, n_x, shifted_cache)
-            if all(p.empty for p in preps):
+            if no_feasible_control(preps):
                 no_control.append(k)
                 infeasible_from, reason = k, _NO_CONTROL.format(k=k, n=stage.n_controls)
                 continue
@@ -658,8 +660,8 @@ def _unreachable(v: FloatArray, v_lo: FloatArray, v_hi: FloatArray) -> bool:
 
 
 def _shifted_preps(stage: ModalStage, k: int, h: float, n_x: int,
-                   memo: OrderedDict[int, tuple[ModalStage, list[_Prep], _Groups]]
-                   ) -> tuple[list[_Prep], _Groups]:
+                   memo: OrderedDict[int, tuple[ModalStage, list[_Prep] | _Layout, _Groups]]
+                   ) -> tuple[list[_Prep] | _Layout, _Groups]:
     """The prepared (slot, to-state) groups of a shifted stage, once per stage object (the
     steps that share a stage share them); a group without a feasible control (power-split
     off the bands' centres, ...) is not prepared."""
@@ -669,6 +671,12 @@ def _shifted_preps(stage: ModalStage, k: int, h: float, n_x: int,
     base, slot, to = stage.base, stage.slot, stage.to_state
     assert base is not None and slot is not None
     groups: _Groups = _static((slot, to), lambda: _Groups(slot, to))  # type: ignore[assignment]
+    if dp_kernel.enabled():     # every group prepared and laid out in one compiled call
+        lay = _Layout.compiled(base, groups, h)
+        memo[id(stage)] = (stage, lay, groups)
+        if len(memo) > 256:
+            memo.popitem(last=False)
+        return lay, groups
     live = groups.with_any(np.isfinite(base.cost))
     preps = [_prepare_gathered(k, base, idx, h, n_x, True) if ok else _NO_FEASIBLE_CONTROL
              for idx, ok in zip(groups.idx, live.tolist())]

@@ -89,7 +89,7 @@ def interp_rows(lo: FloatArray, vlo: FloatArray, hi: FloatArray, vhi: FloatArray
 class _Groups:
     """The (slot, to-state) groups of a stage's controls."""
 
-    __slots__ = ('slot', 'to', 'idx', 'of')
+    __slots__ = ('slot', 'to', 'idx', 'of', 'idx_all', 'ioff')
 
     def __init__(self, slot: IntArray, to_state: IntArray) -> None:
         key = slot.astype(np.int64) * (int(to_state.max(initial=0)) + 1) + to_state
@@ -101,6 +101,9 @@ class _Groups:
         self.to = np.array([int(to_state[i[0]]) for i in self.idx], dtype=np.int64)
         #: the group of every control
         self.of: IntArray = inverse.reshape(-1).astype(np.int64)
+        #: the groups' controls one after the other (group g: idx_all[ioff[g]:ioff[g+1]])
+        self.idx_all: IntArray = order.astype(np.int64)
+        self.ioff: IntArray = bounds.astype(np.int64)
 
     def with_any(self, mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
         """Per group, whether some of its controls has ``mask`` set."""
@@ -182,7 +185,29 @@ class _Layout:
             off[4], nG, cat(per[7], i64), cat(per[8], f64), off[5], hoff, cat(per[6], i64))
 
 
+    @classmethod
+    def compiled(cls, base: StageTable, groups: _Groups, h: float) -> _Layout:
+        """The layout with every group prepared in one compiled call (the same preparation
+        as ``dp_core._prepare_gathered`` of each group's controls)."""
+        (kind, umin, umax, J, c, u, joff, top, toff, bot, boff, F, C, LJ, gstart, gn, gfmin,
+         gfmax, gifmin, soff, nG, HI, HS, hbase, hoff, hlen) = dp_kernel.prepare_stage(
+            base.cost, base.dx, groups.idx_all, groups.ioff, h)
+        self = object.__new__(cls)
+        self.any_live = bool((kind > 0).any())
+        self.arrays = (kind, groups.to, umin, umax, groups.idx_all, groups.ioff, J, c, u,
+                       joff, top, toff, bot, boff, F, C, LJ, gstart, gn, gfmin, gfmax, gifmin,
+                       soff, nG, HI, HS, hbase, hoff, hlen)
+        return self
+
+
 _ZERO = np.zeros(1, dtype=np.int64)
+
+
+def no_feasible_control(preps: list[_Prep] | _Layout) -> bool:
+    """Whether no group of a stage's preparation has a feasible control."""
+    if isinstance(preps, _Layout):
+        return not preps.any_live
+    return all(p.empty for p in preps)
 
 
 _LAYOUTS: OrderedDict[int, tuple[list[_Prep], _Layout]] = OrderedDict()
@@ -201,7 +226,7 @@ def _layout(preps: list[_Prep], groups: _Groups) -> _Layout:
     return lay
 
 
-def step_shifted(preps: list[_Prep], groups: _Groups, extra_cost: FloatArray,
+def step_shifted(preps: list[_Prep] | _Layout, groups: _Groups, extra_cost: FloatArray,
                  extra_dx: FloatArray, h: float, n_x: int, nodes_next: list[_Nodes],
                  lo_next: FloatArray, hi_next: FloatArray,
                  apply: Callable[[_Prep, _Nodes], tuple[FloatArray, IntArray]],
@@ -214,13 +239,15 @@ def step_shifted(preps: list[_Prep], groups: _Groups, extra_cost: FloatArray,
     With the next step's values (``V_next`` (D, n_x), ``vlo_next``, ``vhi_next``) and the
     compiled kernel on, the whole step is one compiled call (the same operations); else the
     groups are updated one by one with ``apply``."""
-    G = len(preps)
     D = extra_cost.shape[0]
     if (V_next is not None and vlo_next is not None and vhi_next is not None
             and dp_kernel.enabled()):
-        return dp_kernel.step_shifted_all(_layout(preps, groups).arrays, V_next, lo_next,
-                                          hi_next, vlo_next, vhi_next, groups.slot,
-                                          extra_cost, extra_dx, h, n_x, stats)
+        lay = preps if isinstance(preps, _Layout) else _layout(preps, groups)
+        return dp_kernel.step_shifted_all(lay.arrays, V_next, lo_next, hi_next, vlo_next,
+                                          vhi_next, groups.slot, extra_cost, extra_dx, h, n_x,
+                                          stats)
+    assert not isinstance(preps, _Layout)
+    G = len(preps)
     W = np.full((G, n_x), np.inf)
     J = np.full((G, n_x), -1, dtype=np.int64)
     glo = np.full(G, np.nan)
