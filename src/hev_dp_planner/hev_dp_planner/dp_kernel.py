@@ -127,7 +127,7 @@ def _load(required: bool) -> ModuleType | None:
             return None
         _warm(mod)
     finally:
-        if block_scipy and 'scipy' in sys.modules and sys.modules['scipy'] is None:
+        if block_scipy and sys.modules.get('scipy', 0) is None:
             del sys.modules['scipy']
     _module = mod
     _jit_s = time.perf_counter() - t0

@@ -560,7 +560,7 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
                 infeasible_from, reason = k, _NO_CONTROL.format(k=k, n=stage.n_controls)
                 continue
             # (the compiled step builds the nodes itself)
-            nodes_next = [] if dp_kernel.enabled() else nodes_of(
+            nodes_next = [] if isinstance(preps, _Layout) else nodes_of(
                 k + 1, {int(groups.to[g]) for g, p in enumerate(preps) if not p.empty})
             assert stage.extra_cost is not None and stage.extra_dx is not None
             (V[k], pk, node_lo[k], node_hi[k], v_lo[k], v_hi[k]) = step_shifted(
