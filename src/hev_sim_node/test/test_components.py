@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hev_sim_node.model.components import (Components, default_fits_path, load_component_fits,
-                                     load_components)
+from hev_sim_node.model.components import (Components, PolyTerms, default_fits_path,
+                                           load_component_fits, load_components)
 from hev_sim_node.errors import FitDataError
 from hev_sim_node.model.params import RPM_TO_RAD_S, load_vehicle_params
 
@@ -299,3 +299,41 @@ def test_scalar_paths_equal_the_vectorised_functions(comps: Components) -> None:
     x, y = rng.uniform(-1, 1, 50), rng.uniform(-1, 1, 50)
     np.testing.assert_allclose([poly.scalar(a, b) for a, b in zip(x.tolist(), y.tolist())],
                                poly(x, y), rtol=1e-12, atol=1e-14)
+
+
+def _poly_reference(poly: PolyTerms, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The term sum as first written: powers from ones by repeated products, one pass per
+    term (what the buffered evaluation must give to the bit)."""
+    x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+    nx = max(i for i, _ in poly.exponents)
+    ny = max(j for _, j in poly.exponents)
+    xp = [np.ones(x.shape)]
+    for _ in range(nx):
+        xp.append(xp[-1] * x)
+    yp = [np.ones(y.shape)]
+    for _ in range(ny):
+        yp.append(yp[-1] * y)
+    out = np.zeros(x.shape)
+    for (i, j), c in zip(poly.exponents, poly.coefficients):
+        out += c * (xp[i] * yp[j])
+    return out
+
+
+@pytest.mark.parametrize('shapes', [((7, 5), (7, 5)), ((6, 1), (1, 9)), ((), (4, 3)),
+                                    ((3, 1, 4), (2, 1))])
+def test_poly_terms_on_arrays_equal_the_term_sum_to_the_bit(comps: Components, shapes) -> None:
+    rng = np.random.default_rng(len(shapes[0]) + 10 * len(shapes[1]))
+    polys = [comps.generator.fit.symmetric, comps.generator.fit.power_sign,
+             comps.motor.fit.symmetric, PolyTerms(((0, 0), (2, 0), (0, 1), (3, 2)),
+                                                  (0.5, -1.25, 2.0, 0.75))]
+    x = rng.uniform(-1.5, 1.5, shapes[0])
+    y = rng.uniform(-1.5, 1.5, shapes[1])
+    if x.size > 4:
+        x.flat[:4] = [np.inf, np.nan, -0.0, 0.0]
+    with np.errstate(invalid='ignore'):
+        for poly in polys:
+            got = poly(x, y)
+            ref = _poly_reference(poly, x, y)
+            assert got.shape == ref.shape
+            np.testing.assert_array_equal(got, ref)
+            np.testing.assert_array_equal(np.signbit(got), np.signbit(ref))

@@ -171,23 +171,33 @@ class PolyTerms:
         return np.polynomial.polynomial.polyval(np.asarray(x, dtype=float), coef)
 
     def __call__(self, x: FloatArray, y: FloatArray) -> FloatArray:
-        """Evaluate at broadcast arrays ``x``, ``y`` (powers built once, one pass per term)."""
+        """Evaluate at broadcast arrays ``x``, ``y``: ``sum_k c_k (x**i_k y**j_k)`` term by
+        term in the order of the exponents, the powers built once by repeated products (a
+        power 0 is the factor 1, left out: the same numbers), every term in one buffer."""
         if np.ndim(x) == 0 and np.ndim(y) == 0:
             return np.float64(self.scalar(float(x), float(y)))
-        x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        shape = np.broadcast_shapes(x.shape, y.shape)
+        out = np.zeros(shape)
         if not self.exponents:
-            return np.zeros(x.shape)
-        nx = max(i for i, _ in self.exponents)
-        ny = max(j for _, j in self.exponents)
-        xp = [np.ones(x.shape)]
-        for _ in range(nx):
+            return out
+        xp: list[FloatArray] = [x]
+        for _ in range(self._nx - 1):  # type: ignore[attr-defined]
             xp.append(xp[-1] * x)
-        yp = [np.ones(y.shape)]
-        for _ in range(ny):
+        yp: list[FloatArray] = [y]
+        for _ in range(self._ny - 1):  # type: ignore[attr-defined]
             yp.append(yp[-1] * y)
-        out = np.zeros(x.shape)
+        buf = np.empty(shape)
         for (i, j), c in zip(self.exponents, self._c):
-            out += c * (xp[i] * yp[j])
+            if i and j:
+                np.multiply(xp[i - 1], yp[j - 1], out=buf)
+                buf *= c
+            elif i or j:
+                np.multiply(xp[i - 1] if i else yp[j - 1], c, out=buf)
+            else:
+                buf.fill(c)
+            out += buf
         return out
 
 
