@@ -672,7 +672,7 @@ def _shifted_preps(stage: ModalStage, k: int, h: float, n_x: int,
     assert base is not None and slot is not None
     groups: _Groups = _static((slot, to), lambda: _Groups(slot, to))  # type: ignore[assignment]
     if dp_kernel.enabled():     # every group prepared and laid out in one compiled call
-        lay = _Layout.compiled(base, groups, h)
+        lay = _Layout(base, groups, h)
         memo[id(stage)] = (stage, lay, groups)
         if len(memo) > 256:
             memo.popitem(last=False)

@@ -30,7 +30,6 @@ A price of ``+inf`` marks a switch that is not possible from that state. Look-up
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from collections.abc import Callable
 
 import numpy as np
@@ -112,95 +111,25 @@ class _Groups:
 
 class _Layout:
     """A stage's prepared groups as the flat arrays of the compiled step
-    (``dp_kernel_numba.step_shifted_all``): per group its kind (0 no feasible control, 1
-    flat, 2 offset groups), to-state, class, position-change range; its feasible controls
-    (table indices ``J`` into the group, costs, position changes), boundary candidates, the
-    base-table index of each of the group's controls, and the offset-group layout of
-    :class:`~hev_dp_planner.dp_kernel.KernelGroups` (with its own room for the hulls, kept
-    from step to step like the groups')."""
+    (``dp_kernel_numba.step_shifted_all``), every group prepared in one compiled call
+    (``dp_kernel_numba.prepare_stage``: the preparation of ``dp_core._prepare_gathered`` of
+    each group's controls): per group its kind (0 no feasible control, 1 flat, 2 offset
+    groups), to-state, position-change range; its feasible controls (table indices ``J``
+    into the group, costs, position changes), boundary candidates, the base-table index of
+    each of the group's controls, and the offset-group layout of
+    :class:`~hev_dp_planner.dp_kernel.KernelGroups` (with room for the hulls, kept from step
+    to step)."""
 
     __slots__ = ('arrays', 'any_live')
 
-    def __init__(self, preps: list[_Prep], groups: _Groups) -> None:
-        G = len(preps)
-        kind = np.zeros(G, dtype=np.int64)
-        umin = np.zeros(G)
-        umax = np.zeros(G)
-        nG = np.zeros(G, dtype=np.int64)
-        # per group: feasible controls, boundary candidates, offset groups, hull room
-        size = np.zeros((6, G), dtype=np.int64)
-        one: list[list[NDArray[np.generic]]] = [[] for _ in range(9)]  # idx J c u top bot F C LJ
-        per: list[list[NDArray[np.generic]]] = [[] for _ in range(9)]  # gstart gn .. HI HS
-        for g, p in enumerate(preps):
-            if p.empty:
-                continue
-            kg = p.kg
-            idx = groups.idx[g]
-            umin[g], umax[g] = p.umin, p.umax
-            size[0, g], size[1, g] = idx.size, p.J.size
-            size[2, g], size[3, g] = p.top.size, p.bot.size
-            for lst, arr in zip(one, (idx, p.J, p.c, p.u, p.top, p.bot)):
-                lst.append(arr)
-            if p.flat or kg is None:
-                kind[g] = 1
-                # (no offset groups; F, C, LJ keep the J offsets aligned)
-                for lst, arr in zip(one[6:], (p.u, p.c, p.J)):
-                    lst.append(arr)
-                per[0].append(_ZERO)
-                per[5].append(_ZERO)
-                continue
-            assert kg.F.size == p.J.size
-            kind[g] = 2
-            Gk = kg.G
-            nG[g] = Gk
-            size[4, g], size[5, g] = Gk, kg.HI.size
-            for lst, arr in zip(one[6:], (kg.F, kg.C, kg.LJ)):
-                lst.append(arr)
-            for lst, arr in zip(per, (kg.gstart[:Gk + 1], kg.gn[:Gk], kg.gfmin[:Gk],
-                                      kg.gfmax[:Gk], kg.gifmin[:Gk], kg.hoff[:Gk + 1],
-                                      kg.hlen[:Gk], kg.HI, kg.HS)):
-                lst.append(arr)
-        off = np.zeros((6, G + 1), dtype=np.int64)
-        np.cumsum(size, axis=1, out=off[:, 1:])
-        # the G + 1 arrays take a row for every group (empty ones too)
-        rows = np.zeros(G + 1, dtype=np.int64)
-        np.cumsum(size[4] + 1, out=rows[1:])
-        gstart = np.zeros(int(rows[-1]), dtype=np.int64)
-        hoff = np.zeros(int(rows[-1]), dtype=np.int64)
-        live = np.flatnonzero(kind > 0)
-        for g, a, c in zip(live.tolist(), per[0], per[5]):
-            gstart[rows[g]:rows[g + 1]] = a
-            hoff[rows[g]:rows[g + 1]] = c
-
-        def cat(parts: list[NDArray[np.generic]], dtype: type) -> NDArray[np.generic]:
-            return (np.concatenate(parts).astype(dtype, copy=False) if parts
-                    else np.zeros(0, dtype=dtype))
-        i64, f64 = np.int64, np.float64
-        self.any_live = bool(live.size)
-        self.arrays = (
-            kind, groups.to, umin, umax, cat(one[0], i64), off[0], cat(one[1], i64),
-            cat(one[2], f64), cat(one[3], f64), off[1], cat(one[4], i64), off[2],
-            cat(one[5], i64), off[3], cat(one[6], f64), cat(one[7], f64), cat(one[8], i64),
-            gstart, cat(per[1], i64), cat(per[2], f64), cat(per[3], f64), cat(per[4], i64),
-            off[4], nG, cat(per[7], i64), cat(per[8], f64), off[5], hoff, cat(per[6], i64))
-
-
-    @classmethod
-    def compiled(cls, base: StageTable, groups: _Groups, h: float) -> _Layout:
-        """The layout with every group prepared in one compiled call (the same preparation
-        as ``dp_core._prepare_gathered`` of each group's controls)."""
+    def __init__(self, base: StageTable, groups: _Groups, h: float) -> None:
         (kind, umin, umax, J, c, u, joff, top, toff, bot, boff, F, C, LJ, gstart, gn, gfmin,
          gfmax, gifmin, soff, nG, HI, HS, hbase, hoff, hlen) = dp_kernel.prepare_stage(
             base.cost, base.dx, groups.idx_all, groups.ioff, h)
-        self = object.__new__(cls)
         self.any_live = bool((kind > 0).any())
         self.arrays = (kind, groups.to, umin, umax, groups.idx_all, groups.ioff, J, c, u,
                        joff, top, toff, bot, boff, F, C, LJ, gstart, gn, gfmin, gfmax, gifmin,
                        soff, nG, HI, HS, hbase, hoff, hlen)
-        return self
-
-
-_ZERO = np.zeros(1, dtype=np.int64)
 
 
 def no_feasible_control(preps: list[_Prep] | _Layout) -> bool:
@@ -208,22 +137,6 @@ def no_feasible_control(preps: list[_Prep] | _Layout) -> bool:
     if isinstance(preps, _Layout):
         return not preps.any_live
     return all(p.empty for p in preps)
-
-
-_LAYOUTS: OrderedDict[int, tuple[list[_Prep], _Layout]] = OrderedDict()
-
-
-def _layout(preps: list[_Prep], groups: _Groups) -> _Layout:
-    """The layout of a stage's prepared groups, once per preparation (by identity)."""
-    hit = _LAYOUTS.get(id(preps))
-    if hit is not None and hit[0] is preps:
-        _LAYOUTS.move_to_end(id(preps))
-        return hit[1]
-    lay = _Layout(preps, groups)
-    _LAYOUTS[id(preps)] = (preps, lay)
-    if len(_LAYOUTS) > 256:
-        _LAYOUTS.popitem(last=False)
-    return lay
 
 
 def step_shifted(preps: list[_Prep] | _Layout, groups: _Groups, extra_cost: FloatArray,
@@ -236,17 +149,16 @@ def step_shifted(preps: list[_Prep] | _Layout, groups: _Groups, extra_cost: Floa
     """One backward step: ``(V_k, policy, node_lo, node_hi, value_lo, value_high)``, the
     first two (D, n_x), the others (D,).
 
-    With the next step's values (``V_next`` (D, n_x), ``vlo_next``, ``vhi_next``) and the
-    compiled kernel on, the whole step is one compiled call (the same operations); else the
-    groups are updated one by one with ``apply``."""
+    With the groups prepared for the compiled kernel (a :class:`_Layout`) and the next step's
+    values (``V_next`` (D, n_x), ``vlo_next``, ``vhi_next``), the whole step is one compiled
+    call (the same operations); with a list of preparations the groups are updated one by
+    one with ``apply`` (the numpy path)."""
     D = extra_cost.shape[0]
-    if (V_next is not None and vlo_next is not None and vhi_next is not None
-            and dp_kernel.enabled()):
-        lay = preps if isinstance(preps, _Layout) else _layout(preps, groups)
-        return dp_kernel.step_shifted_all(lay.arrays, V_next, lo_next, hi_next, vlo_next,
+    if isinstance(preps, _Layout):
+        assert V_next is not None and vlo_next is not None and vhi_next is not None
+        return dp_kernel.step_shifted_all(preps.arrays, V_next, lo_next, hi_next, vlo_next,
                                           vhi_next, groups.slot, extra_cost, extra_dx, h, n_x,
                                           stats)
-    assert not isinstance(preps, _Layout)
     G = len(preps)
     W = np.full((G, n_x), np.inf)
     J = np.full((G, n_x), -1, dtype=np.int64)
