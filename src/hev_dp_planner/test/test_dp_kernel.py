@@ -156,6 +156,62 @@ def test_kernel_equals_numpy_on_hev_tables(hev_route, formulation, case):
     _assert_same(a, b)
 
 
+@pytest.mark.parametrize('case', [2, 4])
+def test_kernel_equals_numpy_on_hev_engine_speed_stages(hev_route, case):
+    """The engine-speed discrete state (shifted stages, dp_shifted's combination compiled):
+    values, policies, boundary nodes to the bit, and the same plan forward."""
+    from hev_sim_node.model.params import load_vehicle_params
+    from hev_dp_planner.plan.problem import CASES, DEFAULT_SPEED_BAND_RPM, HevDpProblem
+    spec = CASES[case]
+    problem = HevDpProblem(load_vehicle_params(), hev_route, spec, formulation='drivable',
+                           speed_band_rpm=DEFAULT_SPEED_BAND_RPM)
+    stages = [problem.stage(k) for k in range(problem.n_steps)]
+    assert all(s.shifted for s in stages)
+    grid = DPGrid(spec.soc_min, spec.soc_max, spec.dx_soc)
+    window = TerminalWindow.around(0.6, 0.005)
+    a, b = _both(lambda: solve_modal(stages, grid, window))
+    assert a.feasible
+    _assert_same(a, b)
+    ta, tb = _both(lambda: forward_modal(a, stages, 0.6, 0))
+    np.testing.assert_array_equal(ta.control, tb.control)
+    np.testing.assert_array_equal(ta.x, tb.x)
+    # the soft look-up of the closed loop, inside and outside the feasible tube
+    from hev_dp_planner.solver.dp_modal import lookup_modal
+    for k in (0, 17, 41):
+        for d in range(0, a.n_discrete, 5):
+            for x in (0.35, 0.58, 0.6, 0.62, 0.8):
+                for pen in (None, 1e4):
+                    ra, rb = _both(lambda: lookup_modal(a, stages[k], k, x, d, pen))
+                    assert ra == rb, (k, d, x, pen)
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_kernel_equals_numpy_on_random_shifted_stages(seed):
+    """Random shifted stages: jumps off the grid, within the snap tolerance of whole steps,
+    impossible switches (+inf), a jump off the grid's end."""
+    rng = np.random.default_rng(40 + seed)
+    grid = DPGrid(0.0, 1.0, 0.01)
+    window = TerminalWindow(0.4, 0.6)
+    n_u, D, n_slots = 60, 6, 7
+    slot = rng.integers(0, n_slots, n_u)
+    to = (slot % D).astype(np.int64)
+    stages = []
+    for _ in range(12):
+        cost = rng.uniform(0.0, 3.0, n_u)
+        cost[rng.random(n_u) < 0.1] = np.inf
+        dx = rng.uniform(-0.04, 0.04, n_u)
+        xc = rng.uniform(0.0, 1.0, (D, n_slots))
+        xc[rng.random((D, n_slots)) < 0.15] = np.inf
+        xd = rng.uniform(-0.03, 0.03, (D, n_slots))
+        xd[rng.random((D, n_slots)) < 0.3] = np.round(xd[0, 0] / grid.dx) * grid.dx + 1e-12
+        xd[1, 2] = 0.9
+        stages.append(ModalStage.switched(StageTable(cost, dx), to, slot, xc, xd,
+                                          shifted=True))
+    a, b = _both(lambda: solve_modal(stages, grid, window))
+    assert a.feasible
+    _assert_same(a, b)
+
+
 @pytest.mark.parametrize('kind', HULL_KINDS)
 def test_kernel_hull_minimises_every_slope_and_matches_numpy(kind):
     from hev_dp_planner.solver import dp_kernel_numba as kn
@@ -303,3 +359,25 @@ def test_read_only_and_strided_tables_reuse_the_compiled_kernel():
     _both(lambda: forward(b, tables, grid, window, 0.25))
     assert [len(f.signatures) for f in fns] == before
     _assert_same(a, b)
+
+
+def test_loading_the_kernel_leaves_scipy_unimported_and_importable():
+    """numba's BLAS check is kept from importing scipy while the kernel loads (the kernel
+    needs no linear algebra); scipy can be imported afterwards as usual."""
+    code = '\n'.join([
+        'import sys',
+        'from hev_dp_planner.solver import dp_kernel',
+        "dp_kernel.set_backend('numba')",
+        "print('scipy' in sys.modules)",
+        'try:',
+        '    import scipy',
+        'except ImportError:',
+        "    print('absent')",
+        'else:',
+        "    print(scipy.__name__)",
+    ])
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    first, second = out.stdout.split()
+    assert first == 'False'
+    assert second in ('scipy', 'absent')

@@ -37,6 +37,7 @@ other not, and a state whose minimum is attained there then differs by round-off
 from __future__ import annotations
 
 import os
+import sys
 import time
 from types import ModuleType
 from typing import Any
@@ -107,16 +108,27 @@ def _load(required: bool) -> ModuleType | None:
     if _import_error is not None and not required:
         return None
     t0 = time.perf_counter()
+    # numba looks for a BLAS by importing scipy.linalg when it first types a function
+    # (0.15-0.3 s and 13 MiB of a process that has not imported scipy); the kernel uses no
+    # linear algebra, so that import is made to fail while the kernel loads (numba then
+    # only marks np.dot and np.linalg unsupported). A scipy imported before is left alone.
+    block_scipy = 'scipy' not in sys.modules
+    if block_scipy:
+        sys.modules['scipy'] = None  # type: ignore[assignment]
     try:
-        from hev_dp_planner.solver import dp_kernel_numba as mod
-    except ImportError as exc:  # numba not installed
-        _import_error = f'{type(exc).__name__}: {exc}'
-        if required:
-            raise ImportError(f'HEV_DP_KERNEL = numba, but numba cannot be imported '
-                              f'({_import_error}); install it (requirements.txt) or use '
-                              'HEV_DP_KERNEL=numpy') from exc
-        return None
-    _warm(mod)
+        try:
+            from hev_dp_planner.solver import dp_kernel_numba as mod
+        except ImportError as exc:  # numba not installed
+            _import_error = f'{type(exc).__name__}: {exc}'
+            if required:
+                raise ImportError(f'HEV_DP_KERNEL = numba, but numba cannot be imported '
+                                  f'({_import_error}); install it (requirements.txt) or use '
+                                  'HEV_DP_KERNEL=numpy') from exc
+            return None
+        _warm(mod)
+    finally:
+        if block_scipy and sys.modules.get('scipy', 0) is None:
+            del sys.modules['scipy']
     _module = mod
     _jit_s = time.perf_counter() - t0
     return mod
@@ -151,6 +163,28 @@ def _warm(mod: ModuleType) -> None:
     HI = np.empty(64, dtype=np.int64)
     HS = np.empty(64)
     mod.lower_hull(f, (f - 0.5) ** 2, 0, 64, HI, HS)
+    i1, z1 = np.zeros(1, dtype=np.int64), np.zeros(1)
+    i2 = np.zeros(2, dtype=np.int64)
+    layout = (i1, i1, z1, z1, i1[:0], i2, i1[:0], z1[:0], z1[:0], i2, i1[:0], i2, i1[:0], i2,
+              z1[:0], z1[:0], i1[:0], i1, i1[:0], z1[:0], z1[:0], i1[:0], i2, i1, i1[:0],
+              z1[:0], i2, i1, i1[:0])
+    mod.step_shifted_all(*layout, np.zeros((1, 4)), z1, z1, z1, z1, i1, np.zeros((1, 1)),
+                         np.zeros((1, 1)), 0.01, 4, np.zeros((1, 4)),
+                         np.zeros((1, 4), dtype=np.int64), z1.copy(), z1.copy(), z1.copy(),
+                         z1.copy(), np.zeros(len(STATS), dtype=np.int64))
+    mod.prepare_stage(cost, dx, np.arange(cost.size, dtype=np.int64),
+                      np.array([0, 4, cost.size], dtype=np.int64), 0.01, 2, 64, 1.6e-8,
+                      HULL_CAP)
+    for pen in (False, True):
+        mod.lookup_shifted(c, u, J, np.array([0, 1, 0, 1, 1], dtype=np.int64), c, u * 0.01,
+                           1.5, 0.01, np.array([0.5, 1.0]), np.array([0.0, 1.0]),
+                           np.array([3.0, 2.5]), np.array([1.0, 0.0]),
+                           np.array([[0.0, 1.0, 0.5, 2.0], [np.inf, 0.5, 1.0, 0.25]]), pen, 1.0)
+    Wg = np.array([[0.0, 1.0, 0.5, np.inf], [2.0, 1.0, 0.0, 0.5]])
+    shifted_combine(Wg, np.zeros((2, 4), dtype=np.int64), np.array([0.0, 0.5]),
+                    np.array([2.5, 3.0]), np.array([0.0, 1.5]), np.array([0.25, 0.5]),
+                    np.array([0, 1], dtype=np.int64), np.array([[0.0, 1.0], [np.inf, 0.5]]),
+                    np.array([[0.0, 0.015], [0.0, -0.01]]), 0.01, 4, mod)
 
 
 def backend() -> str:
@@ -319,6 +353,80 @@ def apply_flat(c: FloatArray, u: FloatArray, J: IntArray, P: FloatArray, W: Floa
     arg = np.empty(n_x, dtype=np.int64)
     mod.apply_flat(_plain(c), _plain(u), _plain(J, np.int64), P, W, i_lo, n_x, best, arg)
     return best, arg
+
+
+def shifted_combine(W: FloatArray, J: IntArray, glo: FloatArray, ghi: FloatArray,
+                    gvlo: FloatArray, gvhi: FloatArray, gslot: IntArray, extra_cost: FloatArray,
+                    extra_dx: FloatArray, h: float, n_x: int, mod: ModuleType | None = None
+                    ) -> tuple[FloatArray, IntArray, FloatArray, FloatArray, FloatArray,
+                               FloatArray]:
+    """The combination of ``dp_shifted.step_shifted`` (after its groups' 1-D updates) in
+    one compiled call: ``(V, policy, node_lo, node_hi, value_lo, value_high)``."""
+    if mod is None:
+        mod = _load(required=True)
+    assert mod is not None
+    D = int(extra_cost.shape[0])
+    V = np.empty((D, n_x))
+    pol = np.empty((D, n_x), dtype=np.int64)
+    out = [np.empty(D) for _ in range(4)]
+    mod.shifted_combine(_plain(W), _plain(J, np.int64), _plain(glo), _plain(ghi), _plain(gvlo),
+                        _plain(gvhi), _plain(gslot, np.int64), _plain(extra_cost),
+                        _plain(extra_dx), float(h), int(n_x), V, pol, *out)
+    return V, pol, out[0], out[1], out[2], out[3]
+
+
+def prepare_stage(base_cost: FloatArray, base_dx: FloatArray, idx_all: IntArray,
+                  ioff: IntArray, h: float) -> tuple[Any, ...]:
+    """Every group of a shifted stage prepared in one compiled call
+    (``dp_kernel_numba.prepare_stage``; the arguments of :func:`prepare_1d_gathered` are
+    dp_core's)."""
+    from hev_dp_planner.solver.dp_core._base import (_BOUNDARY_CANDIDATE_TOL, _FLAT_MAX_CONTROLS,
+                                                     _MAX_GROUPS)
+    mod = _load(required=True)
+    assert mod is not None
+    return tuple(mod.prepare_stage(_plain(base_cost), _plain(base_dx), _plain(idx_all, np.int64),
+                                   _plain(ioff, np.int64), float(h), _FLAT_MAX_CONTROLS,
+                                   _MAX_GROUPS, _BOUNDARY_CANDIDATE_TOL, HULL_CAP))
+
+
+def step_shifted_all(layout: tuple[Any, ...], V_next: FloatArray, lo_next: FloatArray,
+                     hi_next: FloatArray, vlo_next: FloatArray, vhi_next: FloatArray,
+                     gslot: IntArray, extra_cost: FloatArray, extra_dx: FloatArray, h: float,
+                     n_x: int, stats: Any) -> tuple[FloatArray, IntArray, FloatArray,
+                                                    FloatArray, FloatArray, FloatArray]:
+    """``dp_shifted.step_shifted`` in one compiled call (``layout``: the arrays of
+    ``dp_shifted._Layout``); ``stats`` (a ``dp_core._Stats`` or None) gets the counters."""
+    mod = _load(required=True)
+    assert mod is not None
+    D = int(extra_cost.shape[0])
+    V = np.full((D, n_x), np.inf)
+    pol = np.full((D, n_x), -1, dtype=np.int64)
+    out = [np.full(D, np.nan) for _ in range(4)]
+    st = np.zeros(len(STATS), dtype=np.int64)
+    mod.step_shifted_all(*layout, _plain(V_next), _plain(lo_next), _plain(hi_next),
+                         _plain(vlo_next), _plain(vhi_next), _plain(gslot, np.int64),
+                         _plain(extra_cost), _plain(extra_dx), float(h), int(n_x), V, pol,
+                         *out, st)
+    if stats is not None:
+        for name, v in zip(STATS, st.tolist()):
+            setattr(stats, name, getattr(stats, name) + int(v))
+    return V, pol, out[0], out[1], out[2], out[3]
+
+
+def lookup_shifted(cost: FloatArray, dx: FloatArray, slot: IntArray, to_state: IntArray,
+                   xc: FloatArray, xd: FloatArray, q0: float, h: float, lo: FloatArray,
+                   vlo: FloatArray, hi: FloatArray, vhi: FloatArray, W: FloatArray,
+                   outside_penalty: float | None) -> tuple[int, float]:
+    """``dp_shifted.lookup_shifted`` from one from-state (its rows of the prices) in one
+    compiled call."""
+    mod = _load(required=True)
+    assert mod is not None
+    j, v = mod.lookup_shifted(
+        _plain(cost), _plain(dx), _plain(slot, np.int64), _plain(to_state, np.int64),
+        _plain(xc), _plain(xd), float(q0), float(h), _plain(lo), _plain(vlo), _plain(hi),
+        _plain(vhi), _plain(W), outside_penalty is not None,
+        0.0 if outside_penalty is None else float(outside_penalty))
+    return int(j), float(v)
 
 
 _requested = _check(os.environ.get('HEV_DP_KERNEL', 'auto').strip().lower() or 'auto')

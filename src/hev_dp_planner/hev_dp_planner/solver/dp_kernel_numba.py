@@ -589,3 +589,432 @@ def prepare_1d_gathered(base_cost, base_dx, idx, slot, xc, xd, use_extra, h, gro
             cost[t] = base_cost[j]
             dx[t] = base_dx[j]
     return prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b, cap)
+
+
+@njit(cache=True, nogil=True)
+def interp_row(lo, vlo, hi, vhi, W, r, q):  # type: ignore[no-untyped-def]
+    """dp_shifted.interp_rows at one (row, position) (the same operations and rules)."""
+    n = W.shape[1]
+    ok = math.isfinite(lo[r]) and math.isfinite(hi[r])
+    lo_r = lo[r] if ok else 0.0
+    hi_r = hi[r] if ok else -1.0
+    if not (q >= lo_r - SNAP_TOL and q <= hi_r + SNAP_TOL):
+        return math.inf
+    qc = min(max(q, lo_r), max(hi_r, lo_r))
+    s = int(math.floor(qc))
+    if s < 0:
+        s = 0
+    if s > max(n - 2, 0):
+        s = max(n - 2, 0)
+    lpos = float(s)
+    rpos = lpos + 1.0
+    lval = W[r, s]
+    rval = W[r, min(s + 1, n - 1)]
+    if lpos < lo_r + SNAP_TOL:
+        lpos = lo_r
+        lval = vlo[r]
+    if rpos > hi_r - SNAP_TOL:
+        rpos = hi_r
+        rval = vhi[r]
+    dl = qc - lpos
+    dr = rpos - qc
+    if dl <= SNAP_TOL:
+        return lval
+    if dr <= SNAP_TOL:
+        return rval
+    if not (math.isfinite(lval) and math.isfinite(rval)):
+        return math.inf
+    span = rpos - lpos if rpos - lpos > SNAP_TOL else 1.0
+    return lval + (dl / span) * (rval - lval)
+
+
+@njit(cache=True, nogil=True)
+def shifted_combine(W, J, glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x,  # type: ignore[no-untyped-def]
+                    V, pol, node_lo, node_hi, end_lo, end_hi):
+    """The combination of dp_shifted.step_shifted after the groups' 1-D updates:
+    ``V[d, x] = min_g c[d, g] + W_g(x + sh[d, g])`` (the lowest g on ties), the policy, the
+    boundary nodes and their values, with the operations of the numpy path (its
+    ``_shifted_values``, ``interp_rows`` and the boundary lines) state by state."""
+    G = W.shape[0]
+    D = xc.shape[0]
+    up_tol = 1.0 - SNAP_TOL
+    c = np.empty(G)
+    sh = np.empty(G)
+    i0 = np.empty(G, dtype=np.int64)
+    fr = np.empty(G)
+    cells = np.empty((G, 3), dtype=np.int64)
+    best = np.empty(n_x)
+    gbest = np.empty(n_x, dtype=np.int64)
+    for g in range(G):
+        cells[g, 0] = int(math.floor(glo[g]))
+        cells[g, 1] = int(math.floor(ghi[g]))
+        cells[g, 2] = int(math.ceil(ghi[g]) - 1.0)
+    nx1 = float(n_x - 1)
+    for d in range(D):
+        for g in range(G):
+            cv = xc[d, gslot[g]]
+            sv = xd[d, gslot[g]] / h
+            if not (math.isfinite(cv) and math.isfinite(sv)):
+                cv = math.inf
+            if not math.isfinite(cv):
+                sv = 0.0
+            c[g] = cv
+            sh[g] = sv
+            fl = math.floor(sv)
+            f = sv - fl
+            up = f > up_tol
+            if up:
+                fl = fl + 1.0
+            if up or f < SNAP_TOL:
+                f = 0.0
+            i0[g] = int(fl)
+            fr[g] = f
+        # per group, its values at every state merged into the best so far (groups in
+        # increasing order and a strictly lower value to replace: np.argmin's first
+        # minimum); a state whose window leaves the grid, or a group the from-state cannot
+        # take (c = +inf), has +inf there and never replaces
+        for x in range(n_x):
+            best[x] = math.inf
+            gbest[x] = 0
+        for g in range(G):
+            cg = c[g]
+            if not math.isfinite(cg):
+                continue
+            k = i0[g]
+            f = fr[g]
+            c0, c1, c2 = cells[g, 0], cells[g, 1], cells[g, 2]
+            x_lo = max(0, -k)
+            x_hi = min(n_x, n_x - k) if f == 0.0 else min(n_x, n_x - 1 - k)
+            for x in range(x_lo, x_hi):
+                xl = x + k
+                if xl == c0 or xl == c1 or xl == c2:
+                    continue
+                left = W[g, xl]
+                if f == 0.0:
+                    v = left
+                else:
+                    right = W[g, xl + 1]
+                    if math.isfinite(left) and math.isfinite(right):
+                        v = left + f * (right - left)
+                    else:
+                        v = math.inf
+                v = v + cg
+                if v < best[x]:
+                    best[x] = v
+                    gbest[x] = g
+            # the cells that hold a boundary-line node: the exact rule there
+            for ci in range(3):
+                cell = cells[g, ci]
+                if (ci == 1 and cell == c0) or (ci == 2 and (cell == c0 or cell == c1)):
+                    continue
+                x = cell - k
+                if 0 <= x < n_x:
+                    v = interp_row(glo, gvlo, ghi, gvhi, W, g, float(x) + sh[g]) + cg
+                    if v < best[x]:
+                        best[x] = v
+                        gbest[x] = g
+        for x in range(n_x):
+            b = best[x]
+            V[d, x] = b
+            if math.isfinite(b):
+                gb = gbest[x]
+                q = np.rint(float(x) + sh[gb])
+                if q < 0.0:
+                    q = 0.0
+                if q > nx1:
+                    q = nx1
+                pol[d, x] = J[gb, int(q)]
+            else:
+                pol[d, x] = -1
+        # the boundary lines: the hull of every group's interval seen from d
+        lo_d = math.inf
+        hi_d = -math.inf
+        for g in range(G):
+            if not math.isfinite(c[g]):
+                continue
+            a = max(glo[g] - sh[g], 0.0)
+            b = min(ghi[g] - sh[g], nx1)
+            if a <= b + SNAP_TOL:
+                lo_d = min(lo_d, a)
+                hi_d = max(hi_d, b)
+        if not lo_d <= hi_d:
+            node_lo[d] = math.nan
+            node_hi[d] = math.nan
+            end_lo[d] = math.nan
+            end_hi[d] = math.nan
+            continue
+        if lo_d > hi_d - SNAP_TOL:
+            mid = 0.5 * (lo_d + hi_d)
+            lo_d = mid
+            hi_d = mid
+        node_lo[d] = lo_d
+        node_hi[d] = hi_d
+        for side in range(2):
+            e = lo_d if side == 0 else hi_d
+            if e == math.floor(e):
+                val = V[d, int(e)]
+            else:
+                val = math.inf
+                for g in range(G):
+                    v = interp_row(glo, gvlo, ghi, gvhi, W, g, e + sh[g]) + c[g]
+                    if v < val:
+                        val = v
+            if side == 0:
+                end_lo[d] = val
+            else:
+                end_hi[d] = val
+
+
+@njit(cache=True, nogil=True)
+def lookup_shifted(cost, dx, slot, to, xc, xd, q0, h, lo, vlo, hi, vhi, W, use_pen, pen):  # type: ignore[no-untyped-def]
+    """dp_shifted.lookup_shifted from one from-state (its price rows ``xc``, ``xd``): the
+    lowest ``cost_j + xc[s_j] + V_{k+1}(q0 + (xd[s_j] + dx_j) / h, t_j)`` (the first
+    index on ties) with the same operations; ``(-1, inf)`` when none is finite."""
+    n = W.shape[1]
+    top = float(n - 1) + SNAP_TOL
+    best = math.inf
+    jb = 0
+    for j in range(cost.size):
+        s = slot[j]
+        c = cost[j] + xc[s]
+        if not math.isfinite(c):
+            continue
+        jump = q0 + xd[s] / h
+        if not (jump >= -SNAP_TOL and jump <= top):
+            continue
+        q = jump + dx[j] / h
+        t = to[j]
+        if use_pen:
+            if not (math.isfinite(lo[t]) and math.isfinite(hi[t])):
+                continue
+            qc = min(max(q, lo[t]), hi[t])
+            v = c + interp_row(lo, vlo, hi, vhi, W, t, qc) + pen * abs(q - qc)
+        else:
+            v = c + interp_row(lo, vlo, hi, vhi, W, t, q)
+        if v < best:
+            best = v
+            jb = j
+    if best < math.inf:
+        return jb, best
+    return -1, math.inf
+
+
+@njit(cache=True, nogil=True)
+def _bval(a, Wg, n_x, c, u, J, sub, use_sub, P, W, i_lo):  # type: ignore[no-untyped-def]
+    """dp_core._boundary_value of a 1-D prepared table (the grid value on a grid point)."""
+    if a == math.floor(a) and 0 <= a <= n_x - 1:
+        return Wg[int(a)]
+    return bellman_1d(c, u, J, sub, use_sub, P, W, i_lo, a)[1]
+
+
+@njit(cache=True, nogil=True)
+def step_shifted_all(kind, to, umin, umax, idx_all, ioff, J_all, c_all, u_all, joff,  # type: ignore[no-untyped-def]
+                     top_all, toff, bot_all, boff, F_all, C_all, LJ_all, gstart_all, gn_all,
+                     gfmin_all, gfmax_all, gifmin_all, soff, nG, HI_all, HS_all, hbase,
+                     hoff_all, hlen_all, Vn, lo_next, hi_next, vlo_next, vhi_next, gslot,
+                     xc, xd, h, n_x, V, pol, node_lo, node_hi, end_lo, end_hi, stats):
+    """dp_shifted.step_shifted in one call: every group's 1-D update (dp_core's
+    ``_apply_groups`` / ``_apply_flat`` on the nodes of its to-state), its boundary nodes
+    and values, then :func:`shifted_combine`. The prepared groups come as one layout
+    (``dp_shifted._Layout``). Returns the number of groups that reach the next step."""
+    Gall = kind.size
+    W = np.full((Gall, n_x), np.inf)
+    Jo = np.full((Gall, n_x), -1, dtype=np.int64)
+    glo = np.full(Gall, np.nan)
+    ghi = np.full(Gall, np.nan)
+    gvlo = np.full(Gall, np.inf)
+    gvhi = np.full(Gall, np.inf)
+    n_v = Vn.shape[1]
+    P = np.empty(n_v + 2)
+    Wn = np.empty(n_v + 2)
+    best = np.empty(n_x)
+    arg = np.empty(n_x, dtype=np.int64)
+    nx1 = float(n_x - 1)
+    for g in range(Gall):
+        kd = kind[g]
+        if kd == 0:
+            continue
+        t = to[g]
+        a1 = lo_next[t]
+        b1 = hi_next[t]
+        if not (a1 <= b1):          # the to-state's nodes are empty (also NaN)
+            continue
+        # dp_core._Nodes of the to-state
+        i_lo = max(int(math.floor(a1 + SNAP_TOL)) + 1, 0)
+        i_hi = min(int(math.ceil(b1 - SNAP_TOL)) - 1, n_v - 1)
+        P[0] = a1
+        Wn[0] = vlo_next[t]
+        m = 1
+        if b1 > a1:
+            for i in range(i_lo, i_hi + 1):
+                P[m] = float(i)
+                Wn[m] = Vn[t, i]
+                m += 1
+            P[m] = b1
+            Wn[m] = vhi_next[t]
+            m += 1
+        Pm = P[:m]
+        Wm = Wn[:m]
+        j0 = joff[g]
+        j1 = joff[g + 1]
+        Jg = J_all[j0:j1]
+        cg = c_all[j0:j1]
+        ug = u_all[j0:j1]
+        if kd == 1:
+            apply_flat(cg, ug, Jg, Pm, Wm, i_lo, n_x, best, arg)
+        else:
+            s0 = soff[g]
+            s1 = soff[g + 1]
+            apply_groups(F_all[j0:j1], C_all[j0:j1], LJ_all[j0:j1],
+                         gstart_all[s0 + g:s1 + g + 1], gn_all[s0:s1], gfmin_all[s0:s1],
+                         gfmax_all[s0:s1], gifmin_all[s0:s1], nG[g],
+                         HI_all[hbase[g]:hbase[g + 1]], HS_all[hbase[g]:hbase[g + 1]],
+                         hoff_all[s0 + g:s1 + g + 1], hlen_all[s0:s1], Jg, Pm, Wm, i_lo, n_x,
+                         best, arg, stats)
+        i0 = ioff[g]
+        for x in range(n_x):
+            W[g, x] = best[x]
+            loc = arg[x]
+            Jo[g, x] = idx_all[i0 + loc] if loc >= 0 else -1
+        a = max(a1 - umax[g], 0.0)
+        b = min(b1 - umin[g], nx1)
+        if not a <= b + SNAP_TOL:
+            continue
+        Wg = W[g]
+        if a > b - SNAP_TOL:
+            a = 0.5 * (a + b)
+            b = a
+            va = _bval(a, Wg, n_x, cg, ug, Jg, Jg, False, Pm, Wm, i_lo)
+            vb = va
+        else:
+            va = _bval(a, Wg, n_x, cg, ug, Jg, top_all[toff[g]:toff[g + 1]], True, Pm, Wm,
+                       i_lo)
+            vb = _bval(b, Wg, n_x, cg, ug, Jg, bot_all[boff[g]:boff[g + 1]], True, Pm, Wm,
+                       i_lo)
+        glo[g] = a
+        ghi[g] = b
+        gvlo[g] = va
+        gvhi[g] = vb
+    n_live = 0
+    for g in range(Gall):
+        if math.isfinite(glo[g]):
+            n_live += 1
+    if n_live == 0:
+        return 0
+    live = np.empty(n_live, dtype=np.int64)
+    n_live = 0
+    for g in range(Gall):
+        if math.isfinite(glo[g]):
+            live[n_live] = g
+            n_live += 1
+    shifted_combine(W[live], Jo[live], glo[live], ghi[live], gvlo[live], gvhi[live],
+                    gslot[live], xc, xd, h, n_x, V, pol, node_lo, node_hi, end_lo, end_hi)
+    return n_live
+
+
+@njit(cache=True, nogil=True)
+def prepare_stage(base_cost, base_dx, idx_all, ioff, h, flat_max, max_groups, tol_b, cap):  # type: ignore[no-untyped-def]
+    """Every (class, to-state) group of a shifted stage prepared (:func:`prepare_1d_gathered`
+    of ``base[idx_all[ioff[g]:ioff[g+1]]]``; a group without a finite cost is left empty)
+    and laid out as ``dp_shifted._Layout`` (its arrays but the to-states and the base-table
+    indices, which are the caller's)."""
+    G = ioff.size - 1
+    kind = np.zeros(G, dtype=np.int64)
+    umin = np.zeros(G)
+    umax = np.zeros(G)
+    nG = np.zeros(G, dtype=np.int64)
+    size = np.zeros((6, G), dtype=np.int64)
+    e_f = np.empty(0)
+    e_i = idx_all[:0]
+    res = []
+    for g in range(G):
+        i0 = ioff[g]
+        i1 = ioff[g + 1]
+        live = False
+        for t in range(i0, i1):
+            if math.isfinite(base_cost[idx_all[t]]):
+                live = True
+                break
+        if not live:
+            continue
+        r = prepare_1d_gathered(base_cost, base_dx, idx_all[i0:i1], e_i, e_f, e_f, False, h,
+                                True, flat_max, max_groups, tol_b, cap)
+        kind[g] = r[0]
+        umin[g] = r[4]
+        umax[g] = r[5]
+        size[1, g] = r[1].size
+        size[2, g] = r[6].size
+        size[3, g] = r[7].size
+        if r[0] == 2:
+            nG[g] = r[16]
+            size[4, g] = r[16]
+            size[5, g] = r[18].size
+        res.append((g, r))
+    off = np.zeros((6, G + 1), dtype=np.int64)
+    rows = np.zeros(G + 1, dtype=np.int64)
+    for g in range(G):
+        for q in range(6):
+            off[q, g + 1] = off[q, g] + size[q, g]
+        rows[g + 1] = rows[g] + size[4, g] + 1
+    m = off[1, G]
+    J = np.empty(m, dtype=np.int64)
+    c = np.empty(m)
+    u = np.empty(m)
+    F = np.empty(m)
+    C = np.empty(m)
+    LJ = np.empty(m, dtype=np.int64)
+    top = np.empty(off[2, G], dtype=np.int64)
+    bot = np.empty(off[3, G], dtype=np.int64)
+    ns = off[4, G]
+    gn = np.empty(ns, dtype=np.int64)
+    gfmin = np.empty(ns)
+    gfmax = np.empty(ns)
+    gifmin = np.empty(ns, dtype=np.int64)
+    hlen = np.empty(ns, dtype=np.int64)
+    gstart = np.zeros(rows[G], dtype=np.int64)
+    hoff = np.zeros(rows[G], dtype=np.int64)
+    HI = np.empty(off[5, G], dtype=np.int64)
+    HS = np.empty(off[5, G])
+    for item in res:
+        g = item[0]
+        r = item[1]
+        j0 = off[1, g]
+        for t in range(r[1].size):
+            J[j0 + t] = r[1][t]
+            c[j0 + t] = r[2][t]
+            u[j0 + t] = r[3][t]
+        t0 = off[2, g]
+        for t in range(r[6].size):
+            top[t0 + t] = r[6][t]
+        b0 = off[3, g]
+        for t in range(r[7].size):
+            bot[b0 + t] = r[7][t]
+        if r[0] == 2:
+            for t in range(r[1].size):      # (F, C, LJ have the feasible controls' size)
+                F[j0 + t] = r[8][t]
+                C[j0 + t] = r[9][t]
+                LJ[j0 + t] = r[10][t]
+            Gk = r[16]
+            s0 = off[4, g]
+            w0 = rows[g]
+            for t in range(Gk + 1):
+                gstart[w0 + t] = r[11][t]
+                hoff[w0 + t] = r[17][t]
+            for t in range(Gk):
+                gn[s0 + t] = r[12][t]
+                gfmin[s0 + t] = r[13][t]
+                gfmax[s0 + t] = r[14][t]
+                gifmin[s0 + t] = r[15][t]
+                hlen[s0 + t] = r[20][t]
+            h0 = off[5, g]
+            for t in range(r[18].size):
+                HI[h0 + t] = r[18][t]
+                HS[h0 + t] = r[19][t]
+        else:                               # flat: F, C, LJ keep the J offsets aligned
+            for t in range(r[1].size):
+                F[j0 + t] = r[3][t]
+                C[j0 + t] = r[2][t]
+                LJ[j0 + t] = r[1][t]
+    return (kind, umin, umax, J, c, u, off[1].copy(), top, off[2].copy(), bot, off[3].copy(),
+            F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, off[4].copy(), nG, HI, HS,
+            off[5].copy(), hoff, hlen)

@@ -37,12 +37,31 @@ from typing import Protocol, Union, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from hev_dp_planner.solver.dp_core import (_BOUNDARY_CANDIDATE_TOL, SNAP_TOL, DPGrid,
-                                           SolutionStatus, _interp, _row_tables, StageTable,
-                                           TerminalWindow, _apply_2d, _apply_flat, _apply_groups,
-                                           _bellman_at, _boundaries_2d, _coerce_table, _Nodes,
-                                           _Prep, _prepare, _prepare_gathered, _realised, _Stats)
-from hev_dp_planner.solver.dp_shifted import _Groups, lookup_shifted, step_shifted
+from hev_dp_planner.solver import dp_kernel
+from hev_dp_planner.solver.dp_core import (
+    _BOUNDARY_CANDIDATE_TOL,
+    SNAP_TOL,
+    DPGrid,
+    SolutionStatus,
+    _interp,
+    _row_tables,
+    StageTable,
+    TerminalWindow,
+    _apply_2d,
+    _apply_flat,
+    _apply_groups,
+    _bellman_at,
+    _boundaries_2d,
+    _coerce_table,
+    _Nodes,
+    _Prep,
+    _prepare,
+    _prepare_gathered,
+    _realised,
+    _Stats,
+)
+from hev_dp_planner.solver.dp_shifted import (_Groups, _Layout, lookup_shifted, no_feasible_control,
+                         step_shifted)
 from hev_dp_planner.errors import DPError, InfeasibleError, TableError
 
 __all__ = ['ModalStage', 'ModalStageProvider', 'ModalSolution', 'ModalTrajectory',
@@ -512,11 +531,13 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
     # pairs prepared once per stage object (steps with equal route speeds share stages)
     cache = _PrepCache()
     rows_cache: OrderedDict[int, tuple[ModalStage, list[list[_Entry | None]]]] = OrderedDict()
-    shifted_cache: OrderedDict[int, tuple[ModalStage, list[_Prep], _Groups]] = OrderedDict()
+    shifted_cache: OrderedDict[int, tuple[ModalStage, list[_Prep] | _Layout, _Groups]] = \
+        OrderedDict()
 
-    def nodes_of(kk: int) -> list[_Nodes]:
+    def nodes_of(kk: int, used: set[int] | None = None) -> list[_Nodes]:
+        # (only the to-states ``used`` when given, the others empty)
         return [_Nodes(node_lo[kk, t], v_lo[kk, t], node_hi[kk, t], v_hi[kk, t], V[kk, t])
-                for t in range(D)]
+                if used is None or t in used else _NO_NODES for t in range(D)]
     for k in range(N - 1, -1, -1):
         stage = first if k == N - 1 else get(k)
         if not isinstance(stage, ModalStage):
@@ -534,15 +555,18 @@ def solve_modal(stages: ModalStages, grid: DPGrid, terminal: TerminalWindow,
             continue
         if stage.shifted:
             preps, groups = _shifted_preps(stage, k, h, n_x, shifted_cache)
-            if all(p.empty for p in preps):
+            if no_feasible_control(preps):
                 no_control.append(k)
                 infeasible_from, reason = k, _NO_CONTROL.format(k=k, n=stage.n_controls)
                 continue
-            nodes_next = nodes_of(k + 1)
+            # (the compiled step builds the nodes itself)
+            nodes_next = [] if isinstance(preps, _Layout) else nodes_of(
+                k + 1, {int(groups.to[g]) for g, p in enumerate(preps) if not p.empty})
             assert stage.extra_cost is not None and stage.extra_dx is not None
             (V[k], pk, node_lo[k], node_hi[k], v_lo[k], v_hi[k]) = step_shifted(
                 preps, groups, stage.extra_cost, stage.extra_dx, h, n_x, nodes_next,
-                node_lo[k + 1], node_hi[k + 1], lambda p, nd: _apply(p, nd, n_x, st))
+                node_lo[k + 1], node_hi[k + 1], lambda p, nd: _apply(p, nd, n_x, st),
+                V[k + 1], v_lo[k + 1], v_hi[k + 1], st)
             pol[k] = pk.astype(np.int32)
             if _unreachable(V[k], v_lo[k], v_hi[k]):
                 infeasible_from, reason = k, _UNREACHABLE.format(k=k)
@@ -636,8 +660,8 @@ def _unreachable(v: FloatArray, v_lo: FloatArray, v_hi: FloatArray) -> bool:
 
 
 def _shifted_preps(stage: ModalStage, k: int, h: float, n_x: int,
-                   memo: OrderedDict[int, tuple[ModalStage, list[_Prep], _Groups]]
-                   ) -> tuple[list[_Prep], _Groups]:
+                   memo: OrderedDict[int, tuple[ModalStage, list[_Prep] | _Layout, _Groups]]
+                   ) -> tuple[list[_Prep] | _Layout, _Groups]:
     """The prepared (slot, to-state) groups of a shifted stage, once per stage object (the
     steps that share a stage share them); a group without a feasible control (power-split
     off the bands' centres, ...) is not prepared."""
@@ -647,13 +671,23 @@ def _shifted_preps(stage: ModalStage, k: int, h: float, n_x: int,
     base, slot, to = stage.base, stage.slot, stage.to_state
     assert base is not None and slot is not None
     groups: _Groups = _static((slot, to), lambda: _Groups(slot, to))  # type: ignore[assignment]
-    finite = np.isfinite(base.cost)
-    preps = [_prepare_gathered(k, base, idx, h, n_x, True) if finite[idx].any()
-             else _NO_FEASIBLE_CONTROL for idx in groups.idx]
+    if dp_kernel.enabled():     # every group prepared and laid out in one compiled call
+        lay = _Layout(base, groups, h)
+        memo[id(stage)] = (stage, lay, groups)
+        if len(memo) > 256:
+            memo.popitem(last=False)
+        return lay, groups
+    live = groups.with_any(np.isfinite(base.cost))
+    preps = [_prepare_gathered(k, base, idx, h, n_x, True) if ok else _NO_FEASIBLE_CONTROL
+             for idx, ok in zip(groups.idx, live.tolist())]
     memo[id(stage)] = (stage, preps, groups)
     if len(memo) > 256:
         memo.popitem(last=False)
     return preps, groups
+
+
+#: the nodes of a to-state no control of a step leads to (never read)
+_NO_NODES = _Nodes(math.nan, math.nan, math.nan, math.nan, np.empty(0))
 
 
 def _no_feasible_control() -> _Prep:

@@ -88,7 +88,7 @@ def interp_rows(lo: FloatArray, vlo: FloatArray, hi: FloatArray, vhi: FloatArray
 class _Groups:
     """The (slot, to-state) groups of a stage's controls."""
 
-    __slots__ = ('slot', 'to', 'idx')
+    __slots__ = ('slot', 'to', 'idx', 'of', 'idx_all', 'ioff')
 
     def __init__(self, slot: IntArray, to_state: IntArray) -> None:
         key = slot.astype(np.int64) * (int(to_state.max(initial=0)) + 1) + to_state
@@ -98,17 +98,68 @@ class _Groups:
         self.idx: list[IntArray] = [order[bounds[g]:bounds[g + 1]] for g in range(uniq.size)]
         self.slot = np.array([int(slot[i[0]]) for i in self.idx], dtype=np.int64)
         self.to = np.array([int(to_state[i[0]]) for i in self.idx], dtype=np.int64)
+        #: the group of every control
+        self.of: IntArray = inverse.reshape(-1).astype(np.int64)
+        #: the groups' controls one after the other (group g: idx_all[ioff[g]:ioff[g+1]])
+        self.idx_all: IntArray = order.astype(np.int64)
+        self.ioff: IntArray = bounds.astype(np.int64)
+
+    def with_any(self, mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """Per group, whether some of its controls has ``mask`` set."""
+        return np.bincount(self.of[mask], minlength=len(self.idx)) > 0
 
 
-def step_shifted(preps: list[_Prep], groups: _Groups, extra_cost: FloatArray,
+class _Layout:
+    """A stage's prepared groups as the flat arrays of the compiled step
+    (``dp_kernel_numba.step_shifted_all``), every group prepared in one compiled call
+    (``dp_kernel_numba.prepare_stage``: the preparation of ``dp_core._prepare_gathered`` of
+    each group's controls): per group its kind (0 no feasible control, 1 flat, 2 offset
+    groups), to-state, position-change range; its feasible controls (table indices ``J``
+    into the group, costs, position changes), boundary candidates, the base-table index of
+    each of the group's controls, and the offset-group layout of
+    :class:`~hev_dp_planner.solver.dp_kernel.KernelGroups` (with room for the hulls, kept from step
+    to step)."""
+
+    __slots__ = ('arrays', 'any_live')
+
+    def __init__(self, base: StageTable, groups: _Groups, h: float) -> None:
+        (kind, umin, umax, J, c, u, joff, top, toff, bot, boff, F, C, LJ, gstart, gn, gfmin,
+         gfmax, gifmin, soff, nG, HI, HS, hbase, hoff, hlen) = dp_kernel.prepare_stage(
+            base.cost, base.dx, groups.idx_all, groups.ioff, h)
+        self.any_live = bool((kind > 0).any())
+        self.arrays = (kind, groups.to, umin, umax, groups.idx_all, groups.ioff, J, c, u,
+                       joff, top, toff, bot, boff, F, C, LJ, gstart, gn, gfmin, gfmax, gifmin,
+                       soff, nG, HI, HS, hbase, hoff, hlen)
+
+
+def no_feasible_control(preps: list[_Prep] | _Layout) -> bool:
+    """Whether no group of a stage's preparation has a feasible control."""
+    if isinstance(preps, _Layout):
+        return not preps.any_live
+    return all(p.empty for p in preps)
+
+
+def step_shifted(preps: list[_Prep] | _Layout, groups: _Groups, extra_cost: FloatArray,
                  extra_dx: FloatArray, h: float, n_x: int, nodes_next: list[_Nodes],
                  lo_next: FloatArray, hi_next: FloatArray,
-                 apply: Callable[[_Prep, _Nodes], tuple[FloatArray, IntArray]]
+                 apply: Callable[[_Prep, _Nodes], tuple[FloatArray, IntArray]],
+                 V_next: FloatArray | None = None, vlo_next: FloatArray | None = None,
+                 vhi_next: FloatArray | None = None, stats: object | None = None
                  ) -> tuple[FloatArray, IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """One backward step: ``(V_k, policy, node_lo, node_hi, value_lo, value_high)``, the
-    first two (D, n_x), the others (D,)."""
-    G = len(preps)
+    first two (D, n_x), the others (D,).
+
+    With the groups prepared for the compiled kernel (a :class:`_Layout`) and the next step's
+    values (``V_next`` (D, n_x), ``vlo_next``, ``vhi_next``), the whole step is one compiled
+    call (the same operations); with a list of preparations the groups are updated one by
+    one with ``apply`` (the numpy path)."""
     D = extra_cost.shape[0]
+    if isinstance(preps, _Layout):
+        assert V_next is not None and vlo_next is not None and vhi_next is not None
+        return dp_kernel.step_shifted_all(preps.arrays, V_next, lo_next, hi_next, vlo_next,
+                                          vhi_next, groups.slot, extra_cost, extra_dx, h, n_x,
+                                          stats)
+    G = len(preps)
     W = np.full((G, n_x), np.inf)
     J = np.full((G, n_x), -1, dtype=np.int64)
     glo = np.full(G, np.nan)
@@ -142,6 +193,9 @@ def step_shifted(preps: list[_Prep], groups: _Groups, extra_cost: FloatArray,
         nan = np.full(D, np.nan)
         return (np.full((D, n_x), np.inf), np.full((D, n_x), -1, dtype=np.int64), nan,
                 nan.copy(), nan.copy(), nan.copy())
+    if dp_kernel.enabled():     # the same operations, state by state, compiled
+        return dp_kernel.shifted_combine(W, J, glo, ghi, gvlo, gvhi, groups.slot[live],
+                                         extra_cost, extra_dx, h, n_x)
     c = extra_cost[:, groups.slot[live]]                            # (D, G)
     sh = extra_dx[:, groups.slot[live]] / h
     c = np.where(np.isfinite(c) & np.isfinite(sh), c, np.inf)
@@ -230,16 +284,11 @@ def lookup_shifted(base: StageTable, slot: IntArray, to_state: IntArray,
     """The exact minimum at grid position ``q0`` from ``d``: ``cost_j + c[d, s_j] +
     V_{k+1}(q0 + (dx_j + delta[d, s_j]) / h, t_j)`` over every control (the lowest index on
     ties); with ``outside_penalty`` (cost per grid step) a target outside ``V_{k+1}``'s
-    interval takes the value at its nearest end plus the penalty times the distance.
-
-    Once the DP's kernel has loaded numba, the compiled loop of :mod:`dp_lookup_numba` gives
-    the same result (the same operations per control) in about a tenth of the time."""
-    compiled = _compiled_lookup()
-    if compiled is not None:
-        j, v = compiled(base.cost, base.dx, slot, to_state, extra_cost, extra_dx, d, q0, h,
-                        lo, vlo, hi, vhi, W, outside_penalty is not None,
-                        0.0 if outside_penalty is None else outside_penalty)
-        return int(j), float(v)
+    interval takes the value at its nearest end plus the penalty times the distance."""
+    if dp_kernel.enabled():     # the same operations, control by control, compiled
+        return dp_kernel.lookup_shifted(base.cost, base.dx, slot, to_state, extra_cost[d],
+                                        extra_dx[d], q0, h, lo, vlo, hi, vhi, W,
+                                        outside_penalty)
     cost = base.cost + extra_cost[d][slot]
     jump = q0 + extra_dx[d][slot] / h
     q = jump + base.dx / h
@@ -259,13 +308,3 @@ def lookup_shifted(base: StageTable, slot: IntArray, to_state: IntArray,
     j = int(np.argmin(vals))
     v = float(vals[j])
     return (j, v) if v < math.inf else (-1, math.inf)
-
-
-
-def _compiled_lookup() -> Callable[..., tuple[int, float]] | None:
-    """:func:`dp_lookup_numba.lookup_shifted` when the DP's kernel has loaded numba (the
-    planner's process after its solve), else None: the numpy path."""
-    if dp_kernel._module is None or dp_kernel._requested == 'numpy':
-        return None
-    from hev_dp_planner.solver import dp_lookup_numba
-    return dp_lookup_numba.lookup_shifted
