@@ -760,11 +760,13 @@ class HevDpProblem:
             bsfc = np.where(ok & (tau > 0.0), fuel / (tau * w), np.inf)
         return np.where(np.isfinite(bsfc.min(axis=0)), np.argmin(bsfc, axis=0), -1)
 
+    @cached_property
     def switch_reference_controls(self) -> np.ndarray:
         """For every control of a step, the control whose battery power a switch into it is
         priced at (:meth:`switch_reference_power_w`): EV, the brake-only EV and the unfuelled
         parallel control themselves; parallel at EV's power (the motor carries the impact);
-        power-split at the lowest-BSFC torque of its engine-speed column."""
+        power-split at the lowest-BSFC torque of its engine-speed column. Every step has the
+        same grid, so this is built once (read-only)."""
         n_tau, n_w = self.tau_e_grid_nm.size, self.omega_e_grid_rad_s.size
         best = self.lowest_bsfc_torque_index
         col = np.arange(n_w)
@@ -772,14 +774,16 @@ class HevDpProblem:
         ref = np.concatenate([[0], np.zeros(n_tau, dtype=np.int64), np.tile(split_ref, n_tau)])
         if self.formulation == 'drivable':
             ref = np.concatenate([ref, [self.n_controls_paper, self.n_controls_paper + 1]])
-        return ref.astype(np.int64)
+        ref = ref.astype(np.int64)
+        ref.setflags(write=False)
+        return ref
 
     def switch_reference_power_w(self, c: ControlSet, base: StageTable) -> np.ndarray:
         """The battery power (W) a switch into each control is priced at: the power of its
         reference control (:meth:`switch_reference_controls`) where that control is
         feasible in this step, else 0. One number per class of controls, as the engine-speed
         state's solver needs (:mod:`~hev_dp_planner.solver.dp_shifted`)."""
-        ref = self.switch_reference_controls()
+        ref = self.switch_reference_controls
         ok = np.isfinite(base.cost)
         if ok.ndim == 2:
             ok = ok.any(axis=0)

@@ -246,7 +246,7 @@ class BatchTables:
             # the control whose battery power each slot's switch energy is priced at
             self.slot_ref = np.zeros(SLOT_SPLIT0 + n_w, dtype=np.int64)
             if not self.subgrid:
-                self.slot_ref[self.slot] = pr.switch_reference_controls()
+                self.slot_ref[self.slot] = pr.switch_reference_controls
             mode = np.concatenate([[Mode.EV], np.full(n_tau, Mode.PARALLEL),
                                    np.full(n_tau * n_w, Mode.SPLIT),
                                    [Mode.EV, Mode.PARALLEL]]).astype(np.int64)
@@ -325,7 +325,7 @@ class BatchTables:
             if not self.drivable:
                 out.extend(self._chunk(v0, v1))
                 continue
-            cost, dx, p_b = self._chunk(v0, v1, base_only=True, with_power=True)
+            cost, dx, p_b = self._chunk(v0, v1, with_power=True)
             xc, xd = self._switch_soc_prices(cost, p_b, *(x[i:i + S] for x in prices[:2]))
             is_cut = prices[2][i:i + S]                         # type: ignore[index]
             if self.speed_state:
