@@ -80,3 +80,38 @@ def test_lookahead_saves_fuel_and_keeps_soc_closer_to_the_plan(plan, mode_only_p
     # every command is for the step it was asked for
     assert [c.step_index for c in with_la[2]] == list(range(plan.n_steps))
     assert np.all(np.isfinite([c.tau_m_nm for c in with_la[2]]))
+
+
+def _spin_up_ends(plan, preview: bool):
+    """(engine speed at the end of every look-ahead spin-up, the spin-ups the preview boosted,
+    the loop's result) over the plan's closed loop."""
+    from hev_dp_planner.control.closed_loop import run_closed_loop
+    planner = PlannerCore(plan, spin_up_preview=preview)
+    ends, seen = [], [planner.lookahead_steps, planner.spin_up.boosted]
+    boosted = []
+
+    def on_step(_state, cmd, after):
+        if planner.lookahead_steps > seen[0]:
+            ends.append(float(after.omega_e_rad_s))
+            boosted.append(planner.spin_up.boosted > seen[1])
+        seen[:] = [planner.lookahead_steps, planner.spin_up.boosted]
+    cl = run_closed_loop(plan, planner=planner, on_step=on_step)
+    return np.array(ends), np.array(boosted, dtype=bool), cl
+
+
+def test_spin_up_preview_ends_the_spin_ups_the_battery_slows_above_idle(plan):
+    """Japan 10-15 launches at 2.4 m/s: the linear ramp's held MG1 torque, scaled down by the
+    inverters at the battery's 12 kW, leaves the engine below idle at the step's end (it then
+    gives the next step no torque). The preview asks more of MG1 for exactly those spin-ups,
+    and the plant (not the preview) ends them above idle."""
+    idle = plan.problem.params.engine.idle_speed_rpm * 2 * np.pi / 60
+    ends_off, _, cl_off = _spin_up_ends(plan, preview=False)
+    ends_on, boosted, cl_on = _spin_up_ends(plan, preview=True)
+    assert np.count_nonzero(ends_off < idle) >= 4, ends_off
+    assert boosted.any()
+    assert np.all(ends_on[boosted] >= idle), ends_on[boosted]
+    assert np.count_nonzero(ends_on < idle) < np.count_nonzero(ends_off < idle)
+    # the loop keeps the route and the terminal window either way
+    for cl in (cl_off, cl_on):
+        assert cl.deficit_steps == 0 and cl.abandoned_steps == 0
+        assert 0.595 <= cl.soc_final <= 0.605

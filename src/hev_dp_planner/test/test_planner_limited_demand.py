@@ -48,21 +48,33 @@ def _charge(problem, j):
 
 class _CommandCheck:
     """Recompute the limited demand of a planner's command from the inputs the planner had:
-    the measured speeds, the acceleration to the route's next speed, the engine torque it
-    asked for (the ramp's drag when it spins the engine without fuel) and, in power-split,
-    the engine acceleration to the planned speed; the command's torques must be its own."""
+    the step's mean speed (the measured one and the route's next), the acceleration to the
+    route's next speed, the engine torque it asked for (the ramp's drag when it spins the
+    engine without fuel) and, in power-split, the engine acceleration to the planned speed
+    (MG1's speed at the ramp's mean engine speed when it spins the engine down); the
+    command's torques must be its own. A spin-up the battery would leave below idle asks
+    MG1 for more (:mod:`hev_dp_planner.control.spin_up`): at least the ramp's torque, the
+    rest of the demand unchanged."""
 
     def __init__(self, planner: PlannerCore) -> None:
         self.planner = planner
         self.seen = {m: 0 for m in Mode}
         self.binding = 0
         self._spin_ups = planner.lookahead_steps
+        self._syncs = planner.sync_steps
+        self._boosted = planner.spin_up.boosted
+        self.boosted = 0
+        self.spin_down_at_start = 0
 
     def __call__(self, state, cmd) -> None:
         planner, pr = self.planner, self.planner.problem
         dt = pr.dt_s
         spin_up = planner.lookahead_steps > self._spin_ups
         self._spin_ups = planner.lookahead_steps
+        spin_down = planner.sync_steps > self._syncs
+        self._syncs = planner.sync_steps
+        boosted = planner.spin_up.boosted > self._boosted
+        self._boosted = planner.spin_up.boosted
         if cmd is None:
             return
         k, mode = cmd.step_index, cmd.mode
@@ -84,13 +96,24 @@ class _CommandCheck:
                 else cmd.tau_e_nm
         look = planner.last_lookup
         brake_only = look is not None and look.friction_brake_only and mode == Mode.EV
-        ld = limited_demand(pr.model, mode, v, (v_next - v) / dt, tau_e_nm=tau_e,
-                            omega_e_rad_s=w_e, domega_e_rad_s2=dwe,
-                            moving=v > 0.0 or v_next > 0.0,
-                            charge_limit_w=0.0 if brake_only
-                            else pr.params.battery.max_charge_power_w,
-                            engine_within_generator=True)
+        def demand(w_at):
+            return limited_demand(pr.model, mode, 0.5 * (v + v_next), (v_next - v) / dt,
+                                  tau_e_nm=tau_e, omega_e_rad_s=w_at, domega_e_rad_s2=dwe,
+                                  moving=v > 0.0 or v_next > 0.0,
+                                  charge_limit_w=0.0 if brake_only
+                                  else pr.params.battery.max_charge_power_w,
+                                  engine_within_generator=True)
+        ld = demand(max(w_e + 0.5 * dwe * dt, 0.0) if spin_down else w_e)
+        if spin_down and abs(ld.tau_g_nm) > pr.params.generator.max_torque_at(
+                pr.exact.generator_speed_rad_s(w_e, v)) + 1e-9:
+            ld = demand(w_e)     # MG1's limit at its speed at the step's start
+            self.spin_down_at_start += 1
         got = (cmd.tau_m_nm, cmd.tau_g_nm, cmd.tau_b_nm)
+        if boosted:
+            assert spin_up and mode == Mode.SPLIT, (k, mode)
+            assert cmd.tau_g_nm >= ld.tau_g_nm and cmd.tau_b_nm == ld.tau_b_nm, (k, got, ld)
+            self.boosted += 1
+            return
         assert got == (ld.tau_m_nm, ld.tau_g_nm, ld.tau_b_nm), (k, mode, got, ld)
         if cmd.tau_e_nm > 0.0:
             assert cmd.tau_e_nm == ld.tau_e_nm, (k, cmd.tau_e_nm, ld.tau_e_nm)
@@ -113,7 +136,8 @@ def test_planner_commands_are_the_limited_demand(plan):
         states.append(state)
 
     cl = run_closed_loop(plan, planner=planner, on_step=on_step)
-    assert sum(check.seen.values()) == cl.n_steps
+    assert sum(check.seen.values()) + check.boosted == cl.n_steps
+    assert check.boosted > 0 or plan.formulation == 'paper', check.boosted
     assert check.seen[Mode.EV] > 50 and check.seen[Mode.SPLIT] > 20, check.seen
     off = PlannerCore(plan)
     check = _CommandCheck(off)

@@ -18,9 +18,10 @@ import numpy as np
 from hev_msgs_py.schemas import PLAN_MODEL_CODES, PlannedTrajectory, PlantState, PowertrainCommand
 
 from hev_sim_node.model.dynamics import Mode
-from hev_sim_node.model.limited_demand import limited_demand
+from hev_sim_node.model.limited_demand import LIMIT_TOLERANCE_NM, LimitedDemand, limited_demand
 from hev_sim_node.model.params import RPM_TO_RAD_S
 
+from hev_dp_planner.control.spin_up import SpinUpPreview
 from hev_dp_planner.plan.planning import PlannedControl, PlanResult
 
 __all__ = ['PlannerCore', 'MODEL_CODES', 'plan_message']
@@ -62,6 +63,11 @@ class PlannerCore:
     plant's SoC did beyond what the DP's table said for the controls applied so far, times
     the steps left (:meth:`effective_soc`)."""
 
+    spin_up_preview: bool = True
+    """Give a spin-up that the battery's limit would leave below idle a larger MG1 torque,
+    found on one-step previews of the plant's physics
+    (:class:`~hev_dp_planner.control.spin_up.SpinUpPreview`)."""
+
     def __post_init__(self) -> None:
         self.problem = self.plan.problem
         self.params = self.problem.params
@@ -76,6 +82,7 @@ class PlannerCore:
         self.drift_sum = 0.0           # sum of (plant SoC change - table SoC change)
         self.drift_steps = 0
         self._expect: tuple[int, float, float] | None = None   # step, SoC, table change
+        self.spin_up = SpinUpPreview(self.params, self.components, self.problem.dt_s)
 
     def _observe(self, k: int, soc: float) -> None:
         """Book what the plant's SoC did over the last step against the table's change (a
@@ -193,11 +200,29 @@ class PlannerCore:
         # the DP may brake with the friction brake alone (regeneration is optional): then no
         # charging at all
         charge_limit = 0.0 if brake_only and mode == Mode.EV else p.battery.max_charge_power_w
-        # speeds, demand torques (30)-(32) and the machine limits in one place; MG1 unable to
-        # hold the engine torque at its speed lowers the engine torque to what it can react
-        ld = limited_demand(self.model, mode, v, a, tau_e_nm=tau_e, omega_e_rad_s=w_e,
-                            domega_e_rad_s2=dwe, moving=moving, charge_limit_w=charge_limit,
-                            engine_within_generator=True)
+        # the demand at the step's mean speed, where the DP's tables take it (the torques are
+        # held for the step; the charge limit binds on the mean power, not the first
+        # instant's); a spin-down's MG1 power at the ramp's mean engine speed: its speed
+        # falls through 0, so at the first instant it would leave no charge to MG2
+        v_mean = 0.5 * (v + v_next)
+        w_eval = max(w_e + 0.5 * dwe * dt, 0.0) if spin_down else w_e
+
+        def demand_at(dwe_rad_s2: float, w_at: float = w_eval) -> LimitedDemand:
+            # speeds, demand torques (30)-(32) and the machine limits in one place; MG1
+            # unable to hold the engine torque at its speed lowers the engine torque to what
+            # it can react
+            return limited_demand(self.model, mode, v_mean, a, tau_e_nm=tau_e,
+                                  omega_e_rad_s=w_at, domega_e_rad_s2=dwe_rad_s2,
+                                  moving=moving, charge_limit_w=charge_limit,
+                                  engine_within_generator=True)
+        ld = demand_at(dwe)
+        if spin_down and abs(ld.tau_g_nm) > p.generator.max_torque_at(
+                self.exact.generator_speed_rad_s(w_e, v)) + LIMIT_TOLERANCE_NM:
+            # MG1's limit at its speed now (a fast MG1 in its constant-power range): the
+            # plant takes no more, so the torques as at the step's first instant
+            ld = demand_at(dwe, w_e)
+        if spin_up and self.spin_up_preview:
+            ld = self.spin_up.demand(state, tau_e_cmd, w_e, w_e_plan, ld, demand_at)
         if ld.engine_limited:
             tau_e_cmd = ld.tau_e_nm
         return PowertrainCommand.for_mode(
