@@ -53,8 +53,8 @@ class _CommandCheck:
     engine without fuel) and, in power-split, the engine acceleration to the planned speed
     (MG1's speed at the ramp's mean engine speed when it spins the engine down); the
     command's torques must be its own. A spin-up the battery would leave below idle asks
-    MG1 for more (:mod:`hev_dp_planner.control.spin_up`): at least the ramp's torque, the
-    rest of the demand unchanged."""
+    MG1 for more (:mod:`hev_dp_planner.control.spin_up`), one that would overshoot its target
+    for less: another MG1 torque, the brake unchanged."""
 
     def __init__(self, planner: PlannerCore) -> None:
         self.planner = planner
@@ -62,7 +62,7 @@ class _CommandCheck:
         self.binding = 0
         self._spin_ups = planner.lookahead_steps
         self._syncs = planner.sync_steps
-        self._boosted = planner.spin_up.boosted
+        self._boosted = planner.spin_up.boosted + planner.spin_up.lowered
         self.boosted = 0
         self.spin_down_at_start = 0
 
@@ -73,8 +73,9 @@ class _CommandCheck:
         self._spin_ups = planner.lookahead_steps
         spin_down = planner.sync_steps > self._syncs
         self._syncs = planner.sync_steps
-        boosted = planner.spin_up.boosted > self._boosted
-        self._boosted = planner.spin_up.boosted
+        searched = planner.spin_up.boosted + planner.spin_up.lowered
+        boosted = searched > self._boosted
+        self._boosted = searched
         if cmd is None:
             return
         k, mode = cmd.step_index, cmd.mode
@@ -110,8 +111,10 @@ class _CommandCheck:
             self.spin_down_at_start += 1
         got = (cmd.tau_m_nm, cmd.tau_g_nm, cmd.tau_b_nm)
         if boosted:
+            # a spin-up the preview aimed elsewhere: another engine acceleration (the same
+            # MG1 torque where its limit binds both), the same brake
             assert spin_up and mode == Mode.SPLIT, (k, mode)
-            assert cmd.tau_g_nm >= ld.tau_g_nm and cmd.tau_b_nm == ld.tau_b_nm, (k, got, ld)
+            assert cmd.tau_b_nm == ld.tau_b_nm, (k, got, ld)
             self.boosted += 1
             return
         assert got == (ld.tau_m_nm, ld.tau_g_nm, ld.tau_b_nm), (k, mode, got, ld)

@@ -1,29 +1,37 @@
-"""Engine spin-ups that the battery's power limit would leave short of idle.
+"""Engine spin-ups that end where the next step needs the engine.
 
 The planner spins the engine up one step before the DP's start, holding MG1's torque for the
-step (the plant holds every command's torques). MG1's power then rises with the engine
-speed; at standstill or during an EV launch the step's end asks more than the battery's
-limit, and the plant's inverters scale MG1 down for the rest of the step. A held torque
-sized for a linear ramp to idle (the planned speed) therefore ends the step below idle (UDDS:
-100.3 rad/s against 104.7 from standstill): the engine cannot give the next step the torque
-the DP planned, and the battery carries that step instead.
+step (the plant holds every command's torques). Sized for a linear ramp to the target speed,
+that torque misses it two ways:
 
-A larger MG1 torque reaches the limit earlier and holds the power there for more of the step,
-so it ends faster: from standstill the 12 kW of the prototype's battery reach about 115 rad/s
-in one second. :class:`SpinUpPreview` finds the smallest such torque: it integrates the step
-with the plant's physics (:class:`~hev_sim_node.model.simulation.Powertrain`, the one model,
-the plant's integrator and tolerances) from the measured state for a trial command, and
-bisects on the engine acceleration asked of the demand torques (30)-(32) until the engine
-ends the step just above idle. It looks only at spin-ups that would end below idle: one that
-reaches idle keeps the planner's command (a spin-up that reaches idle but not the planned
-speed loses little; pushing it to the planned speed under the limit cost more than it gave:
-NEDC +0.6 g, see docs/drivable.md).
+- **Short of idle, at the battery's limit.** MG1's power rises with the engine speed; at
+  standstill or in an EV launch the step's end asks more than the battery's 12 kW, and the
+  plant's inverters scale MG1 down for the rest of the step: UDDS from standstill ended at
+  100.3 rad/s against idle's 104.7, so the engine could not give the next step the torque the
+  DP planned, and the battery carried that step. A larger MG1 torque reaches the limit
+  earlier and holds the power there for more of the step: from standstill the 12 kW reach
+  about 115 rad/s within the second. The DP prices such a start at the limit for the whole
+  step (:meth:`hev_sim_node.model.switching.SwitchCosts.battery_limited`).
+- **Beyond the target.** The torque includes the engine's drag along the ramp; once the
+  engine fires (at 95 % of idle) and idles, the drag is gone and MG1's surplus accelerates
+  it on: a start to idle at 24 m/s ended at 174 rad/s, its extra kinetic energy drawn from
+  the battery at the limit.
+
+:class:`SpinUpPreview` integrates the step with the plant's physics
+(:class:`~hev_sim_node.model.simulation.Powertrain`, the one model, with the plant's
+integrator and tolerances) from the measured state for trial commands and searches the
+engine acceleration asked of the demand torques (30)-(32) until the engine ends at its
+target (or just above idle where the battery allows no more). A spin-up that ends between
+idle and the target keeps the planner's command: pushing it on to the target under the limit
+cost more than it gave (NEDC +0.6 g, docs/drivable.md).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Callable
+
+import numpy as np
 
 from hev_msgs_py.schemas import PlantState, clutches_of
 from hev_sim_node.model.dynamics import Mode
@@ -32,14 +40,28 @@ from hev_sim_node.model.params import RPM_TO_RAD_S, VehicleParams
 from hev_sim_node.model.components import Components
 from hev_sim_node.model.simulation import Command, Powertrain
 from hev_sim_node.model.simulation import PlantState as SimState
-from hev_sim_node.plant.plant_core import PLANT_ATOL, PLANT_RTOL
 
-__all__ = ['SpinUpPreview', 'IDLE_MARGIN_RAD_S', 'BISECTION_STEPS']
+__all__ = ['SpinUpPreview', 'IDLE_MARGIN_RAD_S', 'OVERSHOOT_TOLERANCE_RAD_S', 'SEARCH_STEPS',
+           'SEARCH_TOLERANCE_RAD_S', 'PREVIEW_RTOL', 'PREVIEW_ATOL']
 
 IDLE_MARGIN_RAD_S = 0.25
 """How far above idle a spin-up is to end (the engine is fuelled and gives torque from idle)."""
 
-BISECTION_STEPS = 8
+OVERSHOOT_TOLERANCE_RAD_S = 2.0
+"""How far beyond its target a spin-up may end before MG1 is asked for less."""
+
+SEARCH_STEPS = 6
+"""Regula-falsi steps on the virtual target (each one preview)."""
+
+SEARCH_TOLERANCE_RAD_S = 1.0
+"""A spin-up is aimed at its goal speed (the target, or idle plus the margin) to within this
+above it."""
+
+PREVIEW_RTOL = 1e-5
+#: absolute tolerances of a preview: omega_e (rad/s), v (m/s), SoC, fuel (g), the energies (J);
+#: a preview needs the engine's end speed to a few hundredths of a rad/s, not the SoC to the
+#: plant's 1e-11
+PREVIEW_ATOL = np.array([1e-3, 1e-5, 1e-7, 1e-5, 1.0, 1.0, 1.0, 1.0])
 """Bisection steps on the asked engine acceleration (the last interval: 1/256 of the first)."""
 
 DemandAt = Callable[[float], LimitedDemand]
@@ -62,7 +84,9 @@ class SpinUpPreview:
     previews: int = field(default=0, init=False)
     """Steps integrated so far (a figure for the benchmarks)."""
     boosted: int = field(default=0, init=False)
-    """Spin-ups given a larger MG1 torque than their linear ramp's."""
+    """Spin-ups given a larger MG1 torque than their linear ramp's (battery-limited)."""
+    lowered: int = field(default=0, init=False)
+    """Spin-ups given a smaller MG1 torque than their linear ramp's (overshooting)."""
     _powertrain: Powertrain | None = field(default=None, init=False, repr=False)
 
     @property
@@ -81,14 +105,14 @@ class SpinUpPreview:
         u = Command(u_c1, u_c2, float(tau_e_nm), float(ld.tau_g_nm), float(ld.tau_m_nm),
                     float(ld.tau_b_nm))
         self.previews += 1
-        step = self._powertrain.step(s0, u, self.dt_s, rtol=PLANT_RTOL, atol=PLANT_ATOL,
+        step = self._powertrain.step(s0, u, self.dt_s, rtol=PREVIEW_RTOL, atol=PREVIEW_ATOL,
                                      method='dopri5')
         return float(step.state.omega_e_rad_s)
 
     def demand(self, state: PlantState, tau_e_nm: float, w_from_rad_s: float,
                w_target_rad_s: float, ld: LimitedDemand, demand_at: DemandAt) -> LimitedDemand:
         """The limited demand of a spin-up (power-split, engine asked to idle) that ends the
-        step above idle where the battery allows it.
+        step at its target speed, or at least at idle where the battery does not allow more.
 
         Args:
             state: the measured state at the step's start.
@@ -99,24 +123,53 @@ class SpinUpPreview:
             demand_at: the demand for another engine acceleration, all else equal.
 
         Returns:
-            ``ld`` when it ends the step at or above idle (or the target, if lower); else
-            the demand with the smallest engine acceleration found that does, or the
-            largest tried (3 times the ramp's) when none does.
+            - ``ld`` when it ends the step between idle (or the target, if lower) and
+              :data:`OVERSHOOT_TOLERANCE_RAD_S` beyond the target;
+            - beyond that (the engine, once fired and idling, no longer drags against the
+              torque MG1 was given for its drag): the demand with the smallest engine
+              acceleration found that still ends at the target (or just above idle);
+            - below idle (the battery's limit): the demand with the smallest engine
+              acceleration found that reaches idle, or the largest tried (3 times the
+              ramp's) when none does.
         """
         w_need = min(w_target_rad_s, self.idle_rad_s) + IDLE_MARGIN_RAD_S
-        if self.end_speed_rad_s(state, Mode.SPLIT, tau_e_nm, ld) >= w_need:
+        w_goal = max(w_target_rad_s, w_need)
+        w_end = self.end_speed_rad_s(state, Mode.SPLIT, tau_e_nm, ld)
+        if w_need <= w_end <= w_goal + OVERSHOOT_TOLERANCE_RAD_S:
             return ld
-        self.boosted += 1
-        span = max(w_target_rad_s - w_from_rad_s, 10.0)
-        lo, hi = w_target_rad_s, w_target_rad_s + 3.0 * span    # virtual targets, rad/s
-        best = demand_at((hi - w_from_rad_s) / self.dt_s)
-        if self.end_speed_rad_s(state, Mode.SPLIT, tau_e_nm, best) < w_need:
-            return best
-        for _ in range(BISECTION_STEPS):
-            mid = 0.5 * (lo + hi)
-            trial = demand_at((mid - w_from_rad_s) / self.dt_s)
-            if self.end_speed_rad_s(state, Mode.SPLIT, tau_e_nm, trial) >= w_need:
-                hi, best = mid, trial
+
+        def end(w_virtual: float) -> tuple[LimitedDemand, float]:
+            d = demand_at((w_virtual - w_from_rad_s) / self.dt_s)
+            return d, self.end_speed_rad_s(state, Mode.SPLIT, tau_e_nm, d)
+        # the end speed rises with the virtual target: bracket the goal, then regula falsi
+        if w_end > w_goal:
+            self.lowered += 1
+            hi, f_hi, best = w_target_rad_s, w_end, ld
+            lo = w_from_rad_s
+            _, f_lo = end(lo)
+        else:
+            self.boosted += 1
+            w_goal = w_need
+            lo, f_lo = w_target_rad_s, w_end
+            hi = w_target_rad_s + 3.0 * max(w_target_rad_s - w_from_rad_s, 10.0)
+            best, f_hi = end(hi)
+        if not f_lo < w_goal <= f_hi:
+            return best if f_hi >= w_goal else ld if w_end >= f_hi else best
+        aim = w_goal + 0.5 * SEARCH_TOLERANCE_RAD_S
+        side = 0
+        for _ in range(SEARCH_STEPS):
+            x = hi - (f_hi - aim) * (hi - lo) / (f_hi - f_lo)
+            d, f = end(x)
+            if w_goal <= f <= w_goal + SEARCH_TOLERANCE_RAD_S:
+                return d
+            if f >= w_goal:
+                hi, f_hi, best = x, f, d
+                if side == 1:                      # Illinois: halve the stale end's weight
+                    f_lo = aim - 0.5 * (aim - f_lo)
+                side = 1
             else:
-                lo = mid
+                lo, f_lo = x, f
+                if side == -1:
+                    f_hi = aim + 0.5 * (f_hi - aim)
+                side = -1
         return best

@@ -622,11 +622,19 @@ class BatchTables:
         w_after = np.maximum(self._impact[Mode.SPLIT][0] * v, 0.0)
         e_st, f_st = sw._spin(vc, ac, w_after[:, None], w_to, dt, fuelled=True)
         e_st = e_st + self._impact_energy(Mode.SPLIT, v, a)[:, None]
+        # within the battery's limit (SwitchCosts.battery_limited); beyond what it can give
+        # within the step: impossible (a +inf price, which the engine-speed state's shifted
+        # stages take; the mode-only state's compact ones take finite prices only, and keep
+        # such a start at its energy, as HevDpProblem._modal_stage does)
+        impossible = np.inf if self.speed_state else 0.0
+        e_st, ok_st = sw.battery_limited(e_st, vc, ac, w_after[:, None], w_to, dt)
         e_j[:, Mode.EV, sp] = e_st
-        fuel[:, Mode.EV, sp] = f_st + start_fuel
+        fuel[:, Mode.EV, sp] = f_st + start_fuel + np.where(ok_st, 0.0, impossible)
         # parallel -> power-split: MG1 takes the engine from k G_rf v to the new speed
         w_par0 = pr.exact.parallel_engine_speed_rad_s(v)
         e_ps, f_ps = sw._spin(vc, ac, w_par0[:, None], w_to, dt, fuelled=True)
+        e_ps, ok_ps = sw.battery_limited(e_ps, vc, ac, w_par0[:, None], w_to, dt)
+        f_ps = f_ps + np.where(ok_ps, 0.0, impossible)
         e_j[:, Mode.PARALLEL, sp] = e_ps
         fuel[:, Mode.PARALLEL, sp] = f_ps
         e_j[:, STATE_PARALLEL_CUT, sp] = e_ps
