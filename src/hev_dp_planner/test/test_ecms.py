@@ -58,8 +58,7 @@ def test_ecms_reproduces_the_dp_where_its_costate_is_constant(formulation, gamma
     vehicle (Gamma_e 0.0129): its s = 0.07 then makes up the whole price of the battery's
     energy, the (s - Gamma_e) E term of the ECMS cost. In the drivable formulation the
     offsets between discrete states (the future switch costs) are what the ECMS does not
-    see; the issue asks for 95 % of the steps: so it is on the wave, and in the paper's
-    formulation; on the ECE segment's launches at Gamma_e = 0.07 see below."""
+    see; the issue asks for 95 % of the steps; all of them agree here."""
     cycle = route()
     dp_params = PARAMS if gamma_g_per_kj is None else replace(
         PARAMS, cost=replace(PARAMS.cost, gamma_e_g_per_kj=gamma_g_per_kj))
@@ -82,21 +81,9 @@ def test_ecms_reproduces_the_dp_where_its_costate_is_constant(formulation, gamma
     problem = HevDpProblem(PARAMS, cycle, CASES[2], formulation=formulation)
     policy = EcmsPolicy(problem, EcmsParams.constant(s))
     policy.power_margin = False        # the ECMS's own rule (the DP has no such margin)
-    chosen = [policy.choose(k, float(plan.soc[k]), int(d_next[k]), s)[0]
-              for k in range(plan.n_steps)]
-    same = np.array([j == int(plan.control[k]) for k, j in enumerate(chosen)])
-    if formulation == 'drivable' and route is _ece:
-        # the ECE launches: a start within the launch step is priced at the battery's limit
-        # (the EV drive takes part of it), so the DP starts the engine at standstill the
-        # step before and keeps it running through the launch; the ECMS, which does not
-        # see the next step's switch cost, stays in EV (8 of 120 steps). Every disagreement
-        # is of that kind
-        for k in np.flatnonzero(~same):
-            assert plan.mode[k] == Mode.SPLIT and problem.controls(k).mode[chosen[k]] == \
-                Mode.EV, (k, int(plan.mode[k]), chosen[k])
-        assert np.mean(same) >= 0.9, np.flatnonzero(~same)
-    else:
-        assert np.mean(same) >= 0.95, np.flatnonzero(~same)
+    same = [policy.choose(k, float(plan.soc[k]), int(d_next[k]), s)[0] == int(plan.control[k])
+            for k in range(plan.n_steps)]
+    assert np.mean(same) >= 0.95, np.flatnonzero(~np.asarray(same))
 
 
 def test_feedback_brings_soc_055_back_into_the_window_of_06_on_nedc():

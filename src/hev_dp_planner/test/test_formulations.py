@@ -86,12 +86,16 @@ def test_switch_penalty_trades_switches_for_fuel(params):
 def test_friction_brake_makes_a_low_soc_feasible(params):
     """Forced regeneration made NEDC from SoC 0.012 infeasible (the braking at the end
     charges beyond the window, 'infeasible from step 1146'); braking with the friction brake
-    alone is a control of the drivable formulation."""
+    alone is a control of the drivable formulation. From 0.0125: a start spun up at
+    standstill draws 0.0022 of SoC before the engine charges, so from 0.012 the first one
+    would take the battery below its floor of 0.01 (feasible from 0.01228)."""
     cycle = get_cycle('nedc')
     with pytest.raises(InfeasibleError, match='step 1146'):
         plan_route(params, cycle, 2, soc0=0.012, formulation='paper')
-    r = plan_route(params, cycle, 2, soc0=0.012)
-    assert abs(r.soc[-1] - 0.012) <= 0.005 + 1e-9
+    with pytest.raises(InfeasibleError, match='step 1145'):
+        plan_route(params, cycle, 2, soc0=0.0125, formulation='paper')
+    r = plan_route(params, cycle, 2, soc0=0.0125)
+    assert abs(r.soc[-1] - 0.0125) <= 0.005 + 1e-9
 
 
 def _too_fast() -> DriveCycle:

@@ -142,9 +142,8 @@ def test_bad_speed_band_is_refused(nedc, kwargs, field):
 
 def test_engine_speed_state_closes_the_plan_to_plant_gap_on_nedc(nedc):
     """The measured figures (docs/drivable.md): without the state the plant following the
-    plan pays 2.2 % more than the plan (3.3 % before the planner's spin-ups were previewed),
-    with it 0.7 %, for the same fuel-equivalent (365.29 against 365.24 g): the state makes
-    the plan honest; the planner's spin-ups made both loops cheap."""
+    plan pays 2.6 % more than the plan (356.41 -> 365.83 g), with it 0.3 % (362.97 -> 364.20
+    g), and less in absolute terms."""
     params = load_vehicle_params()
     four = plan_route(params, nedc, 2, 'exact', speed_band_rpm=0.0)
     banded = plan_route(params, nedc, 2, 'exact')             # the default: 200 rpm
@@ -154,7 +153,7 @@ def test_engine_speed_state_closes_the_plan_to_plant_gap_on_nedc(nedc):
     clb_gap = clb.equivalent_cost_g / banded.total_cost_g - 1.0
     assert gap4 > 0.02
     assert clb_gap < 0.01
-    assert clb.equivalent_cost_g == pytest.approx(cl4.equivalent_cost_g, rel=1e-3)
+    assert clb.equivalent_cost_g < cl4.equivalent_cost_g
     # the plan changes the engine speed far less often than it runs power-split
     sp = (banded.mode[1:] == Mode.SPLIT) & (banded.mode[:-1] == Mode.SPLIT)
     changes = sp & (np.abs(np.diff(banded.omega_e_rad_s)) > 1.0)

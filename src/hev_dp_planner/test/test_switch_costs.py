@@ -117,3 +117,43 @@ def test_parallel_engagement_costs_what_the_plant_pays(plant, costs, v):
     booked = float(costs.parallel_engagement(v, 0.0, DT, False).battery_j)
     assert measured > 0.0
     assert booked == pytest.approx(measured, rel=0.05)
+
+
+def test_start_the_battery_limits_costs_what_the_planners_spin_up_pays(plant, costs):
+    """A start from standstill to idle: the held-torque ramp would end above the battery's
+    12 kW, so the plant's inverters would leave the engine below idle; the planner's previewed
+    spin-up (:mod:`hev_dp_planner.control.spin_up`) asks MG1 for more torque early and ends
+    above idle for 6 % more energy than the ramp the DP books (MG1's loss at the higher
+    torque). A start to 2800 rpm at 1.2 m/s (66 kJ within a second) is impossible."""
+    from types import SimpleNamespace
+
+    from hev_sim_node.model.limited_demand import limited_demand
+
+    from hev_dp_planner.control.spin_up import SpinUpPreview
+    idle = plant.params.engine.idle_speed_rpm * RPM_TO_RAD_S
+    p_lim = plant.params.battery.max_discharge_power_w
+    booked = costs.engine_start(0.0, 0.0, idle, DT)
+    assert bool(booked.feasible) and float(booked.battery_j) < p_lim * DT
+    tau = costs.mean_ramp_torque_nm(0.0, idle)
+
+    def demand_at(dwe: float):
+        return limited_demand(plant.model, Mode.SPLIT, 0.0, 0.0, tau_e_nm=tau, omega_e_rad_s=0.0,
+                              domega_e_rad_s2=dwe, moving=False, charge_limit_w=p_lim,
+                              engine_within_generator=True)
+    rest = plant.initial_state(0.6, 0.0, Mode.EV)
+    ramp = demand_at(idle / DT)
+    res = plant.step(rest, Command(0, 1, 0.0, float(ramp.tau_g_nm), float(ramp.tau_m_nm), 0.0),
+                     DT, n_out=_N_OUT)
+    assert max(f.p_batt_w for f in res.flows) >= p_lim - 1.0     # the inverters' limit binds
+    assert res.state.omega_e_rad_s < idle                         # ... and the ramp falls short
+    preview = SpinUpPreview(plant.params, plant.components, DT)
+    ld = preview.demand(SimpleNamespace(mode=Mode.EV, omega_e_rad_s=0.0, v_m_s=0.0, soc=0.6),
+                        0.0, 0.0, idle, ramp, demand_at)
+    assert preview.boosted == 1
+    u = Command(0, 1, 0.0, float(ld.tau_g_nm), float(ld.tau_m_nm), float(ld.tau_b_nm))
+    measured, after = _battery_j(plant, rest, u)
+    assert after.omega_e_rad_s >= idle
+    assert measured == pytest.approx(float(booked.battery_j), rel=0.07)
+    # beyond what the battery gives within a step: impossible
+    high = costs.engine_start(1.2, 1.5, 2800.0 * RPM_TO_RAD_S, DT)
+    assert not bool(high.feasible) and float(high.battery_j) > 4 * p_lim * DT

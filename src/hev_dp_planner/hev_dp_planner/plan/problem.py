@@ -706,10 +706,6 @@ class HevDpProblem:
         e_j = np.zeros((N_MODES, to.size))
         fuel = np.zeros((N_MODES, to.size))
         start_fuel = self.params.engine.start_fuel_g
-        # the starts' energies within the battery's limit; one beyond what the battery can
-        # give within the step stays priced at its energy here (the compact tables of the
-        # mode-only state take finite prices only; the engine-speed state's mark it
-        # impossible, stage_batch)
         if split.any() and Mode.EV in rows:
             st = sw.engine_start(v, a, c.omega_e_rad_s[split], dt)
             e_j[Mode.EV, split] = st.battery_j

@@ -318,7 +318,10 @@ class BatchTables:
         if self.drivable:
             # the switch costs: small arrays per step, so many steps at once
             lap = _Laps()
-            prices = self._switch_prices(v0_all, v1_all)
+            # a start is spun up in the step before (the planner's look-ahead)
+            kp = np.maximum(ks_all - 1, 0)
+            prices = self._switch_prices(v0_all, v1_all, v_route[kp].astype(float),
+                                         v_route[kp + 1].astype(float))
             lap('switch costs (drivable)')
         for i in range(0, ks_all.size, S):
             v0, v1 = v0_all[i:i + S], v1_all[i:i + S]
@@ -326,8 +329,8 @@ class BatchTables:
                 out.extend(self._chunk(v0, v1))
                 continue
             cost, dx, p_b = self._chunk(v0, v1, with_power=True)
-            xc, xd = self._switch_soc_prices(cost, p_b, *(x[i:i + S] for x in prices[:2]))
-            is_cut = prices[2][i:i + S]                         # type: ignore[index]
+            fuel_s, e_s, is_cut, p_start, impossible = (x[i:i + S] for x in prices)
+            xc, xd = self._switch_soc_prices(cost, p_b, fuel_s, e_s, p_start, impossible)
             if self.speed_state:
                 # power-split runs at the bands' centre speeds only
                 cost[:, self.off_centre] = np.inf
@@ -339,17 +342,28 @@ class BatchTables:
         return out
 
     def _switch_soc_prices(self, cost: np.ndarray, p_b: np.ndarray, fuel_g: np.ndarray,
-                           e_j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                           e_j: np.ndarray, p_start: np.ndarray, impossible: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
         """Cost and SoC change per (step, from-state, slot) of the switch prices: the
         switch energy e_j through the battery at its slot's reference power (the secant of
-        eq. 37, :meth:`Battery.extra_soc_change`), as ``HevDpProblem._modal_stage`` does."""
+        eq. 37, :meth:`Battery.extra_soc_change`), a start from EV at the EV drive's power of
+        the step it is spun up in (``p_start``, the engine-speed state), as
+        ``HevDpProblem._modal_stage`` does for the mode-only state; ``impossible`` switches
+        (the engine-speed state only) cost +inf."""
         pr = self.p
         ref = self.slot_ref
         p_ref = np.where(np.isfinite(cost[:, ref]), p_b[:, ref], 0.0)       # (S, n_slots)
-        xd = pr.battery.extra_soc_change(p_ref[:, None, :], e_j, 0.5, pr.dt_s)
+        p_ref = np.repeat(p_ref[:, None, :], e_j.shape[1], axis=1)          # (S, D, n_slots)
+        if self.speed_state:
+            p_ref[:, Mode.EV, SLOT_SPLIT0 + self.split_cols] = p_start[:, None]
+        with np.errstate(invalid='ignore'):
+            xd = pr.battery.extra_soc_change(p_ref, np.where(impossible, 0.0, e_j), 0.5,
+                                             pr.dt_s)
+        xd = np.where(impossible, 0.0, xd)
         u_q = float(pr.battery.ocv_v(0.5)) * pr.params.battery.capacity_c
         gamma = pr.params.cost.gamma_e_g_per_kj * 1e-3
         xc = fuel_g - (gamma * u_q) * xd                                     # eq. (33), (36)
+        xc = np.where(impossible, np.inf, xc)
         return xc, xd
 
     def pack(self, stage: ModalStage) -> tuple:
@@ -594,7 +608,8 @@ class BatchTables:
             E[:, rows, slot] = e_stop
         return E, F                 # (into parallel: 0, as the arrays start)
 
-    def _switch_prices(self, v0: np.ndarray, v1: np.ndarray):
+    def _switch_prices(self, v0: np.ndarray, v1: np.ndarray, vp0: np.ndarray,
+                       vp1: np.ndarray):
         """``HevDpProblem._modal_stage``'s switch costs for every step: the fuel (with the
         drivability penalty) and the battery energy per (from-state, slot), (S, N_MODES,
         n_slots) each (:meth:`_switch_soc_prices` turns the energy into SoC at each chunk's
@@ -618,23 +633,32 @@ class BatchTables:
         cols = self.split_cols
         sp = SLOT_SPLIT0 + cols
         w_to = self.w_split[cols][None, :]
-        # EV -> power-split: impact, spin-up from the speed after it, start fuel
-        w_after = np.maximum(self._impact[Mode.SPLIT][0] * v, 0.0)
-        e_st, f_st = sw._spin(vc, ac, w_after[:, None], w_to, dt, fuelled=True)
-        e_st = e_st + self._impact_energy(Mode.SPLIT, v, a)[:, None]
-        # within the battery's limit (SwitchCosts.battery_limited); beyond what it can give
-        # within the step: impossible (a +inf price, which the engine-speed state's shifted
-        # stages take; the mode-only state's compact ones take finite prices only, and keep
-        # such a start at its energy, as HevDpProblem._modal_stage does)
-        impossible = np.inf if self.speed_state else 0.0
-        e_st, ok_st = sw.battery_limited(e_st, vc, ac, w_after[:, None], w_to, dt)
+        impossible = np.zeros((S, N_MODES, n_slots), dtype=bool)
+        # EV -> power-split: impact, spin-up from the speed after it, start fuel. With the
+        # engine-speed state, in the EV step before (the planner spins the engine up there:
+        # its mean speed, acceleration and EV drive), impossible beyond what the battery
+        # gives beside that drive; the mode-only state keeps the start at the step's start
+        # (``HevDpProblem._modal_stage``)
+        if self.speed_state:
+            v_sp, a_sp = 0.5 * (vp0 + vp1), (vp1 - vp0) / dt
+        else:
+            v_sp, a_sp = v, a
+        p_start = sw.ev_drive_power_w(v_sp, a_sp) if self.speed_state else None
+        w_after = np.maximum(self._impact[Mode.SPLIT][0] * v_sp, 0.0)
+        e_st, f_st = sw._spin(v_sp[:, None], a_sp[:, None], w_after[:, None], w_to, dt,
+                              fuelled=True)
+        e_st = e_st + self._impact_energy(Mode.SPLIT, v_sp, a_sp)[:, None]
         e_j[:, Mode.EV, sp] = e_st
-        fuel[:, Mode.EV, sp] = f_st + start_fuel + np.where(ok_st, 0.0, impossible)
+        fuel[:, Mode.EV, sp] = f_st + start_fuel
+        if p_start is not None:
+            impossible[:, Mode.EV, sp] = ~sw.within_battery(e_st, p_start[:, None], dt)
         # parallel -> power-split: MG1 takes the engine from k G_rf v to the new speed
         w_par0 = pr.exact.parallel_engine_speed_rad_s(v)
         e_ps, f_ps = sw._spin(vc, ac, w_par0[:, None], w_to, dt, fuelled=True)
-        e_ps, ok_ps = sw.battery_limited(e_ps, vc, ac, w_par0[:, None], w_to, dt)
-        f_ps = f_ps + np.where(ok_ps, 0.0, impossible)
+        if self.speed_state:
+            no_ps = ~sw.within_battery(e_ps, sw.ev_drive_power_w(v, a)[:, None], dt)
+            impossible[:, Mode.PARALLEL, sp] = no_ps
+            impossible[:, STATE_PARALLEL_CUT, sp] = no_ps
         e_j[:, Mode.PARALLEL, sp] = e_ps
         fuel[:, Mode.PARALLEL, sp] = f_ps
         e_j[:, STATE_PARALLEL_CUT, sp] = e_ps
@@ -659,7 +683,13 @@ class BatchTables:
         d_mode = pr.state_mode
         penalty = np.where(self.slot_mode[None, :] != d_mode[:, None], pen, 0.0)
         # the cut control's class: the cut state, or parallel when its drag is 0
-        return fuel + penalty[None, :, :], e_j, is_cut
+        if self.speed_state:
+            impossible = np.concatenate(
+                [impossible, np.zeros((S, e_j.shape[1] - N_MODES, n_slots), dtype=bool)],
+                axis=1)
+        else:
+            p_start = np.full(S, np.nan)                  # unused: starts at the slot's power
+        return fuel + penalty[None, :, :], e_j, is_cut, p_start, impossible
 
 
 def decode(problem: HevDpProblem, steps: np.ndarray, j: np.ndarray):

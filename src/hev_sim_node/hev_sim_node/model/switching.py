@@ -12,10 +12,11 @@ planner performs each switch:
   cut: it is dragged, -tau_f), while MG2 holds the vehicle on its route. The cost is the
   battery energy of MG1 and of MG2's extra torque, eqs. (32) and (35) along a linear engine
   speed ramp, plus the vehicle file's ``engine.start_fuel_g`` when the engine first fires.
-  Within the battery's discharge limit (:meth:`SwitchCosts.battery_limited`): where the
-  ramp's power at its end exceeds it, the planner spins the engine up at the limit for the
-  whole step (:mod:`hev_dp_planner.control.spin_up`), and a start that needs more than the
-  limit times the step cannot be made within a step at all.
+  The start is priced where the planner makes it: it spins the engine up during the EV step
+  before the one the DP starts the engine in, so the DP takes that step's speed,
+  acceleration and EV drive (``HevDpProblem._modal_stage``, ``stage_batch``), and a start
+  the battery cannot give beside that drive within the step is impossible
+  (:meth:`SwitchCosts.within_battery`).
 - **Engine stop** (power-split -> EV): MG1 brings the engine from omega_s to rest within one
   step, unfuelled; the kinetic energy comes back through MG1, less its losses and the drag.
   A negative cost: energy recovered.
@@ -53,8 +54,8 @@ class SwitchEnergy:
     battery_j: FloatArray
     fuel_g: FloatArray
     feasible: npt.NDArray[np.bool_] | bool = True
-    """Whether the battery can deliver the switch within one step
-    (:meth:`SwitchCosts.battery_limited`)."""
+    """Whether the battery can deliver the switch within one step beside the drive
+    (:meth:`SwitchCosts.within_battery`)."""
 
 
 class SwitchCosts:
@@ -116,8 +117,12 @@ class SwitchCosts:
         then follows a11 dw_e/dt = tau_e(w_e) + (1+eps1) tau_g - a12 a (eq. 29, first row),
         integrated here (midpoint rule, the engine held at rest once it gets there), with MG1's
         power and MG2's extra power for the ring reaction along it (eq. 35). The battery's
-        power limit is not applied here: :meth:`battery_limited` prices a spin-up beyond it
-        as the planner makes it (at the limit for the step)."""
+        power limit is not applied here: where the ramp's end would ask more, the plant's
+        inverters scale MG1 down and the planner asks it for more torque early in the step
+        (:mod:`hev_dp_planner.control.spin_up`), for about the same energy (from standstill to
+        idle 9.1 kJ against 8.6 kJ booked here); a spin-up that needs more energy than the
+        battery gives beside the drive within the step is impossible
+        (:meth:`within_battery`)."""
         w0, w1 = np.broadcast_arrays(np.asarray(w_from, dtype=float),
                                      np.asarray(w_to, dtype=float))
         alpha = (w1 - w0) / dt_s
@@ -186,7 +191,7 @@ class SwitchCosts:
                           0.0)
         e, fuel = self._spin(v_m_s, a_m_s2, w_after, w_to, dt_s, fuelled=True)
         e = e + self._impact_energy(Mode.SPLIT, v_m_s, a_m_s2, dt_s)
-        e, ok = self.battery_limited(e, v_m_s, a_m_s2, w_after, w_to, dt_s)
+        ok = self.within_battery(e, self.ev_drive_power_w(v_m_s, a_m_s2), dt_s)
         return SwitchEnergy(e[inverse].reshape(w_all.shape),
                             fuel[inverse].reshape(w_all.shape) + self.start_fuel_g,
                             ok[inverse].reshape(w_all.shape))
@@ -199,7 +204,7 @@ class SwitchCosts:
         w_to, inverse = np.unique(w_all, return_inverse=True)
         w_par = self.model.parallel_engine_speed_rad_s(v_m_s)
         e, fuel = self._spin(v_m_s, a_m_s2, w_par, w_to, dt_s, fuelled=True)
-        e, ok = self.battery_limited(e, v_m_s, a_m_s2, w_par, w_to, dt_s)
+        ok = self.within_battery(e, self.ev_drive_power_w(v_m_s, a_m_s2), dt_s)
         return SwitchEnergy(e[inverse].reshape(w_all.shape),
                             fuel[inverse].reshape(w_all.shape)
                             + (self.start_fuel_g if from_fuel_cut else 0.0),
@@ -280,58 +285,24 @@ class SwitchCosts:
         e = self._impact_energy(Mode.PARALLEL, v_m_s, a_m_s2, dt_s)
         return SwitchEnergy(np.asarray(e), np.asarray(self.start_fuel_g if fuelled else 0.0))
 
-    def ramp_end_power_w(self, v_m_s: npt.ArrayLike, a_m_s2: npt.ArrayLike,
-                         w_from: npt.ArrayLike, w_to: npt.ArrayLike, dt_s: float
-                         ) -> tuple[FloatArray, FloatArray]:
-        """The battery power (W, eq. 35) at the end of the spin-up :meth:`_spin` books (MG1
-        and MG2 hold their torques for the step, so MG1's power is largest where it turns
-        fastest, at the ramp's end), and the EV drive's own battery power at (v, a).
-
-        The torques are those of :meth:`_spin` (eqs. 32, 18a with the ramp's mean drag)."""
-        w0, w1 = np.broadcast_arrays(np.asarray(w_from, dtype=float),
-                                     np.asarray(w_to, dtype=float))
+    def ev_drive_power_w(self, v_m_s: npt.ArrayLike, a_m_s2: npt.ArrayLike) -> FloatArray:
+        """The battery power (W, eq. 35) of the EV drive at vehicle speed v and acceleration
+        a: MG2 alone, as :meth:`_spin` counts it."""
         v, a = np.broadcast_arrays(np.asarray(v_m_s, dtype=float),
                                    np.asarray(a_m_s2, dtype=float))
-        alpha = (w1 - w0) / dt_s
-        frac = (np.arange(_N_POINTS) + 0.5) / _N_POINTS
-        ramp = np.maximum(w0[..., None] + (w1 - w0)[..., None] * frac, 0.0)
-        tau_mean = self.engine_torque_on_ramp_nm(ramp, False).mean(axis=-1)
-        c = self.model.split_matrix()
-        g = self.model.g_rf
-        e1 = self._eps1
-        tau_g = (c[0, 0] * alpha + c[0, 1] * a - tau_mean) / (1 + e1)            # eq. (32)
-        tau_cl = self.model.k * (tau_mean - self._i_e * alpha) - self._i_r1 * g * a
-        w_m = self._eps2 * g * v                                              # eq. (15)
-        tau_m0: FloatArray = (np.asarray(self._ev_motor_torque(float(v), float(a)))
-                              if v.ndim == 0 else self._ev_motor_torque_array(v, a))
-        tau_m = tau_m0 - tau_cl / self._eps2
-        w_g = (1 + e1) * w1 - e1 * g * v                                      # eq. (16)
-        gen, mot = self.components.generator, self.components.motor
-        p_ev = tau_m0 * w_m + mot.loss_w(tau_m0, w_m)
-        p_end = tau_g * w_g + gen.loss_w(tau_g, w_g) + tau_m * w_m + mot.loss_w(tau_m, w_m)
-        return np.asarray(p_end, dtype=float), np.asarray(p_ev, dtype=float)
+        tau_m0 = (np.asarray(self._ev_motor_torque(float(v), float(a))) if v.ndim == 0
+                  else self._ev_motor_torque_array(v, a))
+        w_m = self._eps2 * self.model.g_rf * v                                 # eq. (15)
+        return np.asarray(tau_m0 * w_m + self.components.motor.loss_w(tau_m0, w_m),
+                          dtype=float)
 
-    def battery_limited(self, energy_j: npt.ArrayLike, v_m_s: npt.ArrayLike,
-                        a_m_s2: npt.ArrayLike, w_from: npt.ArrayLike, w_to: npt.ArrayLike,
-                        dt_s: float) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
-        """A spin-up's battery energy within the battery's discharge limit P_lim, and
-        whether it can be made within the step.
-
-        Where the held-torque ramp's power at its end (:meth:`ramp_end_power_w`) exceeds
-        P_lim, the plant's inverters hold the battery at P_lim and the planner asks MG1 for
-        more torque so that the engine still gets to its speed
-        (:mod:`hev_dp_planner.control.spin_up`): the battery then gives P_lim for the whole
-        step, of which the switch is what the EV drive does not take, (P_lim - P_EV) dt, and
-        no less than the ramp's own energy. A spin-up whose energy exceeds P_lim dt cannot
-        be made within one step by any torque: not feasible.
-
-        Returns:
-            ``(battery_j, feasible)``, broadcast with the arguments.
-        """
-        e = np.asarray(energy_j, dtype=float)
+    def within_battery(self, energy_j: npt.ArrayLike, p_drive_w: npt.ArrayLike,
+                       dt_s: float) -> npt.NDArray[np.bool_]:
+        """Whether the battery, already giving ``p_drive_w`` to the drive, can deliver a
+        switch's energy within the step: E <= (P_lim - P_drive) dt with P_lim the discharge
+        limit (``battery.max_discharge_power_w``). No MG1 torque can make a spin-up beyond it
+        within one step (UDDS t = 403 s: 66 kJ asked of a 12 kW battery)."""
         p_lim = float(self.model.params.battery.max_discharge_power_w)
-        p_end, p_ev = self.ramp_end_power_w(v_m_s, a_m_s2, w_from, w_to, dt_s)
-        limited = p_end > p_lim
-        priced = np.where(limited, np.maximum(e, (p_lim - p_ev) * dt_s), e)
-        feasible = np.broadcast_to(e <= p_lim * dt_s, priced.shape)
-        return priced, feasible
+        e, p = np.broadcast_arrays(np.asarray(energy_j, dtype=float),
+                                   np.asarray(p_drive_w, dtype=float))
+        return np.asarray(e <= (p_lim - p) * dt_s)
