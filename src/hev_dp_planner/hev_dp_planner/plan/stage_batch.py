@@ -259,6 +259,10 @@ class BatchTables:
                 centre = pr.column_is_centre[col]
                 self.off_centre = np.flatnonzero(np.concatenate([
                     np.zeros(1 + n_tau, dtype=bool), ~centre, np.zeros(2, dtype=bool)]))
+                # power-split runs at the bands' centres only: the other columns' controls
+                # are infeasible in every step, their prices never used (left 0, as those
+                # of the columns below idle)
+                self.split_cols = self.split_cols[pr.column_is_centre[i_w[self.split_cols]]]
                 self._init_prices_per_band()
             to_cut = mode.copy()
             to_cut[-1] = STATE_PARALLEL_CUT
