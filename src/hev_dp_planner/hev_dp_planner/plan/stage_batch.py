@@ -38,7 +38,9 @@ import numpy as np
 from hev_sim_node.model.dynamics import Mode
 from hev_sim_node.model.limited_demand import limited_demand
 from hev_sim_node.model.params import RPM_TO_RAD_S
-from hev_sim_node.model.switching import SwitchCosts
+from hev_sim_node.model.switching import _N_POINTS, SwitchCosts
+
+from hev_dp_planner.plan import switch_kernel
 
 from hev_dp_planner.solver.dp_core import StageTable
 from hev_dp_planner.solver.dp_modal import ModalStage
@@ -86,6 +88,14 @@ class _ArraySwitchCosts(SwitchCosts):
         if v.ndim == 0 and a.ndim == 0:
             return super()._ev_motor_torque(float(v), float(a))
         return self._ev_motor_torque_array(*np.broadcast_arrays(v, a))
+
+    def _integrate(self, w0, tau_g, a, v, p_m, dt_s, fuelled):  # type: ignore[no-untyped-def]
+        """The compiled integration when the kernel runs (:mod:`.switch_kernel`, the same
+        numbers to the bit), else the numpy one."""
+        if switch_kernel.kernel_ready():
+            return switch_kernel.integrate(self, w0, tau_g, a, v, p_m, dt_s, _N_POINTS,
+                                           fuelled)
+        return super()._integrate(w0, tau_g, a, v, p_m, dt_s, fuelled)
 
 
 def _polyval_rows(x: np.ndarray, coef: np.ndarray) -> np.ndarray:
@@ -223,6 +233,22 @@ class BatchTables:
         self.fuel_row = np.concatenate([[0.0], np.zeros(n_tau), split_fuel,
                                         np.zeros(2 if pr.formulation == 'drivable' else 0)])
         self.drivable = pr.formulation == 'drivable'
+        # the engine-speed columns whose power-split controls are evaluated: with the
+        # engine-speed state power-split runs at the bands' centres only, the other columns'
+        # controls are infeasible in every step (+inf, dx 0 in the tables, never evaluated)
+        self.eval_cols = np.arange(n_w)
+        if self.drivable and pr.speed_state:
+            self.eval_cols = np.flatnonzero(pr.column_is_centre[i_w])
+        n_e = self.eval_cols.size
+        self.compact = n_e < n_w
+        #: the controls evaluated (their index in the table), in the order _chunk gives them
+        self.eval_idx = np.concatenate([
+            np.arange(1 + n_tau),
+            1 + n_tau + (np.arange(n_tau)[:, None] * n_w + self.eval_cols[None, :]).ravel(),
+            np.arange(1 + n_tau + n_tau * n_w, self.n_u)]).astype(np.int64)
+        self.n_u_eval = self.eval_idx.size
+        self.fuel_row_eval = self.fuel_row[self.eval_idx]
+        self.split_ok_eval = self.split_ok_static[:, self.eval_cols]
         self.rows_charge_limited = 0
         self.rows_total = 0
         gfit = pr.components.generator.fit
@@ -247,6 +273,11 @@ class BatchTables:
             self.slot_ref = np.zeros(SLOT_SPLIT0 + n_w, dtype=np.int64)
             if not self.subgrid:
                 self.slot_ref[self.slot] = pr.switch_reference_controls
+            # the same in the layout of the evaluated controls (-> 0 where not evaluated)
+            inv = np.full(self.n_u, -1, dtype=np.int64)
+            inv[self.eval_idx] = np.arange(self.n_u_eval)
+            self.slot_ref_ok = inv[self.slot_ref] >= 0
+            self.slot_ref_eval = np.maximum(inv[self.slot_ref], 0)
             mode = np.concatenate([[Mode.EV], np.full(n_tau, Mode.PARALLEL),
                                    np.full(n_tau * n_w, Mode.SPLIT),
                                    [Mode.EV, Mode.PARALLEL]]).astype(np.int64)
@@ -296,7 +327,7 @@ class BatchTables:
 
     # ------------------------------------------------------------------ public
     def chunk_steps(self) -> int:
-        return max(1, CHUNK_ELEMENTS // self.n_u)
+        return max(1, CHUNK_ELEMENTS // self.n_u_eval)
 
     def feasible(self, v0: np.ndarray, v1: np.ndarray) -> np.ndarray:
         """Whether some control of this (sub-)grid meets each step from v0 to v1 (the
@@ -332,7 +363,14 @@ class BatchTables:
             cost, dx, p_b = self._chunk(v0, v1, with_power=True)
             xc, xd = self._switch_soc_prices(cost, p_b, *(x[i:i + S] for x in prices[:2]))
             is_cut = prices[2][i:i + S]                         # type: ignore[index]
-            if self.speed_state:
+            if self.compact:
+                # the controls not evaluated: power-split off the bands' centre speeds
+                cost_e, dx_e = cost, dx
+                cost = np.full((v0.size, self.n_u), np.inf)
+                dx = np.zeros((v0.size, self.n_u))
+                cost[:, self.eval_idx] = cost_e
+                dx[:, self.eval_idx] = dx_e
+            elif self.speed_state:
                 # power-split runs at the bands' centre speeds only
                 cost[:, self.off_centre] = np.inf
                 dx[:, self.off_centre] = 0.0
@@ -348,8 +386,10 @@ class BatchTables:
         switch energy e_j through the battery at its slot's reference power (the secant of
         eq. 37, :meth:`Battery.extra_soc_change`), as ``HevDpProblem._modal_stage`` does."""
         pr = self.p
-        ref = self.slot_ref
-        p_ref = np.where(np.isfinite(cost[:, ref]), p_b[:, ref], 0.0)       # (S, n_slots)
+        ref = self.slot_ref_eval
+        # a slot whose reference control is not evaluated (off the bands' centres) is priced
+        # at 0 W: its controls are infeasible in every step
+        p_ref = np.where(np.isfinite(cost[:, ref]) & self.slot_ref_ok, p_b[:, ref], 0.0)
         xd = pr.battery.extra_soc_change(p_ref[:, None, :], e_j, 0.5, pr.dt_s)
         u_q = float(pr.battery.ocv_v(0.5)) * pr.params.battery.capacity_c
         gamma = pr.params.cost.gamma_e_g_per_kj * 1e-3
@@ -406,20 +446,24 @@ class BatchTables:
         tau_g = np.broadcast_to(spl.tau_g_nm, (S, self.n_tau))
         tau_m_free = np.broadcast_to(spl.tau_m_nm, (S, self.n_tau))  # max(req, -limit)
         spl_feasible = np.broadcast_to(spl.feasible, (S, self.n_tau))
-        w_e = self.w_grid
-        w_g = pr.exact.generator_speed_rad_s(w_e[None, :], vc)            # eq. (16)
+        w_g = pr.exact.generator_speed_rad_s(self.w_grid[None, :], vc)    # eq. (16)
+        # where the charge limit can bind is decided on the whole grid (below), the rest
+        # on the evaluated columns only
+        w_g_lo = w_g.min(axis=1, keepdims=True)
+        w_g_hi = w_g.max(axis=1, keepdims=True)
+        if self.compact:
+            w_g = w_g[:, self.eval_cols]
         gen_ok = np.abs(w_g) <= p.generator.max_speed_rad_s                   # (S, n_w)
         # the charge limit: tau_m = max(tau_m_free, min(tau_m_batt, 0)) with
         # tau_m_batt = (-P_chg - tau_g w_g) / w_m; it can bind in a row only where
         # tau_m_free lies below its largest value over omega_e (exact, rounding-monotone)
         wm_pos = (w_m > 1e-9)[:, None]
         wm_div = np.maximum(w_m, 1e-9)[:, None]
-        pg_lo = np.minimum(tau_g * w_g.min(axis=1, keepdims=True),
-                           tau_g * w_g.max(axis=1, keepdims=True))
+        pg_lo = np.minimum(tau_g * w_g_lo, tau_g * w_g_hi)
         batt_hi = np.where(wm_pos, (-charge - pg_lo) / wm_div, -np.inf)
         rows2d = tau_m_free < np.minimum(batt_hi, 0.0)                       # (S, n_tau)
         gen_lim = gen.max_torque_nm(w_g)                                      # (S, n_w)
-        spl_ok = (spl_feasible[:, :, None] & self.split_ok_static[None, :, :]
+        spl_ok = (spl_feasible[:, :, None] & self.split_ok_eval[None, :, :]
                   & (np.abs(tau_g)[:, :, None] <= gen_lim[:, None, :] + 1e-9)
                   & gen_ok[:, None, :])
         lap('1-D torques and limits (EV, parallel, split) + split feasibility')
@@ -468,7 +512,7 @@ class BatchTables:
         p_b = np.concatenate(parts_p, axis=1)
         ok = np.concatenate(parts_ok, axis=1)
         ok &= motor_speed_ok[:, None]
-        fuel = np.broadcast_to(self.fuel_row, (S, self.n_u)).copy()
+        fuel = np.broadcast_to(self.fuel_row_eval, (S, self.n_u_eval)).copy()
         fuel[:, 1:1 + self.n_par] = par_fuel
         lap('assembly (EV, parallel, extras; concatenation)')
         cost, dx = self._base(p_b, fuel, ok)
@@ -624,13 +668,16 @@ class BatchTables:
         w_to = self.w_split[cols][None, :]
         # EV -> power-split: impact, spin-up from the speed after it, start fuel
         w_after = np.maximum(self._impact[Mode.SPLIT][0] * v, 0.0)
-        e_st, f_st = sw._spin(vc, ac, w_after[:, None], w_to, dt, fuelled=True)
+        # parallel -> power-split: MG1 takes the engine from k G_rf v to the new speed
+        w_par0 = pr.exact.parallel_engine_speed_rad_s(v)
+        # both spin-ups in one integration (element by element the same expressions)
+        e_sp, f_sp = sw._spin(vc[:, :, None], ac[:, :, None],
+                              np.stack([w_after, w_par0], axis=1)[:, :, None],
+                              w_to[:, None, :], dt, fuelled=True)
+        e_st, f_st, e_ps, f_ps = e_sp[:, 0], f_sp[:, 0], e_sp[:, 1], f_sp[:, 1]
         e_st = e_st + self._impact_energy(Mode.SPLIT, v, a)[:, None]
         e_j[:, Mode.EV, sp] = e_st
         fuel[:, Mode.EV, sp] = f_st + start_fuel
-        # parallel -> power-split: MG1 takes the engine from k G_rf v to the new speed
-        w_par0 = pr.exact.parallel_engine_speed_rad_s(v)
-        e_ps, f_ps = sw._spin(vc, ac, w_par0[:, None], w_to, dt, fuelled=True)
         e_j[:, Mode.PARALLEL, sp] = e_ps
         fuel[:, Mode.PARALLEL, sp] = f_ps
         e_j[:, STATE_PARALLEL_CUT, sp] = e_ps

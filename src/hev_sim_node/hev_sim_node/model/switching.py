@@ -128,25 +128,45 @@ class SwitchCosts:
         w_m = self._eps2 * g * v                                              # eq. (15)
         tau_m0 = self._ev_motor_torque(v, a)
         tau_m = tau_m0 - tau_cl / self._eps2
-        gen, mot = self.components.generator, self.components.motor
-        eng = self.components.engine
+        mot = self.components.motor
         p_m = (tau_m - tau_m0) * w_m + mot.loss_w(tau_m, w_m) - mot.loss_w(tau_m0, w_m)
+        return self._integrate(w0, tau_g, a, v, p_m, dt_s, fuelled)
+
+    def _integrate(self, w0: FloatArray, tau_g: FloatArray, a: npt.ArrayLike,
+                   v: npt.ArrayLike, p_m: FloatArray, dt_s: float,
+                   fuelled: bool) -> tuple[FloatArray, FloatArray]:
+        """:meth:`_spin`'s integration along the step (midpoint rule, ``_N_POINTS`` steps)
+        from the engine speed ``w0``, MG1's torque ``tau_g`` and MG2's extra power ``p_m``
+        held: the battery energy and the fuel, each of w0's shape (the reference of the
+        compiled integration of ``hev_dp_planner.plan.switch_kernel``)."""
+        c = self.model.split_matrix()
+        g = self.model.g_rf
+        e1 = self._eps1
+        gen, eng = self.components.generator, self.components.engine
         h = dt_s / _N_POINTS
         w = w0.astype(float).copy()
-        energy = np.zeros(w.shape)
-        fuel = np.zeros(w.shape)
 
         def accel(w_now: FloatArray) -> FloatArray:
             dw = (self.engine_torque_on_ramp_nm(w_now, fuelled) + (1 + e1) * tau_g
                   - c[0, 1] * a) / c[0, 0]
             return np.where((w_now <= 0.0) & (dw < 0.0), 0.0, dw)   # held at rest
-        for _ in range(_N_POINTS):
-            w_mid = np.maximum(w + 0.5 * h * accel(w), 0.0)
-            w_g = (1 + e1) * w_mid - e1 * g * v                               # eq. (16)
-            energy += (tau_g * w_g + gen.loss_w(tau_g, w_g) + p_m) * h
-            if fuelled:
-                fuel += self.fade_in(w_mid) * eng.fuel_rate_g_s(w_mid, 0.0) * h
-            w = np.maximum(w + h * accel(w_mid), 0.0)
+        # the speed along the step first (it needs only the engine's torque), then the
+        # machines' power and the fuel at all its midpoints at once: the same expressions
+        # element by element, summed in the same order as one midpoint after the other
+        w_mid = np.empty((_N_POINTS,) + w.shape)
+        for i in range(_N_POINTS):
+            w_mid[i] = np.maximum(w + 0.5 * h * accel(w), 0.0)
+            w = np.maximum(w + h * accel(w_mid[i]), 0.0)
+        w_g = (1 + e1) * w_mid - e1 * g * v                                   # eq. (16)
+        power = (tau_g * w_g + gen.loss_w(tau_g, w_g) + p_m) * h
+        energy = np.zeros(w.shape)
+        for i in range(_N_POINTS):
+            energy += power[i]
+        fuel = np.zeros(w.shape)
+        if fuelled:
+            burnt = self.fade_in(w_mid) * eng.fuel_rate_g_s(w_mid, 0.0) * h
+            for i in range(_N_POINTS):
+                fuel += burnt[i]
         return energy, fuel
 
     def _impact_energy(self, mode_to: Mode, v: float, a: float, dt_s: float) -> float:
