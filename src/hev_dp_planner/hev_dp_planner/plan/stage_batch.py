@@ -97,6 +97,13 @@ class _ArraySwitchCosts(SwitchCosts):
                                            fuelled)
         return super()._integrate(w0, tau_g, a, v, p_m, dt_s, fuelled)
 
+    def _loss(self, machine, tau_nm, omega_rad_s):  # type: ignore[no-untyped-def]
+        """The compiled loss map when the kernel runs (arrays only: a point of Python
+        floats takes the model's scalar formula either way)."""
+        if switch_kernel.kernel_ready() and (np.ndim(tau_nm) or np.ndim(omega_rad_s)):
+            return switch_kernel.machine_loss(machine, tau_nm, omega_rad_s)
+        return machine.loss_w(tau_nm, omega_rad_s)
+
 
 def _polyval_rows(x: np.ndarray, coef: np.ndarray) -> np.ndarray:
     """numpy's polyval (Horner, the same operations) with one coefficient row per step:
@@ -205,7 +212,7 @@ class BatchTables:
     """
 
     def __init__(self, problem: HevDpProblem, i_tau: np.ndarray | None = None,
-                 i_w: np.ndarray | None = None) -> None:
+                 i_w: np.ndarray | None = None, all_columns: bool = False) -> None:
         self.p = problem
         pr = problem
         # a sub-grid (i_tau, i_w) of the problem's (the few candidates of a feasibility
@@ -236,8 +243,9 @@ class BatchTables:
         # the engine-speed columns whose power-split controls are evaluated: with the
         # engine-speed state power-split runs at the bands' centres only, the other columns'
         # controls are infeasible in every step (+inf, dx 0 in the tables, never evaluated)
+        # (``all_columns``: every column, the reference the tests compare with)
         self.eval_cols = np.arange(n_w)
-        if self.drivable and pr.speed_state:
+        if self.drivable and pr.speed_state and not all_columns:
             self.eval_cols = np.flatnonzero(pr.column_is_centre[i_w])
         n_e = self.eval_cols.size
         self.compact = n_e < n_w
@@ -261,6 +269,10 @@ class BatchTables:
             self._no_nan = bat.max_discharge_power_w * 4.0 * r < u * u * (1 - 1e-12)
         if self.drivable:
             self.sw = _ArraySwitchCosts(pr.exact, pr.components, pe.start_fuel_g)
+            if pr.speed_state:
+                # the engine-speed state's solver loads numba anyway: loaded here, before a
+                # table worker forks, both processes price the switches compiled
+                switch_kernel.preload()
             # split columns the drivable formulation can run (fuelled, at or above firing)
             self.w_split = self.w_grid
             self.split_cols = np.flatnonzero(self.split_ok_static.any(axis=0))

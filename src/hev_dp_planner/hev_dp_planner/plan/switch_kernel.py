@@ -11,9 +11,13 @@ equal on both paths).
 
 Which path runs follows :mod:`hev_dp_planner.solver.dp_kernel`: ``HEV_DP_KERNEL=numpy``
 (or ``dp_kernel.set_backend('numpy')``) the numpy path; ``numba`` the kernel; ``auto``
-the kernel once the process has loaded numba for the DP, else numpy (a table built
-before that, or by a table worker forked before it, takes the numpy path, with the same
-numbers).
+the kernel once the process has loaded numba (else numpy, with the same numbers). The
+engine-speed state's table builder loads it when it is made (:func:`preload`: its solver
+loads numba anyway), before a table worker forks, so that both processes have it.
+
+The machine loss (:func:`machine_loss`, ``ElectricMachine.loss_w`` of arrays) is compiled
+the same way for the other switch prices (:meth:`SwitchCosts.split_speed_change`, MG2's
+extra power of a spin).
 """
 
 from __future__ import annotations
@@ -30,10 +34,10 @@ from hev_sim_node.model.components import (FIRING_FRACTION_OF_IDLE, FRICTION_RAM
 from hev_dp_planner.solver import dp_kernel
 
 if TYPE_CHECKING:   # pragma: no cover
-    from hev_sim_node.model.components import PolyTerms
+    from hev_sim_node.model.components import ElectricMachine, PolyTerms
     from hev_sim_node.model.switching import SwitchCosts
 
-__all__ = ['integrate', 'kernel_ready', 'constants']
+__all__ = ['integrate', 'machine_loss', 'kernel_ready', 'preload', 'constants']
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -43,12 +47,29 @@ _SPEED_TOL = 1e-9   # components._SPEED_TOL
 
 
 def _load() -> ModuleType:
+    """The compiled module, its functions compiled (first process after an install) or
+    loaded from the disk cache once, on tiny arrays."""
     global _module
     if _module is None:
         dp_kernel._load(required=True)    # numba's import as the DP's kernel makes it
         from hev_dp_planner.plan import switch_kernel_numba as mod
+        one = np.ones(1)
+        i1 = np.zeros(1, dtype=np.int64)
+        mod.integrate(one, one, one, one, one, one, 1, np.ones(_N_CONSTANTS), i1, i1, one,
+                      i1, i1, one, i1, i1, one, np.empty(1), np.empty(1))
+        mod.machine_loss(one, one, np.ones(_N_CONSTANTS), i1, i1, one, i1, i1, one,
+                         np.empty(1))
         _module = mod
     return _module
+
+
+def preload() -> None:
+    """With ``auto``: load numba now (when it is installed) for a problem whose solver will
+    load it anyway (the engine-speed state's, :mod:`~hev_dp_planner.solver.dp_shifted`),
+    so that a table worker forked afterwards has it too. Other modes: nothing (``numba``
+    loads on first use, ``numpy`` never)."""
+    if dp_kernel._requested == 'auto' and dp_kernel._load(required=False) is not None:
+        _load()
 
 
 def kernel_ready() -> bool:
@@ -93,12 +114,7 @@ def constants(sw: SwitchCosts, dt_s: float, n_points: int, fuelled: bool
     k[K.K_FADE_SPAN] = (1.0 - FIRING_FRACTION_OF_IDLE) * idle
     gen = sw.components.generator
     fit = gen.fit
-    k[K.K_G_TS], k[K.K_G_SS] = gen.torque_scale, gen.speed_scale
-    k[K.K_G_TSS] = gen.torque_scale * gen.speed_scale
-    k[K.K_G_TMAX], k[K.K_G_PMAX] = fit.envelope_max_torque_nm, fit.envelope_max_power_w
-    k[K.K_G_CORNER] = fit.envelope_max_power_w / fit.envelope_max_torque_nm
-    k[K.K_G_FTS], k[K.K_G_FSS] = fit.torque_scale, fit.speed_scale
-    k[K.K_G_WDOM] = fit.speed_domain_max_rad_s
+    _machine_constants(k, gen)
     ef = eng.fit
     k[K.K_E_TS], k[K.K_E_SS] = eng.torque_scale, eng.speed_scale
     k[K.K_E_TSS] = eng.torque_scale * eng.speed_scale
@@ -108,6 +124,35 @@ def constants(sw: SwitchCosts, dt_s: float, n_points: int, fuelled: bool
     k[K.K_E_T0] = (t0 - ef.fuel_torque.offset) / ef.fuel_torque.scale
     k[K.K_E_FIRING] = idle * (1.0 - _SPEED_TOL)
     return k, _terms(fit.symmetric) + _terms(fit.power_sign) + _terms(ef.fuel)
+
+
+def _machine_constants(k: np.ndarray, machine: ElectricMachine) -> None:
+    """The slots K_G_* of the kernel's constants for ``machine`` (MG1 or MG2)."""
+    from hev_dp_planner.plan import switch_kernel_numba as K
+    fit = machine.fit
+    k[K.K_G_TS], k[K.K_G_SS] = machine.torque_scale, machine.speed_scale
+    k[K.K_G_TSS] = machine.torque_scale * machine.speed_scale
+    k[K.K_G_TMAX], k[K.K_G_PMAX] = fit.envelope_max_torque_nm, fit.envelope_max_power_w
+    k[K.K_G_CORNER] = fit.envelope_max_power_w / fit.envelope_max_torque_nm
+    k[K.K_G_FTS], k[K.K_G_FSS] = fit.torque_scale, fit.speed_scale
+    k[K.K_G_WDOM] = fit.speed_domain_max_rad_s
+
+
+def machine_loss(machine: ElectricMachine, tau_nm: npt.ArrayLike,
+                 omega_rad_s: npt.ArrayLike) -> FloatArray:
+    """``machine.loss_w(tau_nm, omega_rad_s)`` compiled (arrays broadcast; the same
+    numbers to the bit)."""
+    mod = _load()
+    tau, omega = np.broadcast_arrays(np.asarray(tau_nm, dtype=float),
+                                     np.asarray(omega_rad_s, dtype=float))
+    shape = tau.shape
+    k = np.zeros(_N_CONSTANTS)
+    _machine_constants(k, machine)
+    fit = machine.fit
+    out = np.empty(tau.size)
+    mod.machine_loss(np.ascontiguousarray(tau).ravel(), np.ascontiguousarray(omega).ravel(),
+                     k, *_terms(fit.symmetric), *_terms(fit.power_sign), out)
+    return out.reshape(shape)
 
 
 def integrate(sw: SwitchCosts, w0: FloatArray, tau_g: FloatArray, a: npt.ArrayLike,

@@ -105,12 +105,36 @@ def _accel(w, x_g, y_a, fuelled, k):  # type: ignore[no-untyped-def]
     return dw
 
 
+@njit(cache=True, nogil=True, inline='always')
+def _poly_block(n, px, py, ei, ej, c, out):  # type: ignore[no-untyped-def]
+    """PolyTerms.__call__ on a block of n points whose powers are px[i, :n], py[j, :n]
+    (px[0] = py[0] = 1: x**i * 1 is x**i exactly): the terms summed in their order."""
+    for e in range(n):
+        out[e] = 0.0
+    for k in range(c.size):
+        i = ei[k]
+        j = ej[k]
+        ck = c[k]
+        for e in range(n):
+            out[e] += (px[i, e] * py[j, e]) * ck
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _powers(n, x, p):  # type: ignore[no-untyped-def]
+    for e in range(n):
+        p[1, e] = x[e]
+    for i in range(2, p.shape[0]):
+        for e in range(n):
+            p[i, e] = p[i - 1, e] * x[e]
+
+
 @njit(cache=True, nogil=True)
 def integrate(w0, x_g, y_a, tau_g, w_gv, p_m, n_points, k, sei, sej, sc, pei, pej, pc,
               fei, fej, fc, energy, fuel):  # type: ignore[no-untyped-def]
     """SwitchCosts._integrate for flat arrays of one size: ``x_g`` = (1+eps1) tau_g,
     ``y_a`` = a12 a, ``w_gv`` = eps1 G_rf v (the terms as the numpy path forms them);
-    writes ``energy`` and ``fuel``."""
+    writes ``energy`` and ``fuel``. Blocks of elements, one midpoint after the other
+    for every element of the block (independent elements side by side)."""
     fuelled = k[K_FUELLED] != 0.0
     nx = 1
     for i in sei:
@@ -126,28 +150,127 @@ def integrate(w0, x_g, y_a, tau_g, w_gv, p_m, n_points, k, sei, sej, sc, pei, pe
         ny = max(ny, j)
     for j in fej:
         ny = max(ny, j)
-    px = np.ones(nx + 1)
-    py = np.ones(ny + 1)
+    B = 64
+    px = np.ones((nx + 1, B))
+    py = np.ones((ny + 1, B))
+    w = np.empty(B)
+    wm = np.empty(B)
+    tt = np.empty(B)
+    ww = np.empty(B)
+    sg = np.empty(B)
+    rr = np.empty(B)
+    ps = np.empty(B)
+    pp = np.empty(B)
     h = k[K_H]
     hh = k[K_HH]
     k1 = k[K_K1]
-    for e in range(w0.size):
-        w = w0[e]
-        xg = x_g[e]
-        ya = y_a[e]
-        tg = tau_g[e]
-        wgv = w_gv[e]
-        pm = p_m[e]
-        en = 0.0
-        fu = 0.0
+    c00 = k[K_C00]
+    for b0 in range(0, w0.size, B):
+        n = min(B, w0.size - b0)
+        for e in range(n):
+            w[e] = w0[b0 + e]
+            energy[b0 + e] = 0.0
+            fuel[b0 + e] = 0.0
         for _ in range(n_points):
-            w_mid = max(w + hh * _accel(w, xg, ya, fuelled, k), 0.0)
-            w = max(w + h * _accel(w_mid, xg, ya, fuelled, k), 0.0)
-            w_g = k1 * w_mid - wgv
-            en += (tg * w_g + _gen_loss(tg, w_g, k, sei, sej, sc, pei, pej, pc, px, py)
-                   + pm) * h
+            for e in range(n):
+                xg = x_g[b0 + e]
+                ya = y_a[b0 + e]
+                we = w[e]
+                # _accel(w), then the midpoint, then _accel(w_mid) and the step
+                drag = -_friction(we, k)
+                te = drag * (1.0 - _fade(we, k)) if fuelled else drag
+                dw = ((te + xg) - ya) / c00
+                if we <= 0.0 and dw < 0.0:
+                    dw = 0.0
+                wmid = max(we + hh * dw, 0.0)
+                drag = -_friction(wmid, k)
+                te = drag * (1.0 - _fade(wmid, k)) if fuelled else drag
+                dw = ((te + xg) - ya) / c00
+                if wmid <= 0.0 and dw < 0.0:
+                    dw = 0.0
+                w[e] = max(we + h * dw, 0.0)
+                wm[e] = wmid
+                # MG1's loss at (tau_g, w_g): ElectricMachine.loss_w
+                w_g = k1 * wmid - w_gv[b0 + e]
+                tau = tau_g[b0 + e] / k[K_G_TS]
+                omega = w_g / k[K_G_SS]
+                abs_tau = abs(tau)
+                aw = abs(omega)
+                env = min(k[K_G_TMAX], k[K_G_PMAX] / max(aw, k[K_G_CORNER]))
+                tau_in = min(abs_tau, env)
+                tt[e] = tau_in / k[K_G_FTS]
+                ww[e] = min(aw, k[K_G_WDOM]) / k[K_G_FSS]
+                sg[e] = _sign(tau * omega)
+                rr[e] = abs_tau / tau_in if tau_in > 0.0 else 1.0
+                pp[e] = w_g            # kept for the power below
+            _powers(n, tt, px)
+            _powers(n, ww, py)
+            _poly_block(n, px, py, sei, sej, sc, ps)
+            _poly_block(n, px, py, pei, pej, pc, tt)     # tt is free once its powers are
+            for e in range(n):
+                loss = max(ps[e] + sg[e] * tt[e], 0.0)
+                ratio = rr[e]
+                tg = tau_g[b0 + e]
+                energy[b0 + e] += (tg * pp[e] + k[K_G_TSS] * (loss * ratio * ratio)
+                                   + p_m[b0 + e]) * h
             if fuelled:
-                fu += _fade(w_mid, k) * _idle_fuel(w_mid, k, fei, fej, fc, px, py) * h
-        energy[e] = en
-        fuel[e] = fu
-    return math.nan if w0.size == 0 else 0.0
+                for e in range(n):
+                    ww[e] = (min(max(wm[e] / k[K_E_SS], k[K_E_LO]), k[K_E_HI])
+                             - k[K_E_SP_OFF]) / k[K_E_SP_SCALE]
+                    tt[e] = k[K_E_T0]
+                _powers(n, ww, px)
+                _powers(n, tt, py)
+                _poly_block(n, px, py, fei, fej, fc, ps)
+                for e in range(n):
+                    wmid = wm[e]
+                    f = k[K_E_TSS] * max(ps[e], 0.0)
+                    if not (wmid > 0.0 and wmid >= k[K_E_FIRING]):
+                        f = 0.0
+                    fuel[b0 + e] += _fade(wmid, k) * f * h
+    return 0.0
+
+
+@njit(cache=True, nogil=True)
+def machine_loss(tau_nm, omega_rad_s, k, sei, sej, sc, pei, pej, pc, out):  # type: ignore[no-untyped-def]
+    """ElectricMachine.loss_w for flat arrays of one size (the constants in the slots
+    K_G_*, of this machine): writes ``out``."""
+    nx = 1
+    for i in sei:
+        nx = max(nx, i)
+    for i in pei:
+        nx = max(nx, i)
+    ny = 1
+    for j in sej:
+        ny = max(ny, j)
+    for j in pej:
+        ny = max(ny, j)
+    B = 64
+    px = np.ones((nx + 1, B))
+    py = np.ones((ny + 1, B))
+    tt = np.empty(B)
+    ww = np.empty(B)
+    sg = np.empty(B)
+    rr = np.empty(B)
+    ps = np.empty(B)
+    for b0 in range(0, tau_nm.size, B):
+        n = min(B, tau_nm.size - b0)
+        for e in range(n):
+            tau = tau_nm[b0 + e] / k[K_G_TS]
+            omega = omega_rad_s[b0 + e] / k[K_G_SS]
+            abs_tau = abs(tau)
+            aw = abs(omega)
+            env = min(k[K_G_TMAX], k[K_G_PMAX] / max(aw, k[K_G_CORNER]))
+            tau_in = min(abs_tau, env)
+            tt[e] = tau_in / k[K_G_FTS]
+            ww[e] = min(aw, k[K_G_WDOM]) / k[K_G_FSS]
+            sg[e] = _sign(tau * omega)
+            rr[e] = abs_tau / tau_in if tau_in > 0.0 else 1.0
+        _powers(n, tt, px)
+        _powers(n, ww, py)
+        _poly_block(n, px, py, sei, sej, sc, ps)
+        _poly_block(n, px, py, pei, pej, pc, tt)
+        for e in range(n):
+            loss = max(ps[e] + sg[e] * tt[e], 0.0)
+            ratio = rr[e]
+            out[b0 + e] = k[K_G_TSS] * (loss * ratio * ratio)
+    return 0.0

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from .components import FIRING_FRACTION_OF_IDLE, Components
+from .components import FIRING_FRACTION_OF_IDLE, Components, ElectricMachine
 from .dynamics import Mode, PowertrainModel
 
 __all__ = ['SwitchEnergy', 'SwitchCosts']
@@ -68,6 +68,12 @@ class SwitchCosts:
         self._eps1, self._eps2 = d.eps1, d.eps2
         self._i_e = d.inertia_engine_kg_m2
         self._i_r1 = d.inertia_ring1_kg_m2
+
+    def _loss(self, machine: ElectricMachine, tau_nm: npt.ArrayLike,
+              omega_rad_s: npt.ArrayLike) -> FloatArray:
+        """``machine.loss_w``, the one place the prices evaluate a machine's loss map (a
+        subclass may evaluate it compiled, with the same numbers)."""
+        return machine.loss_w(tau_nm, omega_rad_s)
 
     def _ev_motor_torque(self, v: float, a: float) -> float:
         dem = self.model.demand_torques(Mode.EV, v, a, moving=v > 0.0 or a > 0.0)
@@ -129,7 +135,7 @@ class SwitchCosts:
         tau_m0 = self._ev_motor_torque(v, a)
         tau_m = tau_m0 - tau_cl / self._eps2
         mot = self.components.motor
-        p_m = (tau_m - tau_m0) * w_m + mot.loss_w(tau_m, w_m) - mot.loss_w(tau_m0, w_m)
+        p_m = (tau_m - tau_m0) * w_m + self._loss(mot, tau_m, w_m) - self._loss(mot, tau_m0, w_m)
         return self._integrate(w0, tau_g, a, v, p_m, dt_s, fuelled)
 
     def _integrate(self, w0: FloatArray, tau_g: FloatArray, a: npt.ArrayLike,
@@ -150,6 +156,19 @@ class SwitchCosts:
             dw = (self.engine_torque_on_ramp_nm(w_now, fuelled) + (1 + e1) * tau_g
                   - c[0, 1] * a) / c[0, 0]
             return np.where((w_now <= 0.0) & (dw < 0.0), 0.0, dw)   # held at rest
+        if w.ndim == 0:
+            # one point: the model's scalar formulas (loss map and fuel map of a point),
+            # one midpoint after the other
+            energy = np.zeros(w.shape)
+            fuel = np.zeros(w.shape)
+            for _ in range(_N_POINTS):
+                w_mid0 = np.maximum(w + 0.5 * h * accel(w), 0.0)
+                w_g0 = (1 + e1) * w_mid0 - e1 * g * v                         # eq. (16)
+                energy += (tau_g * w_g0 + self._loss(gen, tau_g, w_g0) + p_m) * h
+                if fuelled:
+                    fuel += self.fade_in(w_mid0) * eng.fuel_rate_g_s(w_mid0, 0.0) * h
+                w = np.maximum(w + h * accel(w_mid0), 0.0)
+            return energy, fuel
         # the speed along the step first (it needs only the engine's torque), then the
         # machines' power and the fuel at all its midpoints at once: the same expressions
         # element by element, summed in the same order as one midpoint after the other
@@ -158,7 +177,7 @@ class SwitchCosts:
             w_mid[i] = np.maximum(w + 0.5 * h * accel(w), 0.0)
             w = np.maximum(w + h * accel(w_mid[i]), 0.0)
         w_g = (1 + e1) * w_mid - e1 * g * v                                   # eq. (16)
-        power = (tau_g * w_g + gen.loss_w(tau_g, w_g) + p_m) * h
+        power = (tau_g * w_g + self._loss(gen, tau_g, w_g) + p_m) * h
         energy = np.zeros(w.shape)
         for i in range(_N_POINTS):
             energy += power[i]
@@ -260,10 +279,10 @@ class SwitchCosts:
         w_g_to = (1 + e1) * w1 - e1 * g * v
         w_g_from = (1 + e1) * w0 - e1 * g * v
         gen, mot, eng = self.components.generator, self.components.motor, self.components.engine
-        e_ramp = (tau_g_r * w_g_mid + gen.loss_w(tau_g_r, w_g_mid)
-                  + tau_m_r * w_m + mot.loss_w(tau_m_r, w_m)) * dt_s
-        e_held = (tau_g_h * w_g_to + gen.loss_w(tau_g_h, w_g_to)
-                  + tau_m_h * w_m + mot.loss_w(tau_m_h, w_m)) * dt_s
+        e_ramp = (tau_g_r * w_g_mid + self._loss(gen, tau_g_r, w_g_mid)
+                  + tau_m_r * w_m + self._loss(mot, tau_m_r, w_m)) * dt_s
+        e_held = (tau_g_h * w_g_to + self._loss(gen, tau_g_h, w_g_to)
+                  + tau_m_h * w_m + self._loss(mot, tau_m_h, w_m)) * dt_s
         off = 0.5 / np.sqrt(3.0)
         fuel = 0.5 * (eng.fuel_rate_g_s(w0 + (0.5 - off) * (w1 - w0), tau)
                       + eng.fuel_rate_g_s(w0 + (0.5 + off) * (w1 - w0), tau)) * dt_s
