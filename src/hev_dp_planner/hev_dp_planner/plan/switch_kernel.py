@@ -155,8 +155,8 @@ def machine_loss(machine: ElectricMachine, tau_nm: npt.ArrayLike,
     return out.reshape(shape)
 
 
-def integrate(sw: SwitchCosts, w0: FloatArray, tau_g: FloatArray, a: npt.ArrayLike,
-              v: npt.ArrayLike, p_m: FloatArray, dt_s: float, n_points: int,
+def integrate(sw: SwitchCosts, w0: FloatArray, tau_g: FloatArray, a: float | FloatArray,
+              v: float | FloatArray, p_m: FloatArray, dt_s: float, n_points: int,
               fuelled: bool) -> tuple[FloatArray, FloatArray]:
     """``SwitchCosts._integrate`` compiled: the battery energy and the fuel of w0's shape."""
     mod = _load()

@@ -10,7 +10,6 @@ order, without fast math, so the two agree to the bit. Compiled with ``cache=Tru
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from numba import njit

@@ -138,8 +138,8 @@ class SwitchCosts:
         p_m = (tau_m - tau_m0) * w_m + self._loss(mot, tau_m, w_m) - self._loss(mot, tau_m0, w_m)
         return self._integrate(w0, tau_g, a, v, p_m, dt_s, fuelled)
 
-    def _integrate(self, w0: FloatArray, tau_g: FloatArray, a: npt.ArrayLike,
-                   v: npt.ArrayLike, p_m: FloatArray, dt_s: float,
+    def _integrate(self, w0: FloatArray, tau_g: FloatArray, a: float | FloatArray,
+                   v: float | FloatArray, p_m: FloatArray, dt_s: float,
                    fuelled: bool) -> tuple[FloatArray, FloatArray]:
         """:meth:`_spin`'s integration along the step (midpoint rule, ``_N_POINTS`` steps)
         from the engine speed ``w0``, MG1's torque ``tau_g`` and MG2's extra power ``p_m``
