@@ -254,3 +254,18 @@ def test_prices_of_the_centre_columns_equal_those_of_every_column(problem):
     for x, y in zip(fast[:2], every[:2]):
         assert np.array_equal(x[:, :, slots], y[:, :, slots])
     assert np.array_equal(fast[2], every[2])
+
+
+def test_packed_stage_unpacks_to_the_same_stage(problem):
+    """A table worker sends the evaluated controls only; the stage unpacked is the one
+    packed, to the bit."""
+    bt, stages = _tables(problem)
+    for s in stages[:20]:
+        packed = bt.pack(s)
+        assert packed[1].size == bt.n_u_eval
+        t = bt.unpack(packed)
+        assert np.array_equal(t.base.cost, s.base.cost)
+        assert np.array_equal(t.base.dx, s.base.dx)
+        assert t.to_state is s.to_state and t.slot is s.slot
+        assert np.array_equal(t.extra_cost, s.extra_cost)
+        assert np.array_equal(t.extra_dx, s.extra_dx)

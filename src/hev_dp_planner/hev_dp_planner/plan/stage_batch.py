@@ -411,11 +411,21 @@ class BatchTables:
     def pack(self, stage: ModalStage) -> tuple:
         """A compact modal stage without its shared arrays (for a table worker's pipe)."""
         assert stage.base is not None
-        return ('modal', stage.base.cost, stage.base.dx, stage.to_state is self.to_state[True],
+        cost, dx = stage.base.cost, stage.base.dx
+        if self.compact:
+            # only the evaluated controls (the others are +inf, dx 0 in every table)
+            cost, dx = cost[self.eval_idx], dx[self.eval_idx]
+        return ('modal', cost, dx, stage.to_state is self.to_state[True],
                 stage.extra_cost, stage.extra_dx, stage.aliases)
 
     def unpack(self, packed: tuple) -> ModalStage:
         _, cost, dx, cut, xc, xd, aliases = packed
+        if self.compact:
+            cost_e, dx_e = cost, dx
+            cost = np.full(self.n_u, np.inf)
+            dx = np.zeros(self.n_u)
+            cost[self.eval_idx] = cost_e
+            dx[self.eval_idx] = dx_e
         return ModalStage.switched(StageTable._trusted(cost, dx), self.to_state[bool(cut)],
                                    self.slot, xc, xd, aliases, shifted=self.speed_state)
 
