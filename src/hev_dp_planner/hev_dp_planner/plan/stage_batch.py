@@ -18,10 +18,13 @@ pass of numpy per chunk of some 2^18 numbers instead of one per step:
   MG1's power over omega_e; only those rows are evaluated on the whole grid;
 - MG1's loss on the grid is separable: two stacked matrix products per chunk;
 - the drivable formulation's switch costs (:class:`~hev_sim_node.model.switching.SwitchCosts`)
-  are integrated for many steps at once with the lead's own ``SwitchCosts._spin``; for the
-  clutch impact from EV (engine at rest) the speeds after it are linear in v, so one
-  impact at 1 m/s gives them for every step, and the energies follow from the model's
-  ``kinetic_energy_j`` on arrays.
+  are integrated for many steps at once with the lead's own ``SwitchCosts._spin`` (its
+  integration and the machines' loss map compiled by :mod:`.switch_kernel` when numba is
+  loaded, the same numbers); for the clutch impact from EV (engine at rest) the speeds
+  after it are linear in v, so one impact at 1 m/s gives them for every step, and the
+  energies follow from the model's ``kinetic_energy_j`` on arrays;
+- with the engine-speed state power-split runs at the bands' centre columns only: only
+  those columns are evaluated (tables and switch prices), the others' controls are +inf.
 
 The per-step path stays in :mod:`~hev_dp_planner.plan.problem` as the reference; the tests
 compare both on routes whose steps do not repeat (``test_stage_batch.py``): equal
