@@ -258,6 +258,12 @@ class BatchTables:
             1 + n_tau + (np.arange(n_tau)[:, None] * n_w + self.eval_cols[None, :]).ravel(),
             np.arange(1 + n_tau + n_tau * n_w, self.n_u)]).astype(np.int64)
         self.n_u_eval = self.eval_idx.size
+        # the evaluated columns as a slice when they are evenly spaced (the bands' centres
+        # are): the tables are widened by strided copies instead of an index
+        step = int(self.eval_cols[1] - self.eval_cols[0]) if n_e > 1 else 1
+        self._eval_slice = (slice(int(self.eval_cols[0]), int(self.eval_cols[-1]) + 1, step)
+                            if n_e and np.array_equal(np.diff(self.eval_cols), np.full(
+                                n_e - 1, step)) and step > 0 else None)
         self.fuel_row_eval = self.fuel_row[self.eval_idx]
         self.split_ok_eval = self.split_ok_static[:, self.eval_cols]
         self.rows_charge_limited = 0
@@ -380,11 +386,7 @@ class BatchTables:
             is_cut = prices[2][i:i + S]                         # type: ignore[index]
             if self.compact:
                 # the controls not evaluated: power-split off the bands' centre speeds
-                cost_e, dx_e = cost, dx
-                cost = np.full((v0.size, self.n_u), np.inf)
-                dx = np.zeros((v0.size, self.n_u))
-                cost[:, self.eval_idx] = cost_e
-                dx[:, self.eval_idx] = dx_e
+                cost, dx = self._widen(cost, dx)
             elif self.speed_state:
                 # power-split runs at the bands' centre speeds only
                 cost[:, self.off_centre] = np.inf
@@ -411,6 +413,30 @@ class BatchTables:
         xc = fuel_g - (gamma * u_q) * xd                                     # eq. (33), (36)
         return xc, xd
 
+    def _widen(self, cost_e: np.ndarray, dx_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tables of the evaluated controls (``(..., n_u_eval)``) widened to every control of
+        the grid: +inf and dx 0 where not evaluated."""
+        lead = cost_e.shape[:-1]
+        cost = np.full(lead + (self.n_u,), np.inf)
+        dx = np.zeros(lead + (self.n_u,))
+        sl = self._eval_slice
+        if sl is None:
+            cost[..., self.eval_idx] = cost_e
+            dx[..., self.eval_idx] = dx_e
+            return cost, dx
+        f = 1 + self.n_tau
+        n_w, n_e = self.n_w, self.eval_cols.size
+        for full, part in ((cost, cost_e), (dx, dx_e)):
+            full[..., :f] = part[..., :f]
+            wide = np.reshape(full[..., f:f + self.n_tau * n_w], lead + (self.n_tau, n_w),
+                              copy=False)
+            wide[..., sl] = np.reshape(part[..., f:f + self.n_tau * n_e],
+                                       lead + (self.n_tau, n_e))
+            tail = self.n_u - (f + self.n_tau * n_w)
+            if tail:
+                full[..., self.n_u - tail:] = part[..., self.n_u_eval - tail:]
+        return cost, dx
+
     def pack(self, stage: ModalStage) -> tuple:
         """A compact modal stage without its shared arrays (for a table worker's pipe)."""
         assert stage.base is not None
@@ -424,11 +450,7 @@ class BatchTables:
     def unpack(self, packed: tuple) -> ModalStage:
         _, cost, dx, cut, xc, xd, aliases = packed
         if self.compact:
-            cost_e, dx_e = cost, dx
-            cost = np.full(self.n_u, np.inf)
-            dx = np.zeros(self.n_u)
-            cost[self.eval_idx] = cost_e
-            dx[self.eval_idx] = dx_e
+            cost, dx = self._widen(cost, dx)
         return ModalStage.switched(StageTable._trusted(cost, dx), self.to_state[bool(cut)],
                                    self.slot, xc, xd, aliases, shifted=self.speed_state)
 
