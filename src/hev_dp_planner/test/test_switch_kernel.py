@@ -269,3 +269,27 @@ def test_packed_stage_unpacks_to_the_same_stage(problem):
         assert t.to_state is s.to_state and t.slot is s.slot
         assert np.array_equal(t.extra_cost, s.extra_cost)
         assert np.array_equal(t.extra_dx, s.extra_dx)
+
+
+def test_huge_pages_are_off_while_tables_are_built_and_restored(problem, monkeypatch):
+    from numpy._core import multiarray
+    monkeypatch.delenv('NUMPY_MADVISE_HUGEPAGE', raising=False)
+    seen = []
+    bt = stage_batch.BatchTables(problem)
+    real = bt._chunk
+
+    def spy(*a, **k):
+        seen.append(multiarray._get_madvise_hugepage())
+        return real(*a, **k)
+    monkeypatch.setattr(bt, '_chunk', spy)
+    before = multiarray._set_madvise_hugepage(True)
+    try:
+        bt.tables([0, 1, 2])
+        assert seen and not any(seen)
+        assert multiarray._get_madvise_hugepage()
+        seen.clear()
+        monkeypatch.setenv('NUMPY_MADVISE_HUGEPAGE', '1')     # the user's choice stays
+        bt.tables([3, 4])
+        assert seen and all(seen)
+    finally:
+        multiarray._set_madvise_hugepage(before)

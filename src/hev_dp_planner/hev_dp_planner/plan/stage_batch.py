@@ -33,10 +33,14 @@ feasibility, cost and dx within 1e-12.
 
 from __future__ import annotations
 
+import os
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy._core import multiarray as np_multiarray
 
 from hev_sim_node.model.dynamics import Mode
 from hev_sim_node.model.limited_demand import limited_demand
@@ -71,6 +75,24 @@ class _Laps:
 
 #: numbers per chunk of steps x controls (a few MB: the temporaries stay in cache)
 CHUNK_ELEMENTS = 1 << 18
+
+
+@contextmanager
+def _small_pages() -> Iterator[None]:
+    """numpy's ``madvise`` of huge pages for new large arrays switched off while tables are
+    built (and restored): with the kernel's transparent huge pages in ``madvise`` mode and
+    fragmented memory, every first touch of a fresh table then waits for a compaction
+    (measured here: 20 ms against 3 ms to fill 8.7 MB of new memory; UDDS case 4's tables
+    are 270 MB). An explicit ``NUMPY_MADVISE_HUGEPAGE`` in the environment is left alone."""
+    setter = getattr(np_multiarray, '_set_madvise_hugepage', None)
+    if setter is None or 'NUMPY_MADVISE_HUGEPAGE' in os.environ:
+        yield
+        return
+    before = setter(False)
+    try:
+        yield
+    finally:
+        setter(before)
 
 #: slots of the drivable formulation's switch costs (per control class; split per omega_e)
 SLOT_EV, SLOT_EV_BRAKE, SLOT_PAR, SLOT_CUT, SLOT_SPLIT0 = 0, 1, 2, 3, 4
@@ -365,6 +387,11 @@ class BatchTables:
         pr = self.p
         if pr.state_dependent:
             return [pr._stage(k) for k in steps]
+        with _small_pages():
+            return self._tables(steps)
+
+    def _tables(self, steps: list[int]) -> list[StageTable | ModalStage]:
+        pr = self.p
         out: list[StageTable | ModalStage] = []
         S = self.chunk_steps()
         v_route = pr.cycle.speed_m_s
@@ -450,7 +477,8 @@ class BatchTables:
     def unpack(self, packed: tuple) -> ModalStage:
         _, cost, dx, cut, xc, xd, aliases = packed
         if self.compact:
-            cost, dx = self._widen(cost, dx)
+            with _small_pages():
+                cost, dx = self._widen(cost, dx)
         return ModalStage.switched(StageTable._trusted(cost, dx), self.to_state[bool(cut)],
                                    self.slot, xc, xd, aliases, shifted=self.speed_state)
 
