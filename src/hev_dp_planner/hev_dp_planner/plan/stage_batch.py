@@ -18,10 +18,13 @@ pass of numpy per chunk of some 2^18 numbers instead of one per step:
   MG1's power over omega_e; only those rows are evaluated on the whole grid;
 - MG1's loss on the grid is separable: two stacked matrix products per chunk;
 - the drivable formulation's switch costs (:class:`~hev_sim_node.model.switching.SwitchCosts`)
-  are integrated for many steps at once with the lead's own ``SwitchCosts._spin``; for the
-  clutch impact from EV (engine at rest) the speeds after it are linear in v, so one
-  impact at 1 m/s gives them for every step, and the energies follow from the model's
-  ``kinetic_energy_j`` on arrays.
+  are integrated for many steps at once with the lead's own ``SwitchCosts._spin`` (its
+  integration and the machines' loss map compiled by :mod:`.switch_kernel` when numba is
+  loaded, the same numbers); for the clutch impact from EV (engine at rest) the speeds
+  after it are linear in v, so one impact at 1 m/s gives them for every step, and the
+  energies follow from the model's ``kinetic_energy_j`` on arrays;
+- with the engine-speed state power-split runs at the bands' centre columns only: only
+  those columns are evaluated (tables and switch prices), the others' controls are +inf.
 
 The per-step path stays in :mod:`~hev_dp_planner.plan.problem` as the reference; the tests
 compare both on routes whose steps do not repeat (``test_stage_batch.py``): equal
@@ -30,15 +33,21 @@ feasibility, cost and dx within 1e-12.
 
 from __future__ import annotations
 
+import os
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy._core import multiarray as np_multiarray
 
 from hev_sim_node.model.dynamics import Mode
 from hev_sim_node.model.limited_demand import limited_demand
 from hev_sim_node.model.params import RPM_TO_RAD_S
-from hev_sim_node.model.switching import SwitchCosts
+from hev_sim_node.model.switching import _N_POINTS, SwitchCosts
+
+from hev_dp_planner.plan import switch_kernel
 
 from hev_dp_planner.solver.dp_core import StageTable
 from hev_dp_planner.solver.dp_modal import ModalStage
@@ -67,6 +76,24 @@ class _Laps:
 #: numbers per chunk of steps x controls (a few MB: the temporaries stay in cache)
 CHUNK_ELEMENTS = 1 << 18
 
+
+@contextmanager
+def _small_pages() -> Iterator[None]:
+    """numpy's ``madvise`` of huge pages for new large arrays switched off while tables are
+    built (and restored): with the kernel's transparent huge pages in ``madvise`` mode and
+    fragmented memory, every first touch of a fresh table then waits for a compaction
+    (measured here: 20 ms against 3 ms to fill 8.7 MB of new memory; UDDS case 4's tables
+    are 270 MB). An explicit ``NUMPY_MADVISE_HUGEPAGE`` in the environment is left alone."""
+    setter = getattr(np_multiarray, '_set_madvise_hugepage', None)
+    if setter is None or 'NUMPY_MADVISE_HUGEPAGE' in os.environ:
+        yield
+        return
+    before = setter(False)
+    try:
+        yield
+    finally:
+        setter(before)
+
 #: slots of the drivable formulation's switch costs (per control class; split per omega_e)
 SLOT_EV, SLOT_EV_BRAKE, SLOT_PAR, SLOT_CUT, SLOT_SPLIT0 = 0, 1, 2, 3, 4
 
@@ -86,6 +113,21 @@ class _ArraySwitchCosts(SwitchCosts):
         if v.ndim == 0 and a.ndim == 0:
             return super()._ev_motor_torque(float(v), float(a))
         return self._ev_motor_torque_array(*np.broadcast_arrays(v, a))
+
+    def _integrate(self, w0, tau_g, a, v, p_m, dt_s, fuelled):  # type: ignore[no-untyped-def]
+        """The compiled integration when the kernel runs (:mod:`.switch_kernel`, the same
+        numbers to the bit), else the numpy one."""
+        if switch_kernel.kernel_ready():
+            return switch_kernel.integrate(self, w0, tau_g, a, v, p_m, dt_s, _N_POINTS,
+                                           fuelled)
+        return super()._integrate(w0, tau_g, a, v, p_m, dt_s, fuelled)
+
+    def _loss(self, machine, tau_nm, omega_rad_s):  # type: ignore[no-untyped-def]
+        """The compiled loss map when the kernel runs (arrays only: a point of Python
+        floats takes the model's scalar formula either way)."""
+        if switch_kernel.kernel_ready() and (np.ndim(tau_nm) or np.ndim(omega_rad_s)):
+            return switch_kernel.machine_loss(machine, tau_nm, omega_rad_s)
+        return machine.loss_w(tau_nm, omega_rad_s)
 
 
 def _polyval_rows(x: np.ndarray, coef: np.ndarray) -> np.ndarray:
@@ -195,7 +237,7 @@ class BatchTables:
     """
 
     def __init__(self, problem: HevDpProblem, i_tau: np.ndarray | None = None,
-                 i_w: np.ndarray | None = None) -> None:
+                 i_w: np.ndarray | None = None, all_columns: bool = False) -> None:
         self.p = problem
         pr = problem
         # a sub-grid (i_tau, i_w) of the problem's (the few candidates of a feasibility
@@ -223,6 +265,29 @@ class BatchTables:
         self.fuel_row = np.concatenate([[0.0], np.zeros(n_tau), split_fuel,
                                         np.zeros(2 if pr.formulation == 'drivable' else 0)])
         self.drivable = pr.formulation == 'drivable'
+        # the engine-speed columns whose power-split controls are evaluated: with the
+        # engine-speed state power-split runs at the bands' centres only, the other columns'
+        # controls are infeasible in every step (+inf, dx 0 in the tables, never evaluated)
+        # (``all_columns``: every column, the reference the tests compare with)
+        self.eval_cols = np.arange(n_w)
+        if self.drivable and pr.speed_state and not all_columns:
+            self.eval_cols = np.flatnonzero(pr.column_is_centre[i_w])
+        n_e = self.eval_cols.size
+        self.compact = n_e < n_w
+        #: the controls evaluated (their index in the table), in the order _chunk gives them
+        self.eval_idx = np.concatenate([
+            np.arange(1 + n_tau),
+            1 + n_tau + (np.arange(n_tau)[:, None] * n_w + self.eval_cols[None, :]).ravel(),
+            np.arange(1 + n_tau + n_tau * n_w, self.n_u)]).astype(np.int64)
+        self.n_u_eval = self.eval_idx.size
+        # the evaluated columns as a slice when they are evenly spaced (the bands' centres
+        # are): the tables are widened by strided copies instead of an index
+        step = int(self.eval_cols[1] - self.eval_cols[0]) if n_e > 1 else 1
+        self._eval_slice = (slice(int(self.eval_cols[0]), int(self.eval_cols[-1]) + 1, step)
+                            if n_e and np.array_equal(np.diff(self.eval_cols), np.full(
+                                n_e - 1, step)) and step > 0 else None)
+        self.fuel_row_eval = self.fuel_row[self.eval_idx]
+        self.split_ok_eval = self.split_ok_static[:, self.eval_cols]
         self.rows_charge_limited = 0
         self.rows_total = 0
         gfit = pr.components.generator.fit
@@ -235,6 +300,10 @@ class BatchTables:
             self._no_nan = bat.max_discharge_power_w * 4.0 * r < u * u * (1 - 1e-12)
         if self.drivable:
             self.sw = _ArraySwitchCosts(pr.exact, pr.components, pe.start_fuel_g)
+            if pr.speed_state:
+                # the engine-speed state's solver loads numba anyway: loaded here, before a
+                # table worker forks, both processes price the switches compiled
+                switch_kernel.preload()
             # split columns the drivable formulation can run (fuelled, at or above firing)
             self.w_split = self.w_grid
             self.split_cols = np.flatnonzero(self.split_ok_static.any(axis=0))
@@ -247,6 +316,11 @@ class BatchTables:
             self.slot_ref = np.zeros(SLOT_SPLIT0 + n_w, dtype=np.int64)
             if not self.subgrid:
                 self.slot_ref[self.slot] = pr.switch_reference_controls
+            # the same in the layout of the evaluated controls (-> 0 where not evaluated)
+            inv = np.full(self.n_u, -1, dtype=np.int64)
+            inv[self.eval_idx] = np.arange(self.n_u_eval)
+            self.slot_ref_ok = inv[self.slot_ref] >= 0
+            self.slot_ref_eval = np.maximum(inv[self.slot_ref], 0)
             mode = np.concatenate([[Mode.EV], np.full(n_tau, Mode.PARALLEL),
                                    np.full(n_tau * n_w, Mode.SPLIT),
                                    [Mode.EV, Mode.PARALLEL]]).astype(np.int64)
@@ -259,6 +333,10 @@ class BatchTables:
                 centre = pr.column_is_centre[col]
                 self.off_centre = np.flatnonzero(np.concatenate([
                     np.zeros(1 + n_tau, dtype=bool), ~centre, np.zeros(2, dtype=bool)]))
+                # power-split runs at the bands' centres only: the other columns' controls
+                # are infeasible in every step, their prices never used (left 0, as those
+                # of the columns below idle)
+                self.split_cols = self.split_cols[pr.column_is_centre[i_w[self.split_cols]]]
                 self._init_prices_per_band()
             to_cut = mode.copy()
             to_cut[-1] = STATE_PARALLEL_CUT
@@ -292,7 +370,7 @@ class BatchTables:
 
     # ------------------------------------------------------------------ public
     def chunk_steps(self) -> int:
-        return max(1, CHUNK_ELEMENTS // self.n_u)
+        return max(1, CHUNK_ELEMENTS // self.n_u_eval)
 
     def feasible(self, v0: np.ndarray, v1: np.ndarray) -> np.ndarray:
         """Whether some control of this (sub-)grid meets each step from v0 to v1 (the
@@ -309,6 +387,11 @@ class BatchTables:
         pr = self.p
         if pr.state_dependent:
             return [pr._stage(k) for k in steps]
+        with _small_pages():
+            return self._tables(steps)
+
+    def _tables(self, steps: list[int]) -> list[StageTable | ModalStage]:
+        pr = self.p
         out: list[StageTable | ModalStage] = []
         S = self.chunk_steps()
         v_route = pr.cycle.speed_m_s
@@ -331,7 +414,10 @@ class BatchTables:
             cost, dx, p_b = self._chunk(v0, v1, with_power=True)
             fuel_s, e_s, is_cut, p_start, impossible = (x[i:i + S] for x in prices)
             xc, xd = self._switch_soc_prices(cost, p_b, fuel_s, e_s, p_start, impossible)
-            if self.speed_state:
+            if self.compact:
+                # the controls not evaluated: power-split off the bands' centre speeds
+                cost, dx = self._widen(cost, dx)
+            elif self.speed_state:
                 # power-split runs at the bands' centre speeds only
                 cost[:, self.off_centre] = np.inf
                 dx[:, self.off_centre] = 0.0
@@ -351,8 +437,10 @@ class BatchTables:
         ``HevDpProblem._modal_stage`` does for the mode-only state; ``impossible`` switches
         (the engine-speed state only) cost +inf."""
         pr = self.p
-        ref = self.slot_ref
-        p_ref = np.where(np.isfinite(cost[:, ref]), p_b[:, ref], 0.0)       # (S, n_slots)
+        ref = self.slot_ref_eval
+        # a slot whose reference control is not evaluated (off the bands' centres) is priced
+        # at 0 W: its controls are infeasible in every step
+        p_ref = np.where(np.isfinite(cost[:, ref]) & self.slot_ref_ok, p_b[:, ref], 0.0)
         p_ref = np.repeat(p_ref[:, None, :], e_j.shape[1], axis=1)          # (S, D, n_slots)
         if self.speed_state:
             p_ref[:, Mode.EV, SLOT_SPLIT0 + self.split_cols] = p_start[:, None]
@@ -366,14 +454,45 @@ class BatchTables:
         xc = np.where(impossible, np.inf, xc)
         return xc, xd
 
+    def _widen(self, cost_e: np.ndarray, dx_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tables of the evaluated controls (``(..., n_u_eval)``) widened to every control of
+        the grid: +inf and dx 0 where not evaluated."""
+        lead = cost_e.shape[:-1]
+        cost = np.full(lead + (self.n_u,), np.inf)
+        dx = np.zeros(lead + (self.n_u,))
+        sl = self._eval_slice
+        if sl is None:
+            cost[..., self.eval_idx] = cost_e
+            dx[..., self.eval_idx] = dx_e
+            return cost, dx
+        f = 1 + self.n_tau
+        n_w, n_e = self.n_w, self.eval_cols.size
+        for full, part in ((cost, cost_e), (dx, dx_e)):
+            full[..., :f] = part[..., :f]
+            wide = np.reshape(full[..., f:f + self.n_tau * n_w], lead + (self.n_tau, n_w),
+                              copy=False)
+            wide[..., sl] = np.reshape(part[..., f:f + self.n_tau * n_e],
+                                       lead + (self.n_tau, n_e))
+            tail = self.n_u - (f + self.n_tau * n_w)
+            if tail:
+                full[..., self.n_u - tail:] = part[..., self.n_u_eval - tail:]
+        return cost, dx
+
     def pack(self, stage: ModalStage) -> tuple:
         """A compact modal stage without its shared arrays (for a table worker's pipe)."""
         assert stage.base is not None
-        return ('modal', stage.base.cost, stage.base.dx, stage.to_state is self.to_state[True],
+        cost, dx = stage.base.cost, stage.base.dx
+        if self.compact:
+            # only the evaluated controls (the others are +inf, dx 0 in every table)
+            cost, dx = cost[self.eval_idx], dx[self.eval_idx]
+        return ('modal', cost, dx, stage.to_state is self.to_state[True],
                 stage.extra_cost, stage.extra_dx, stage.aliases)
 
     def unpack(self, packed: tuple) -> ModalStage:
         _, cost, dx, cut, xc, xd, aliases = packed
+        if self.compact:
+            with _small_pages():
+                cost, dx = self._widen(cost, dx)
         return ModalStage.switched(StageTable._trusted(cost, dx), self.to_state[bool(cut)],
                                    self.slot, xc, xd, aliases, shifted=self.speed_state)
 
@@ -416,20 +535,24 @@ class BatchTables:
         tau_g = np.broadcast_to(spl.tau_g_nm, (S, self.n_tau))
         tau_m_free = np.broadcast_to(spl.tau_m_nm, (S, self.n_tau))  # max(req, -limit)
         spl_feasible = np.broadcast_to(spl.feasible, (S, self.n_tau))
-        w_e = self.w_grid
-        w_g = pr.exact.generator_speed_rad_s(w_e[None, :], vc)            # eq. (16)
+        w_g = pr.exact.generator_speed_rad_s(self.w_grid[None, :], vc)    # eq. (16)
+        # where the charge limit can bind is decided on the whole grid (below), the rest
+        # on the evaluated columns only
+        w_g_lo = w_g.min(axis=1, keepdims=True)
+        w_g_hi = w_g.max(axis=1, keepdims=True)
+        if self.compact:
+            w_g = w_g[:, self.eval_cols]
         gen_ok = np.abs(w_g) <= p.generator.max_speed_rad_s                   # (S, n_w)
         # the charge limit: tau_m = max(tau_m_free, min(tau_m_batt, 0)) with
         # tau_m_batt = (-P_chg - tau_g w_g) / w_m; it can bind in a row only where
         # tau_m_free lies below its largest value over omega_e (exact, rounding-monotone)
         wm_pos = (w_m > 1e-9)[:, None]
         wm_div = np.maximum(w_m, 1e-9)[:, None]
-        pg_lo = np.minimum(tau_g * w_g.min(axis=1, keepdims=True),
-                           tau_g * w_g.max(axis=1, keepdims=True))
+        pg_lo = np.minimum(tau_g * w_g_lo, tau_g * w_g_hi)
         batt_hi = np.where(wm_pos, (-charge - pg_lo) / wm_div, -np.inf)
         rows2d = tau_m_free < np.minimum(batt_hi, 0.0)                       # (S, n_tau)
         gen_lim = gen.max_torque_nm(w_g)                                      # (S, n_w)
-        spl_ok = (spl_feasible[:, :, None] & self.split_ok_static[None, :, :]
+        spl_ok = (spl_feasible[:, :, None] & self.split_ok_eval[None, :, :]
                   & (np.abs(tau_g)[:, :, None] <= gen_lim[:, None, :] + 1e-9)
                   & gen_ok[:, None, :])
         lap('1-D torques and limits (EV, parallel, split) + split feasibility')
@@ -478,7 +601,7 @@ class BatchTables:
         p_b = np.concatenate(parts_p, axis=1)
         ok = np.concatenate(parts_ok, axis=1)
         ok &= motor_speed_ok[:, None]
-        fuel = np.broadcast_to(self.fuel_row, (S, self.n_u)).copy()
+        fuel = np.broadcast_to(self.fuel_row_eval, (S, self.n_u_eval)).copy()
         fuel[:, 1:1 + self.n_par] = par_fuel
         lap('assembly (EV, parallel, extras; concatenation)')
         cost, dx = self._base(p_b, fuel, ok)
@@ -643,19 +766,22 @@ class BatchTables:
             v_sp, a_sp = 0.5 * (vp0 + vp1), (vp1 - vp0) / dt
         else:
             v_sp, a_sp = v, a
-        p_start = sw.ev_drive_power_w(v_sp, a_sp) if self.speed_state else None
         w_after = np.maximum(self._impact[Mode.SPLIT][0] * v_sp, 0.0)
-        e_st, f_st = sw._spin(v_sp[:, None], a_sp[:, None], w_after[:, None], w_to, dt,
-                              fuelled=True)
+        # parallel -> power-split: MG1 takes the engine from k G_rf v to the new speed
+        w_par0 = pr.exact.parallel_engine_speed_rad_s(v)
+        # both spin-ups in one integration (element by element the same expressions)
+        e_sp, f_sp = sw._spin(np.stack([v_sp, v], axis=1)[:, :, None],
+                              np.stack([a_sp, a], axis=1)[:, :, None],
+                              np.stack([w_after, w_par0], axis=1)[:, :, None],
+                              w_to[:, None, :], dt, fuelled=True)
+        e_st, f_st, e_ps, f_ps = e_sp[:, 0], f_sp[:, 0], e_sp[:, 1], f_sp[:, 1]
         e_st = e_st + self._impact_energy(Mode.SPLIT, v_sp, a_sp)[:, None]
         e_j[:, Mode.EV, sp] = e_st
         fuel[:, Mode.EV, sp] = f_st + start_fuel
-        if p_start is not None:
-            impossible[:, Mode.EV, sp] = ~sw.within_battery(e_st, p_start[:, None], dt)
-        # parallel -> power-split: MG1 takes the engine from k G_rf v to the new speed
-        w_par0 = pr.exact.parallel_engine_speed_rad_s(v)
-        e_ps, f_ps = sw._spin(vc, ac, w_par0[:, None], w_to, dt, fuelled=True)
+        p_start = None
         if self.speed_state:
+            p_start = sw.ev_drive_power_w(v_sp, a_sp)
+            impossible[:, Mode.EV, sp] = ~sw.within_battery(e_st, p_start[:, None], dt)
             no_ps = ~sw.within_battery(e_ps, sw.ev_drive_power_w(v, a)[:, None], dt)
             impossible[:, Mode.PARALLEL, sp] = no_ps
             impossible[:, STATE_PARALLEL_CUT, sp] = no_ps
