@@ -10,8 +10,10 @@ that torque misses it two ways:
   100.3 rad/s against idle's 104.7, so the engine could not give the next step the torque the
   DP planned, and the battery carried that step. A larger MG1 torque reaches the limit
   earlier and holds the power there for more of the step: from standstill the 12 kW reach
-  about 115 rad/s within the second. The DP prices such a start at the limit for the whole
-  step (:meth:`hev_sim_node.model.switching.SwitchCosts.battery_limited`).
+  about 115 rad/s within the second, for about the energy of the ramp the DP books (from
+  standstill to idle 9.1 against 8.6 kJ); a start beyond what the battery gives within the
+  step is impossible for the DP
+  (:meth:`hev_sim_node.model.switching.SwitchCosts.within_battery`).
 - **Beyond the target.** The torque includes the engine's drag along the ramp; once the
   engine fires (at 95 % of idle) and idles, the drag is gone and MG1's surplus accelerates
   it on: a start to idle at 24 m/s ended at 174 rad/s, its extra kinetic energy drawn from
