@@ -19,11 +19,8 @@ from hev_sim_node.model.params import load_vehicle_params
 
 @pytest.fixture(scope='module')
 def plan():
-    # a second at rest, 0 -> 36 km/h in 6 s, cruise, stop: every row after the first has a
-    # distinct speed at start and end (the launch needs the engine, and the battery cannot
-    # spin it up beside the EV launch: it is started at standstill)
-    v = np.concatenate([[0.0], np.linspace(0.0, 10.0, 7), np.full(5, 10.0),
-                        np.linspace(8.0, 0.0, 5)])
+    # 0 -> 36 km/h in 6 s, cruise, stop: every row has a distinct speed at start and end
+    v = np.concatenate([np.linspace(0.0, 10.0, 7), np.full(5, 10.0), np.linspace(8.0, 0.0, 5)])
     cycle = DriveCycle('ramp', np.arange(v.size, dtype=float), v)
     return plan_route(load_vehicle_params(), cycle, GridSpec(0.02, 25.0, 500.0), 'baseline')
 

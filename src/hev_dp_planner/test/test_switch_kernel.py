@@ -208,7 +208,7 @@ def _route_and_previous(problem):
     """Each step's route speeds and those of the step before (a start is spun up there)."""
     v = problem.cycle.speed_m_s.astype(float)
     kp = np.maximum(np.arange(v.size - 1) - 1, 0)
-    return v[:-1], v[1:], v[kp], v[kp + 1]
+    return v[:-1], v[1:], v[kp], np.where(np.arange(v.size - 1) == 0, v[0], v[kp + 1])
 
 
 @needs_numba

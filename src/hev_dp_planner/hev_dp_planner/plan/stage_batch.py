@@ -401,10 +401,13 @@ class BatchTables:
         if self.drivable:
             # the switch costs: small arrays per step, so many steps at once
             lap = _Laps()
-            # a start is spun up in the step before (the planner's look-ahead)
+            # a start is spun up in the step before (the planner's look-ahead); before the
+            # route's first step the vehicle stood (or rolled) at the first speed
+            first = ks_all == 0
             kp = np.maximum(ks_all - 1, 0)
-            prices = self._switch_prices(v0_all, v1_all, v_route[kp].astype(float),
-                                         v_route[kp + 1].astype(float))
+            prices = self._switch_prices(
+                v0_all, v1_all, v_route[kp].astype(float),
+                np.where(first, v_route[0], v_route[kp + 1]).astype(float))
             lap('switch costs (drivable)')
         for i in range(0, ks_all.size, S):
             v0, v1 = v0_all[i:i + S], v1_all[i:i + S]
