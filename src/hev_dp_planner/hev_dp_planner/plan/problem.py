@@ -462,13 +462,15 @@ class HevDpProblem:
 
     def _usable(self, c: ControlSet) -> np.ndarray:
         """:meth:`_limits_ok`, and with the engine-speed state power-split only at the
-        bands' centre speeds (what the stage tables offer)."""
+        bands' centre speeds unless no control there meets the step (what the stage tables
+        offer, ``BatchTables._centres_only``)."""
         ok = self._limits_ok(c)
         if self.speed_state:
             col = np.rint(c.omega_e_rad_s / (self.grid.domega_e_rpm * RPM_TO_RAD_S))
             centre = self.column_is_centre[np.clip(col.astype(np.int64), 0,
                                                    self.column_is_centre.size - 1)]
-            ok = ok & ((c.mode != Mode.SPLIT) | centre)
+            on = ok & ((c.mode != Mode.SPLIT) | centre)
+            return on if on.any() else ok
         return ok
 
     def _limits_ok(self, c: ControlSet) -> np.ndarray:

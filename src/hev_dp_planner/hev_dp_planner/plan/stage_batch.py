@@ -329,14 +329,35 @@ class BatchTables:
             xc, xd = self._switch_soc_prices(cost, p_b, *(x[i:i + S] for x in prices[:2]))
             is_cut = prices[2][i:i + S]                         # type: ignore[index]
             if self.speed_state:
-                # power-split runs at the bands' centre speeds only
-                cost[:, self.off_centre] = np.inf
-                dx[:, self.off_centre] = 0.0
+                self._centres_only(cost, dx)
             out.extend(ModalStage.switched(
                 StageTable._trusted(cost[s], dx[s]), self.to_state[bool(is_cut[s])],
                 self.slot, xc[s], xd[s], self.aliases, shifted=self.speed_state)
                 for s in range(v0.size))
         return out
+
+    def _centres_only(self, cost: np.ndarray, dx: np.ndarray) -> None:
+        """The engine-speed state's power-split: at the bands' centre speeds only, except in
+        a step that no control there meets (in place, rows of steps).
+
+        Such a step asks for about the engine's full power: the centres of a 200-rpm band
+        can miss it where the engine's full-load torque falls between two points of the
+        torque grid (synthetic 7200's step 4411, case 2: 3200 rpm gives 134.7 Nm, the grid
+        130 or 135) and MG1 overspeeds at the next centre, while a column between them meets
+        it. In that step every column is offered, each leading to its nearest band (as a
+        measured speed does, :meth:`HevDpProblem.discrete_state_of`) at the prices into that
+        column, so that the step is driven rather than declared beyond the vehicle. Routes
+        without such a step (NEDC, UDDS, HWFET, synthetic 1800 and 3600) are unchanged."""
+        off = self.off_centre
+        on = np.isfinite(cost)
+        on[:, off] = False
+        rows = np.flatnonzero(on.any(axis=1))
+        if rows.size == cost.shape[0]:
+            cost[:, off] = np.inf
+            dx[:, off] = 0.0
+        elif rows.size:
+            cost[np.ix_(rows, off)] = np.inf
+            dx[np.ix_(rows, off)] = 0.0
 
     def _switch_soc_prices(self, cost: np.ndarray, p_b: np.ndarray, fuel_g: np.ndarray,
                            e_j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
