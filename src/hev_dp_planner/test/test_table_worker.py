@@ -87,6 +87,52 @@ def test_worker_hooks_run_in_the_worker_and_forget_claims():
         len(order), len(order) + 1)
 
 
+def _build_many(steps: list[int]) -> list[StageTable]:
+    return [_build(k) for k in steps]
+
+
+def test_runs_build_every_key_once_and_errors_reach_the_caller():
+    """With ``build_many`` both processes claim runs; no key is built twice, and a run that
+    fails is built one by one where its bad key raises."""
+    import time
+    order = [((k, k), k) for k in range(200)]
+    with TableWorker(_build, order, build_many=_build_many, chunk=16) as worker:
+        got = [float(worker.get(order[0][0]).cost[0])]
+        t_end = time.monotonic() + 20.0       # (until the worker has claimed a run)
+        while worker._ends[1] == len(order) - 1 and time.monotonic() < t_end:
+            time.sleep(0.01)
+        for key, k in order[1:]:
+            if k == 3:
+                with pytest.raises(TableError, match='nan'):
+                    worker.get(key)
+                continue
+            got.append(float(worker.get(key).cost[0]))
+    assert got == [float(k) for k in range(200) if k != 3]
+    assert worker.built_here > 0 and worker.built_by_worker > 0
+    assert worker.built_here + worker.built_by_worker == len(order) - 1
+
+
+def _big(k: int) -> StageTable:
+    return StageTable(cost=np.full(20_000, float(k)), dx=np.zeros(20_000))
+
+
+def test_worker_keeps_building_while_this_process_is_busy():
+    """A pipe holds about one table: the worker sends from a thread of its own, so that it
+    builds on while this process does not read (numba's load, a DP step)."""
+    import time
+    order = [((k, k), k) for k in range(120)]            # 120 tables of 320 kB
+    with TableWorker(_big, order, build_many=lambda ks: [_big(k) for k in ks],
+                     chunk=8) as worker:
+        assert float(worker.get(order[0][0]).cost[0]) == 0.0
+        t_end = time.monotonic() + 20.0
+        while worker._ends[1] >= worker._ends[0] and time.monotonic() < t_end:
+            time.sleep(0.01)              # not reading the pipe
+        assert worker._ends[1] < worker._ends[0]      # every entry claimed meanwhile
+        got = [float(worker.get(key).cost[0]) for key, _ in order]
+    assert got == [float(k) for k in range(120)]
+    assert worker.built_by_worker > 100
+
+
 def test_workers_env(monkeypatch):
     monkeypatch.setenv(WORKERS_ENV, '0')
     assert workers_wanted() == 0

@@ -96,6 +96,14 @@ def _worker_hooks(problem: HevDpProblem) -> tuple[Callable[[], None], Callable[[
     return start, sent
 
 
+def _batch_builder(problem: HevDpProblem) -> Callable[[list[int]], list] | None:
+    """The tables of several steps built as one batch, not memoised (what the table worker
+    and this process claim in runs); None where tables are built one step at a time."""
+    if problem.table_path != 'batch' or problem.state_dependent:
+        return None
+    return problem.batch_tables().tables
+
+
 def _backward_order(problem: HevDpProblem) -> list[tuple[tuple[float, float], int]]:
     """Distinct table keys not built yet (by the feasibility pre-scan) with a step each, in
     the order the backward pass needs them."""
@@ -393,7 +401,8 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
     use_worker = (workers_wanted() if workers is None else int(workers)) > 0 \
         and len(order) >= _MIN_TABLES_FOR_WORKER
     worker = TableWorker(problem.stage, order, problem.pack_stage, problem.unpack_stage,
-                         *_worker_hooks(problem)) if use_worker else None
+                         *_worker_hooks(problem), build_many=_batch_builder(problem),
+                         chunk=problem.chunk_steps) if use_worker else None
     stages = _CachedStages(problem, worker)
     modal = formulation == 'drivable'
     solution: DPSolution | ModalSolution

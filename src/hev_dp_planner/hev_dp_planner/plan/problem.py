@@ -583,13 +583,19 @@ class HevDpProblem:
             return self.batch_tables().unpack(packed)
         return packed
 
-    def _unbuilt_near(self, k: int) -> list[int]:
-        """Steps from k down (then up) whose tables are not built: one chunk's worth (the
-        backward pass asks for k, k-1, ...)."""
+    @property
+    def chunk_steps(self) -> int:
+        """How many steps' tables are built together (one batch of :meth:`build_stages`)."""
         from hev_dp_planner.plan.stage_batch import CHUNK_ELEMENTS
         want = max(1, CHUNK_ELEMENTS // max(self.n_controls_max, 1))
         if self.formulation == 'drivable':     # the switch costs gain from more steps
             want = max(want, 64)
+        return want
+
+    def _unbuilt_near(self, k: int) -> list[int]:
+        """Steps from k down (then up) whose tables are not built: one chunk's worth (the
+        backward pass asks for k, k-1, ...)."""
+        want = self.chunk_steps
         out: list[int] = []
         seen: set[tuple[float, float]] = set()
         for j in chain(range(k, -1, -1), range(k + 1, self.n_steps)):

@@ -6,7 +6,15 @@ a step with 10 SoC points is a fraction of a millisecond of Python. On two cores
 run at once: a forked worker builds tables from the *end* of the order (the steps the
 backward pass reaches last) while the main process builds from the front as it needs them
 and runs the DP in between. They meet in the middle; each table is built exactly once, by
-whichever process claims it first (a shared pair of counters under a lock).
+whichever process claims it first (a shared pair of counters under a lock). With
+``build_many`` both claim runs of ``chunk`` consecutive entries (a chunk is built as one
+batch, cheaper per table), each at most half of what is left unclaimed, so that the runs get
+shorter where the two meet and neither builds what the other has claimed.
+
+The worker sends from a thread of its own: a pipe holds about one table, and a worker that
+waited on it while this process is busy elsewhere (numba's load, a chunk of its own, a long
+DP step) would build about half the tables it could. The tables queued there are bounded
+(:data:`QUEUE_BYTES`).
 
 Threads do not help here (the table code and the DP hold the GIL most of the time; measured
 in session one). The worker is forked, so it starts in milliseconds with the problem already
@@ -20,7 +28,11 @@ from __future__ import annotations
 import gc
 import multiprocessing as mp
 import os
-from typing import Any, Callable, Hashable
+import threading
+from collections import deque
+from typing import Any, Callable, Hashable, Sequence
+
+import numpy as np
 
 from hev_dp_planner.solver.dp_core import StageTable
 
@@ -46,32 +58,124 @@ def workers_wanted() -> int:
     return int(raw)
 
 
+#: the tables the worker holds built but not yet sent, at most (bytes of their arrays)
+QUEUE_BYTES = 96 * 2**20
+
+
+def _nbytes(obj: Any) -> int:
+    """The bytes of the numpy arrays in ``obj`` (a table, or the tuple a pack makes)."""
+    if isinstance(obj, np.ndarray):
+        return int(obj.nbytes)
+    if isinstance(obj, (tuple, list)):
+        return sum(_nbytes(o) for o in obj)
+    if isinstance(obj, StageTable):
+        return int(obj.cost.nbytes + obj.dx.nbytes)
+    return 0
+
+
+class _Sender:
+    """The worker's sending thread: :meth:`put` queues a message (waiting while more than
+    ``limit`` bytes are queued), the thread sends them in order; :meth:`close` sends what is
+    left and waits for the thread."""
+
+    def __init__(self, conn: Any, limit: int = QUEUE_BYTES) -> None:
+        self._conn = conn
+        self._limit = limit
+        self._q: deque[tuple[Any, int]] = deque()
+        self._bytes = 0
+        self._cv = threading.Condition()
+        self._closing = False
+        self._failed: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name='hev-dp-tables-send',
+                                        daemon=True)
+        self._thread.start()
+
+    def put(self, item: Any, nbytes: int) -> None:
+        with self._cv:
+            while (self._bytes > 0 and self._bytes + nbytes > self._limit
+                   and self._failed is None):
+                self._cv.wait()
+            if self._failed is not None:
+                raise self._failed
+            self._q.append((item, nbytes))
+            self._bytes += nbytes
+            self._cv.notify_all()
+
+    def _run(self) -> None:
+        try:
+            while True:
+                with self._cv:
+                    while not self._q and not self._closing:
+                        self._cv.wait()
+                    if not self._q:
+                        return
+                    item, nbytes = self._q[0]
+                self._conn.send(item)
+                with self._cv:
+                    self._q.popleft()
+                    self._bytes -= nbytes
+                    self._cv.notify_all()
+        except BaseException as exc:  # noqa: BLE001 - the parent has gone: stop building
+            with self._cv:
+                self._failed = exc
+                self._q.clear()
+                self._cv.notify_all()
+
+    def close(self) -> None:
+        with self._cv:
+            self._closing = True
+            self._cv.notify_all()
+        self._thread.join()
+
+
+def _run_length(chunk: int, left: int) -> int:
+    """How many entries a claim takes: ``chunk``, at most half of the ``left`` unclaimed
+    (rounded up), at least one."""
+    return max(1, min(int(chunk), (left + 1) // 2))
+
+
 def _work(build: Callable[[int], StageTable], order: list[tuple[Hashable, int]],
           ends: Any, conn: Any, pack: Callable[[Any], Any] | None = None,
           start: Callable[[], None] | None = None,
-          sent: Callable[[int], None] | None = None) -> None:
-    """Worker: claim the last unclaimed entry of ``order``, build it, send it; repeat."""
+          sent: Callable[[int], None] | None = None,
+          build_many: Callable[[list[int]], Sequence[Any]] | None = None,
+          chunk: int = 1) -> None:
+    """Worker: claim the last unclaimed entry of ``order`` (a run of them with
+    ``build_many``), build it, queue it for the sending thread; repeat."""
+    sender = _Sender(conn)
     try:
         if start is not None:
             start()
         while True:
             with ends.get_lock():
-                i = ends[1]
-                if i < ends[0]:
+                hi = ends[1]
+                if hi < ends[0]:
                     break
-                ends[1] = i - 1
+                n = _run_length(chunk, hi - ends[0] + 1) if build_many is not None else 1
+                lo = hi - n + 1
+                ends[1] = lo - 1
+            steps = [order[i][1] for i in range(lo, hi + 1)]
             try:
-                table = build(order[i][1])
-            except Exception as exc:  # noqa: BLE001 - the parent rebuilds it and raises
-                conn.send((i, None, f'{type(exc).__name__}: {exc}'))
+                tables = (list(build_many(steps)) if build_many is not None
+                          else [build(steps[0])])
+            except Exception as exc:  # noqa: BLE001 - the parent rebuilds them and raises
+                for i in range(lo, hi + 1):
+                    sender.put((i, None, f'{type(exc).__name__}: {exc}'), 0)
                 continue
-            conn.send((i, table if pack is None else pack(table), ''))
-            del table
-            if sent is not None:
-                sent(order[i][1])
+            for i in range(lo, hi + 1):
+                item = tables[i - lo] if pack is None else pack(tables[i - lo])
+                tables[i - lo] = None
+                sender.put((i, item, ''), _nbytes(item))
+                del item
+                if sent is not None:
+                    sent(order[i][1])
+            del tables
     finally:
-        conn.send(None)
-        conn.close()
+        try:
+            sender.put(None, 0)
+            sender.close()
+        finally:
+            conn.close()
 
 
 def _trim_heap() -> None:
@@ -95,9 +199,13 @@ class TableWorker:
     ``pack`` (run in the worker) and ``unpack`` (here) turn a table into what goes through
     the pipe and back, e.g. to leave out arrays both processes already share (a compact
     modal stage's control classes). ``start()`` runs in the worker before it builds and
-    ``sent(step)`` after it has sent the table of ``step``: there the worker can let go of
-    what it holds and will not need (memoised tables; its memory is counted beside this
-    process's). :meth:`forget` drops a table this process has from elsewhere.
+    ``sent(step)`` after it has queued the table of ``step`` for sending: there the worker
+    can let go of what it holds and will not need (memoised tables; its memory is counted
+    beside this process's). :meth:`forget` drops a table this process has from elsewhere.
+
+    ``build_many(steps)`` (optional) builds the tables of several steps at once, in their
+    order (for both processes); each process then claims runs of up to ``chunk`` entries
+    (see the module's docstring). ``build`` stays the fallback for a run that failed.
     """
 
     def __init__(self, build: Callable[[int], StageTable],
@@ -105,8 +213,12 @@ class TableWorker:
                  pack: Callable[[Any], Any] | None = None,
                  unpack: Callable[[Any], Any] | None = None,
                  start: Callable[[], None] | None = None,
-                 sent: Callable[[int], None] | None = None) -> None:
+                 sent: Callable[[int], None] | None = None,
+                 build_many: Callable[[list[int]], Sequence[Any]] | None = None,
+                 chunk: int = 1) -> None:
         self._build = build
+        self._build_many = build_many
+        self._chunk = max(1, int(chunk))
         self._unpack = unpack
         self._order = order
         self._index = {key: i for i, (key, _) in enumerate(order)}
@@ -123,7 +235,8 @@ class TableWorker:
         gc.collect()
         _trim_heap()            # the worker's memory starts as a copy of this process's
         self._proc = ctx.Process(target=_work,
-                                 args=(build, order, self._ends, send, pack, start, sent),
+                                 args=(build, order, self._ends, send, pack, start, sent,
+                                       build_many, self._chunk),
                                  name='hev-dp-tables', daemon=True)
         self._proc.start()
         send.close()
@@ -142,10 +255,31 @@ class TableWorker:
         table = self._tables.get(i)
         if table is not None:
             return table
+        run: list[int] = []
         with self._ends.get_lock():
-            mine = i <= self._ends[1]
+            back = self._ends[1]
+            mine = i <= back
             if mine:
-                self._ends[0] = max(self._ends[0], i + 1)
+                front = max(self._ends[0], i + 1)
+                if self._build_many is not None:
+                    # a run from i on: the unclaimed entries after it, within half of
+                    # what is left
+                    n = _run_length(self._chunk, back - i + 1)
+                    run = [i] + list(range(front, min(back, i + n - 1) + 1))
+                    front = max(front, run[-1] + 1)
+                self._ends[0] = front
+        if run and self._build_many is not None:
+            try:
+                tables = list(self._build_many([self._order[j][1] for j in run]))
+            except Exception:  # noqa: BLE001 - built one by one below, where it raises
+                tables = []
+            for j, t in zip(run, tables):
+                self._tables[j] = t
+                self._done.add(j)
+            self.built_here += len(tables)
+            table = self._tables.get(i)
+            if table is not None:
+                return table
         if mine:
             table = self._build(self._order[i][1])
             self.built_here += 1
@@ -171,9 +305,9 @@ class TableWorker:
             with self._ends.get_lock():   # claimed, so that the worker does not build it
                 if i <= self._ends[1]:
                     self._ends[0] = max(self._ends[0], i + 1)
-            self._tables.pop(i, None)
+            if self._tables.pop(i, None) is None:     # (not one received from the worker)
+                self.from_elsewhere += 1
             self._done.add(i)
-            self.from_elsewhere += 1
 
     def _drain(self) -> None:
         """Take what the worker has sent (its pipe must not fill up: it would block there)."""
