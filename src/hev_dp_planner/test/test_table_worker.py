@@ -11,7 +11,8 @@ from hev_sim_node.model.params import load_vehicle_params
 from hev_dp_planner.solver.dp_core import StageTable
 from hev_dp_planner.errors import TableError
 from hev_dp_planner.plan.planning import plan_route
-from hev_dp_planner.plan.table_worker import WORKERS_ENV, TableWorker, workers_wanted
+from hev_dp_planner.plan.table_worker import (WORKERS_ENV, TableWorker, slot_bytes,
+                                              workers_wanted)
 
 
 def test_plan_with_worker_equals_plan_without():
@@ -131,6 +132,43 @@ def test_worker_keeps_building_while_this_process_is_busy():
         got = [float(worker.get(key).cost[0]) for key, _ in order]
     assert got == [float(k) for k in range(120)]
     assert worker.built_by_worker > 100
+
+
+def _packed(k: int) -> tuple:
+    n = 3000 if k % 7 else 5000          # every 7th too big for its slot: through the pipe
+    return ('packed', np.arange(n, dtype=float) + k, np.full((3, 4), k, dtype=np.int64),
+            bool(k % 2), {'k': k}, StageTable(np.full(5, float(k)), np.zeros(5)))
+
+
+def test_shared_slots_carry_the_arrays():
+    """With ``slot_bytes`` the worker's arrays come back equal, as arrays on the shared
+    memory (no copy); what does not fit its slot goes through the pipe."""
+    import time
+    order = [((k, k), k) for k in range(60)]
+    size = slot_bytes(_packed(1))
+    assert size % 4096 == 0 and size >= 3000 * 8 + 12 * 8 + 2 * 5 * 8
+    with TableWorker(_packed, order, build_many=lambda ks: [_packed(k) for k in ks],
+                     chunk=4, slot_bytes=size) as worker:
+        first = worker.get(order[0][0])
+        t_end = time.monotonic() + 20.0
+        while worker._ends[1] >= worker._ends[0] and time.monotonic() < t_end:
+            time.sleep(0.01)
+        got = [worker.get(key) for key, _ in order]
+    assert got[0] is first
+    shared = 0
+    for k, g in enumerate(got):
+        want = _packed(k)
+        assert g[0] == 'packed' and g[3] == want[3] and g[4] == want[4]
+        np.testing.assert_array_equal(g[1], want[1])
+        np.testing.assert_array_equal(g[2], want[2])
+        assert g[2].dtype == np.int64
+        assert isinstance(g[5], StageTable)
+        np.testing.assert_array_equal(g[5].cost, want[5].cost)
+        if k >= worker.built_here and k % 7:   # the worker's, in its slot
+            shared += 1
+            assert not g[1].flags.owndata and g[1].base is not None
+            assert g[1].flags.writeable and g[1].flags.c_contiguous
+    assert worker.built_by_worker > 0 and shared > 0
 
 
 def test_workers_env(monkeypatch):

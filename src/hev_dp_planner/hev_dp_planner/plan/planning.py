@@ -29,7 +29,7 @@ from hev_dp_planner.plan.feasibility import (INFEASIBLE_POLICIES, InfeasiblePoli
                                              achievable_route, infeasible_steps)
 from hev_dp_planner.plan.problem import (CASES, DEFAULT_SPEED_BAND_RPM, ControlSet, Formulation,
                                          GridSpec, HevDpProblem, ModelKind)
-from hev_dp_planner.plan.table_worker import TableWorker, workers_wanted
+from hev_dp_planner.plan.table_worker import TableWorker, slot_bytes, workers_wanted
 
 __all__ = ['PlanResult', 'PlannedControl', 'plan_route', 'TERMINAL_HALF_WIDTH']
 
@@ -102,6 +102,15 @@ def _batch_builder(problem: HevDpProblem) -> Callable[[list[int]], list] | None:
     if problem.table_path != 'batch' or problem.state_dependent:
         return None
     return problem.batch_tables().tables
+
+
+def _shared_slot_bytes(problem: HevDpProblem) -> int:
+    """The size of a table as the worker sends it (its arrays in shared memory), from a
+    table built already (the feasibility pre-scan's); 0 (the pipe) when there is none."""
+    for table in problem._tables.values():
+        if table is not None:
+            return slot_bytes(problem.pack_stage(table))
+    return 0
 
 
 def _backward_order(problem: HevDpProblem) -> list[tuple[tuple[float, float], int]]:
@@ -400,9 +409,14 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
     order = _backward_order(problem)
     use_worker = (workers_wanted() if workers is None else int(workers)) > 0 \
         and len(order) >= _MIN_TABLES_FOR_WORKER
+    if use_worker and not problem._tables:
+        # one table to size the worker's shared slots by (the first the pass needs)
+        problem.build_stages([order[0][1]])
+        order = order[1:]
     worker = TableWorker(problem.stage, order, problem.pack_stage, problem.unpack_stage,
                          *_worker_hooks(problem), build_many=_batch_builder(problem),
-                         chunk=problem.chunk_steps) if use_worker else None
+                         chunk=problem.chunk_steps,
+                         slot_bytes=_shared_slot_bytes(problem)) if use_worker else None
     stages = _CachedStages(problem, worker)
     modal = formulation == 'drivable'
     solution: DPSolution | ModalSolution

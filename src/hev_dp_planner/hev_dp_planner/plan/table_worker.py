@@ -14,7 +14,11 @@ shorter where the two meet and neither builds what the other has claimed.
 The worker sends from a thread of its own: a pipe holds about one table, and a worker that
 waited on it while this process is busy elsewhere (numba's load, a chunk of its own, a long
 DP step) would build about half the tables it could. The tables queued there are bounded
-(:data:`QUEUE_BYTES`).
+(:data:`QUEUE_BYTES`). With ``slot_bytes`` the arrays of a table do not go through the pipe
+at all: the worker writes them into entry i's slot of a shared anonymous mapping made before
+the fork, and this process takes them from there as arrays on that memory, without a copy
+(only a small message goes through the pipe); the worker then drops its pages of the slot
+(``MADV_DONTNEED``), so that they count in this process's memory only, as a copy did.
 
 Threads do not help here (the table code and the DP hold the GIL most of the time; measured
 in session one). The worker is forked, so it starts in milliseconds with the problem already
@@ -26,6 +30,7 @@ with ``HEV_DP_WORKERS=0``, tables are built in the main process as before.
 from __future__ import annotations
 
 import gc
+import mmap
 import multiprocessing as mp
 import os
 import threading
@@ -36,7 +41,7 @@ import numpy as np
 
 from hev_dp_planner.solver.dp_core import StageTable
 
-__all__ = ['TableWorker', 'WORKERS_ENV', 'workers_wanted']
+__all__ = ['TableWorker', 'WORKERS_ENV', 'workers_wanted', 'slot_bytes']
 
 WORKERS_ENV = 'HEV_DP_WORKERS'
 
@@ -60,6 +65,94 @@ def workers_wanted() -> int:
 
 #: the tables the worker holds built but not yet sent, at most (bytes of their arrays)
 QUEUE_BYTES = 96 * 2**20
+
+
+class _InSlot:
+    """An array written into an entry's shared slot: its offset there, shape and dtype."""
+
+    __slots__ = ('offset', 'shape', 'dtype')
+
+    def __init__(self, offset: int, shape: tuple[int, ...], dtype: str) -> None:
+        self.offset = offset
+        self.shape = shape
+        self.dtype = dtype
+
+    def __getstate__(self) -> tuple[int, tuple[int, ...], str]:
+        return self.offset, self.shape, self.dtype
+
+    def __setstate__(self, state: tuple[int, tuple[int, ...], str]) -> None:
+        self.offset, self.shape, self.dtype = state
+
+
+class _TableInSlot:
+    """A :class:`StageTable` whose arrays are :class:`_InSlot`."""
+
+    __slots__ = ('cost', 'dx')
+
+    def __init__(self, cost: Any, dx: Any) -> None:
+        self.cost = cost
+        self.dx = dx
+
+    def __getstate__(self) -> tuple[Any, Any]:
+        return self.cost, self.dx
+
+    def __setstate__(self, state: tuple[Any, Any]) -> None:
+        self.cost, self.dx = state
+
+
+def _align(n: int) -> int:
+    return (n + 63) & ~63
+
+
+def slot_bytes(packed: Any) -> int:
+    """The bytes a packed table's arrays take in a shared slot (each 64-byte aligned),
+    rounded up to whole pages."""
+    def size(obj: Any) -> int:
+        if isinstance(obj, np.ndarray):
+            return _align(int(obj.nbytes))
+        if isinstance(obj, (tuple, list)):
+            return sum(size(o) for o in obj)
+        if isinstance(obj, StageTable):
+            return size(obj.cost) + size(obj.dx)
+        return 0
+    n = size(packed)
+    return -(-n // mmap.PAGESIZE) * mmap.PAGESIZE
+
+
+def _into_slot(obj: Any, slot: np.ndarray, pos: list[int]) -> Any:
+    """``obj`` with its numeric arrays copied into ``slot`` (uint8, from ``pos[0]`` on, as
+    long as they fit) and replaced by :class:`_InSlot`."""
+    if isinstance(obj, np.ndarray):
+        if obj.dtype.kind not in 'biuf' or obj.dtype.hasobject:
+            return obj
+        off = _align(pos[0])
+        if off + obj.nbytes > slot.size:
+            return obj
+        np.ndarray(obj.shape, obj.dtype, buffer=slot, offset=off)[...] = obj
+        pos[0] = off + obj.nbytes
+        return _InSlot(off, tuple(obj.shape), obj.dtype.str)
+    if isinstance(obj, tuple):
+        return tuple(_into_slot(o, slot, pos) for o in obj)
+    if isinstance(obj, list):
+        return [_into_slot(o, slot, pos) for o in obj]
+    if isinstance(obj, StageTable):
+        return _TableInSlot(_into_slot(obj.cost, slot, pos), _into_slot(obj.dx, slot, pos))
+    return obj
+
+
+def _from_slot(obj: Any, shared: np.ndarray, base: int) -> Any:
+    """:func:`_into_slot` undone: arrays on the shared memory itself (no copy)."""
+    if isinstance(obj, _InSlot):
+        return np.ndarray(obj.shape, np.dtype(obj.dtype), buffer=shared,
+                          offset=base + obj.offset)
+    if isinstance(obj, tuple):
+        return tuple(_from_slot(o, shared, base) for o in obj)
+    if isinstance(obj, list):
+        return [_from_slot(o, shared, base) for o in obj]
+    if isinstance(obj, _TableInSlot):
+        return StageTable._trusted(_from_slot(obj.cost, shared, base),
+                                   _from_slot(obj.dx, shared, base))
+    return obj
 
 
 def _nbytes(obj: Any) -> int:
@@ -139,9 +232,10 @@ def _work(build: Callable[[int], StageTable], order: list[tuple[Hashable, int]],
           start: Callable[[], None] | None = None,
           sent: Callable[[int], None] | None = None,
           build_many: Callable[[list[int]], Sequence[Any]] | None = None,
-          chunk: int = 1) -> None:
+          chunk: int = 1, shared: tuple[mmap.mmap, np.ndarray, int] | None = None) -> None:
     """Worker: claim the last unclaimed entry of ``order`` (a run of them with
-    ``build_many``), build it, queue it for the sending thread; repeat."""
+    ``build_many``), build it, queue it for the sending thread (its arrays written into its
+    shared slot first); repeat."""
     sender = _Sender(conn)
     try:
         if start is not None:
@@ -165,6 +259,10 @@ def _work(build: Callable[[int], StageTable], order: list[tuple[Hashable, int]],
             for i in range(lo, hi + 1):
                 item = tables[i - lo] if pack is None else pack(tables[i - lo])
                 tables[i - lo] = None
+                if shared is not None:
+                    mm, arr, size = shared
+                    item = _into_slot(item, arr[i * size:(i + 1) * size], [0])
+                    mm.madvise(mmap.MADV_DONTNEED, i * size, size)
                 sender.put((i, item, ''), _nbytes(item))
                 del item
                 if sent is not None:
@@ -206,6 +304,8 @@ class TableWorker:
     ``build_many(steps)`` (optional) builds the tables of several steps at once, in their
     order (for both processes); each process then claims runs of up to ``chunk`` entries
     (see the module's docstring). ``build`` stays the fallback for a run that failed.
+    ``slot_bytes`` (optional, :func:`slot_bytes` of a packed table): the size of each
+    entry's slot of shared memory; arrays that do not fit go through the pipe.
     """
 
     def __init__(self, build: Callable[[int], StageTable],
@@ -215,7 +315,7 @@ class TableWorker:
                  start: Callable[[], None] | None = None,
                  sent: Callable[[int], None] | None = None,
                  build_many: Callable[[list[int]], Sequence[Any]] | None = None,
-                 chunk: int = 1) -> None:
+                 chunk: int = 1, slot_bytes: int = 0) -> None:
         self._build = build
         self._build_many = build_many
         self._chunk = max(1, int(chunk))
@@ -231,12 +331,19 @@ class TableWorker:
         self.from_elsewhere = 0
         ctx = mp.get_context('fork')
         self._ends = ctx.Array('l', [0, len(order) - 1])
+        shared: tuple[mmap.mmap, np.ndarray, int] | None = None
+        self._slot = -(-int(slot_bytes) // mmap.PAGESIZE) * mmap.PAGESIZE
+        self._shared: np.ndarray | None = None
+        if self._slot > 0 and order:
+            mm = mmap.mmap(-1, self._slot * len(order))    # MAP_SHARED, kept by its views
+            self._shared = np.frombuffer(mm, dtype=np.uint8)
+            shared = (mm, self._shared, self._slot)
         self._recv, send = ctx.Pipe(duplex=False)
         gc.collect()
         _trim_heap()            # the worker's memory starts as a copy of this process's
         self._proc = ctx.Process(target=_work,
                                  args=(build, order, self._ends, send, pack, start, sent,
-                                       build_many, self._chunk),
+                                       build_many, self._chunk, shared),
                                  name='hev-dp-tables', daemon=True)
         self._proc.start()
         send.close()
@@ -329,6 +436,8 @@ class TableWorker:
         if table is not None:
             self.built_by_worker += 1
             if i not in self._done:
+                if self._shared is not None:
+                    table = _from_slot(table, self._shared, i * self._slot)
                 self._tables[i] = table if self._unpack is None else self._unpack(table)
         return True
 
