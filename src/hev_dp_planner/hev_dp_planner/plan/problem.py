@@ -430,18 +430,28 @@ class HevDpProblem:
         return known
 
     def _scan_route(self) -> None:
-        """:meth:`step_feasible` of every step of the route at once: the few candidates of
-        every distinct speed pair in one batch, then the whole table of the pairs they do not
-        settle (built here and kept for the DP)."""
+        """:meth:`step_feasible` of every step of the route at once: a sub-grid of
+        candidates for every distinct speed pair in one batch, then the whole table of the
+        pairs it does not settle (built here and kept for the DP).
+
+        The sub-grid: EV, parallel and power-split at five engine torques (0, a quarter, half
+        and three quarters of the grid's range, and the row below its top, which at most
+        speeds lies above the full-load torque) and every 200 rpm from idle, about a hundred
+        controls. It settles every step of NEDC, UDDS, HWFET and synthetic 1800 (EV and one
+        split point at idle left a quarter of UDDS's pairs to whole tables, 0.4 s in this
+        process before the table worker starts)."""
         from hev_dp_planner.plan.stage_batch import BatchTables
         self._route_scanned = True
         self.batch_tables()
         keys = list(dict.fromkeys(self._key(k) for k in range(self.n_steps)))
         kv = np.asarray(keys, dtype=float).reshape(-1, 2)
-        n_w = self.omega_e_grid_rad_s.size
-        i_w = min(n_w - 1, int(np.ceil(self.params.engine.idle_speed_rpm
-                                       / self.grid.domega_e_rpm)))
-        few = BatchTables(self, np.zeros(1, dtype=np.int64), np.array([i_w]))
+        n_tau, n_w = self.tau_e_grid_nm.size, self.omega_e_grid_rad_s.size
+        i_idle = min(n_w - 1, int(np.ceil(self.params.engine.idle_speed_rpm
+                                          / self.grid.domega_e_rpm)))
+        i_tau = np.unique(np.concatenate([
+            np.rint(np.linspace(0, n_tau - 1, 5)[:-1]), [max(n_tau - 2, 0)]]).astype(np.int64))
+        i_w = np.arange(i_idle, n_w, max(1, int(round(200.0 / self.grid.domega_e_rpm))))
+        few = BatchTables(self, i_tau, i_w.astype(np.int64))
         ok = few.feasible(kv[:, 0], kv[:, 1])
         rest = [key for key, o in zip(keys, ok) if not o]
         for key, o in zip(keys, ok):

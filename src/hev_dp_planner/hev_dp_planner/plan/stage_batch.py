@@ -349,9 +349,12 @@ class BatchTables:
         column, so that the step is driven rather than declared beyond the vehicle. Routes
         without such a step (NEDC, UDDS, HWFET, synthetic 1800 and 3600) are unchanged."""
         off = self.off_centre
-        on = np.isfinite(cost)
-        on[:, off] = False
-        rows = np.flatnonzero(on.any(axis=1))
+        on = getattr(self, '_on_centre', None)
+        if on is None:
+            keep = np.ones(cost.shape[1], dtype=bool)
+            keep[off] = False
+            on = self._on_centre = np.flatnonzero(keep)
+        rows = np.flatnonzero(np.isfinite(cost[:, on]).any(axis=1))
         if rows.size == cost.shape[0]:
             cost[:, off] = np.inf
             dx[:, off] = 0.0
