@@ -361,23 +361,27 @@ def test_read_only_and_strided_tables_reuse_the_compiled_kernel():
     _assert_same(a, b)
 
 
-def test_loading_the_kernel_leaves_scipy_unimported_and_importable():
+@pytest.mark.parametrize('name', ['scipy', 'coverage'])
+def test_loading_the_kernel_leaves_scipy_unimported_and_importable(name):
     """numba's BLAS check is kept from importing scipy while the kernel loads (the kernel
-    needs no linear algebra); scipy can be imported afterwards as usual."""
+    needs no linear algebra), and its coverage support from importing coverage.py (no
+    measurement runs); both can be imported afterwards as usual."""
     code = '\n'.join([
         'import sys',
         'from hev_dp_planner.solver import dp_kernel',
         "dp_kernel.set_backend('numba')",
-        "print('scipy' in sys.modules)",
+        f"print({name!r} in sys.modules)",
         'try:',
-        '    import scipy',
+        f'    import {name} as mod',
         'except ImportError:',
         "    print('absent')",
         'else:',
-        "    print(scipy.__name__)",
+        "    print(mod.__name__)",
     ])
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
+    env = {k: v for k, v in os.environ.items() if not k.startswith('COV_CORE')}
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         env=env)
     assert out.returncode == 0, out.stderr
     first, second = out.stdout.split()
     assert first == 'False'
-    assert second in ('scipy', 'absent')
+    assert second in (name, 'absent')

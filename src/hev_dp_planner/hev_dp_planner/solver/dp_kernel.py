@@ -112,9 +112,12 @@ def _load(required: bool) -> ModuleType | None:
     # (0.15-0.3 s and 13 MiB of a process that has not imported scipy); the kernel uses no
     # linear algebra, so that import is made to fail while the kernel loads (numba then
     # only marks np.dot and np.linalg unsupported). A scipy imported before is left alone.
-    block_scipy = 'scipy' not in sys.modules
-    if block_scipy:
-        sys.modules['scipy'] = None  # type: ignore[assignment]
+    # Likewise coverage.py, which numba imports (40-70 ms) only to report the lines it
+    # compiles while a coverage measurement runs: with none running (coverage not imported)
+    # there is nothing to report.
+    blocked = [name for name in ('scipy', 'coverage') if name not in sys.modules]
+    for name in blocked:
+        sys.modules[name] = None  # type: ignore[assignment]
     try:
         try:
             from hev_dp_planner.solver import dp_kernel_numba as mod
@@ -127,8 +130,9 @@ def _load(required: bool) -> ModuleType | None:
             return None
         _warm(mod)
     finally:
-        if block_scipy and sys.modules.get('scipy', 0) is None:
-            del sys.modules['scipy']
+        for name in blocked:
+            if sys.modules.get(name, 0) is None:
+                del sys.modules[name]
     _module = mod
     _jit_s = time.perf_counter() - t0
     return mod
