@@ -158,3 +158,32 @@ def test_engine_speed_state_closes_the_plan_to_plant_gap_on_nedc(nedc):
     sp = (banded.mode[1:] == Mode.SPLIT) & (banded.mode[:-1] == Mode.SPLIT)
     changes = sp & (np.abs(np.diff(banded.omega_e_rad_s)) > 1.0)
     assert changes.sum() < 0.5 * sp.sum()
+
+
+def test_a_start_is_priced_at_the_step_before():
+    """With the engine-speed state a start from EV is priced at the EV step before it (the
+    planner spins the engine up there): two steps with the same speeds, one after a launch
+    from rest and one after a slow-down, get their own tables (memoised by the speed before
+    too), and the start after the launch draws more SoC (the secant at the launch's EV
+    power, against the slow-down's regeneration)."""
+    from hev_sim_node.model.cycles import DriveCycle
+    from hev_dp_planner.plan.stage_batch import SLOT_SPLIT0
+    v = np.array([0.0, 0.0, 0.5, 1.0, 0.5, 1.0, 0.5, 0.0, 0.0])
+    pr = HevDpProblem(load_vehicle_params(), DriveCycle('pairs', np.arange(v.size, dtype=float),
+                                                      v), CASES[2], formulation='drivable',
+                      speed_band_rpm=200.0)
+    # steps 2 and 4: 0.5 -> 1 m/s after a launch from rest, and after a slow-down from 1
+    assert pr._pair(2) == pr._pair(4) and pr._key(2) != pr._key(4)
+    assert pr._key(0) == (0.0, 0.0, 0.0)        # before the route: at the first speed
+    sp = SLOT_SPLIT0 + pr.batch_tables().split_cols
+    after_launch, after_slowing = pr.stage(2), pr.stage(4)
+    assert after_launch is not after_slowing
+    dx_l, dx_s = after_launch.extra_dx[0, sp], after_slowing.extra_dx[0, sp]
+    ok = (np.isfinite(after_launch.extra_cost[0, sp])
+          & np.isfinite(after_slowing.extra_cost[0, sp]))
+    assert ok.any()
+    # the same spin-up energy would cost the same; the launch's own EV power makes it dearer
+    assert np.all(dx_l[ok] < dx_s[ok])
+    # the paper's mode-only key stays the speed pair
+    mode_only = HevDpProblem(load_vehicle_params(), pr.cycle, CASES[2], formulation='drivable')
+    assert mode_only._key(2) == mode_only._pair(2)

@@ -430,28 +430,38 @@ class HevDpProblem:
         return known
 
     def _scan_route(self) -> None:
-        """:meth:`step_feasible` of every step of the route at once: the few candidates of
-        every distinct speed pair in one batch, then the whole table of the pairs they do not
-        settle (built here and kept for the DP)."""
+        """:meth:`step_feasible` of every step of the route at once: a sub-grid of
+        candidates for every distinct speed pair in one batch, then the whole table of the
+        pairs it does not settle (built here and kept for the DP).
+
+        The sub-grid: EV, parallel and power-split at five engine torques (0, a quarter, half
+        and three quarters of the grid's range, and the row below its top, which at most
+        speeds lies above the full-load torque) and every 200 rpm from idle, about a hundred
+        controls. It settles every step of NEDC, UDDS, HWFET and synthetic 1800 (EV and one
+        split point at idle left a quarter of UDDS's pairs to whole tables, 0.4 s in this
+        process before the table worker starts)."""
         from hev_dp_planner.plan.stage_batch import BatchTables
         self._route_scanned = True
         self.batch_tables()
-        keys = list(dict.fromkeys(self._key(k) for k in range(self.n_steps)))
+        keys = list(dict.fromkeys(self._pair(k) for k in range(self.n_steps)))
         kv = np.asarray(keys, dtype=float).reshape(-1, 2)
-        n_w = self.omega_e_grid_rad_s.size
-        i_w = min(n_w - 1, int(np.ceil(self.params.engine.idle_speed_rpm
-                                       / self.grid.domega_e_rpm)))
-        few = BatchTables(self, np.zeros(1, dtype=np.int64), np.array([i_w]))
+        n_tau, n_w = self.tau_e_grid_nm.size, self.omega_e_grid_rad_s.size
+        i_idle = min(n_w - 1, int(np.ceil(self.params.engine.idle_speed_rpm
+                                          / self.grid.domega_e_rpm)))
+        i_tau = np.unique(np.concatenate([
+            np.rint(np.linspace(0, n_tau - 1, 5)[:-1]), [max(n_tau - 2, 0)]]).astype(np.int64))
+        i_w = np.arange(i_idle, n_w, max(1, int(round(200.0 / self.grid.domega_e_rpm))))
+        few = BatchTables(self, i_tau, i_w.astype(np.int64))
         ok = few.feasible(kv[:, 0], kv[:, 1])
         rest = [key for key, o in zip(keys, ok) if not o]
         for key, o in zip(keys, ok):
             if o:
                 self._feasible_steps[key] = True
         if rest:
-            steps = {self._key(k): k for k in range(self.n_steps - 1, -1, -1)}
+            steps = {self._pair(k): k for k in range(self.n_steps - 1, -1, -1)}
             self.build_stages([steps[key] for key in rest])
             for key in rest:
-                t = self._tables[key]
+                t = self._tables[self._key(steps[key])]
                 base = t.base if isinstance(t, ModalStage) and t.base is not None else (
                     t.tables[0] if isinstance(t, ModalStage) else t)
                 if isinstance(t, ModalStage) and t.base is None:
@@ -462,13 +472,15 @@ class HevDpProblem:
 
     def _usable(self, c: ControlSet) -> np.ndarray:
         """:meth:`_limits_ok`, and with the engine-speed state power-split only at the
-        bands' centre speeds (what the stage tables offer)."""
+        bands' centre speeds unless no control there meets the step (what the stage tables
+        offer, ``BatchTables._centres_only``)."""
         ok = self._limits_ok(c)
         if self.speed_state:
             col = np.rint(c.omega_e_rad_s / (self.grid.domega_e_rpm * RPM_TO_RAD_S))
             centre = self.column_is_centre[np.clip(col.astype(np.int64), 0,
                                                    self.column_is_centre.size - 1)]
-            ok = ok & ((c.mode != Mode.SPLIT) | centre)
+            on = ok & ((c.mode != Mode.SPLIT) | centre)
+            return on if on.any() else ok
         return ok
 
     def _limits_ok(self, c: ControlSet) -> np.ndarray:
@@ -524,8 +536,19 @@ class HevDpProblem:
         i = j - 1 - n_par
         return Mode.SPLIT, float(self._split_tau[i]), float(self._split_omega[i])
 
-    def _key(self, k: int) -> tuple[float, float]:
+    def _pair(self, k: int) -> tuple[float, float]:
+        """Step k's route speeds (v(k), v(k+1)): what its base table depends on."""
         return (float(self.cycle.speed_m_s[k]), float(self.cycle.speed_m_s[k + 1]))
+
+    def _key(self, k: int) -> tuple[float, ...]:
+        """What step k's table depends on, the key it is memoised by: its speed pair, and
+        with the engine-speed state the speed before it too (a start is priced at the step
+        before, where the planner spins the engine up; before the first step the vehicle
+        stood at the first speed, ``stage_batch``)."""
+        pair = self._pair(k)
+        if not self.speed_state:
+            return pair
+        return (float(self.cycle.speed_m_s[k - 1]) if k > 0 else pair[0], *pair)
 
     def stage(self, k: int) -> StageTable | ModalStage:
         """(cost [g], dSoC) for every control of step k; +inf cost where infeasible.
@@ -581,13 +604,19 @@ class HevDpProblem:
             return self.batch_tables().unpack(packed)
         return packed
 
-    def _unbuilt_near(self, k: int) -> list[int]:
-        """Steps from k down (then up) whose tables are not built: one chunk's worth (the
-        backward pass asks for k, k-1, ...)."""
+    @property
+    def chunk_steps(self) -> int:
+        """How many steps' tables are built together (one batch of :meth:`build_stages`)."""
         from hev_dp_planner.plan.stage_batch import CHUNK_ELEMENTS
         want = max(1, CHUNK_ELEMENTS // max(self.n_controls_max, 1))
         if self.formulation == 'drivable':     # the switch costs gain from more steps
             want = max(want, 64)
+        return want
+
+    def _unbuilt_near(self, k: int) -> list[int]:
+        """Steps from k down (then up) whose tables are not built: one chunk's worth (the
+        backward pass asks for k, k-1, ...)."""
+        want = self.chunk_steps
         out: list[int] = []
         seen: set[tuple[float, float]] = set()
         for j in chain(range(k, -1, -1), range(k + 1, self.n_steps)):

@@ -421,14 +421,61 @@ class BatchTables:
                 # the controls not evaluated: power-split off the bands' centre speeds
                 cost, dx = self._widen(cost, dx)
             elif self.speed_state:
-                # power-split runs at the bands' centre speeds only
-                cost[:, self.off_centre] = np.inf
-                dx[:, self.off_centre] = 0.0
-            out.extend(ModalStage.switched(
+                self._centres_only(cost, dx)
+            chunk = [ModalStage.switched(
                 StageTable._trusted(cost[s], dx[s]), self.to_state[bool(is_cut[s])],
                 self.slot, xc[s], xd[s], self.aliases, shifted=self.speed_state)
-                for s in range(v0.size))
+                for s in range(v0.size)]
+            if self.compact:
+                # a step that no control at the bands' centres meets: on the whole grid, where
+                # _centres_only offers it every column
+                missed = np.flatnonzero(~np.isfinite(cost[:, self._on_centre_index()])
+                                        .any(axis=1))
+                if missed.size:
+                    redo = self._whole_grid()._tables([int(ks_all[i + s]) for s in missed])
+                    for s, stage in zip(missed, redo):
+                        chunk[int(s)] = stage
+            out.extend(chunk)
         return out
+
+    def _on_centre_index(self) -> np.ndarray:
+        """The controls other than power-split off the bands' centres."""
+        on = getattr(self, '_on_centre', None)
+        if on is None:
+            keep = np.ones(self.n_u, dtype=bool)
+            keep[self.off_centre] = False
+            on = self._on_centre = np.flatnonzero(keep)
+        return on
+
+    def _whole_grid(self) -> 'BatchTables':
+        """The same tables evaluated on every engine-speed column (built once, when a step
+        needs it)."""
+        full = getattr(self, '_full', None)
+        if full is None:
+            full = self._full = BatchTables(self.p, all_columns=True)
+        return full
+
+    def _centres_only(self, cost: np.ndarray, dx: np.ndarray) -> None:
+        """The engine-speed state's power-split: at the bands' centre speeds only, except in
+        a step that no control there meets (in place, rows of steps).
+
+        Such a step asks for about the engine's full power: the centres of a 200-rpm band
+        can miss it where the engine's full-load torque falls between two points of the
+        torque grid (synthetic 7200's step 4411, case 2: 3200 rpm gives 134.7 Nm, the grid
+        130 or 135) and MG1 overspeeds at the next centre, while a column between them meets
+        it. In that step every column is offered, each leading to its nearest band (as a
+        measured speed does, :meth:`HevDpProblem.discrete_state_of`) at the prices into that
+        column, so that the step is driven rather than declared beyond the vehicle. Routes
+        without such a step (NEDC, UDDS, HWFET, synthetic 1800 and 3600) are unchanged."""
+        off = self.off_centre
+        on = self._on_centre_index()
+        rows = np.flatnonzero(np.isfinite(cost[:, on]).any(axis=1))
+        if rows.size == cost.shape[0]:
+            cost[:, off] = np.inf
+            dx[:, off] = 0.0
+        elif rows.size:
+            cost[np.ix_(rows, off)] = np.inf
+            dx[np.ix_(rows, off)] = 0.0
 
     def _switch_soc_prices(self, cost: np.ndarray, p_b: np.ndarray, fuel_g: np.ndarray,
                            e_j: np.ndarray, p_start: np.ndarray, impossible: np.ndarray
@@ -485,15 +532,17 @@ class BatchTables:
         """A compact modal stage without its shared arrays (for a table worker's pipe)."""
         assert stage.base is not None
         cost, dx = stage.base.cost, stage.base.dx
-        if self.compact:
-            # only the evaluated controls (the others are +inf, dx 0 in every table)
+        whole = not self.compact or bool(np.isfinite(cost[self.off_centre]).any())
+        if not whole:
+            # only the evaluated controls (the others are +inf, dx 0 in every table; a step
+            # no centre meets, built on the whole grid, goes whole)
             cost, dx = cost[self.eval_idx], dx[self.eval_idx]
         return ('modal', cost, dx, stage.to_state is self.to_state[True],
-                stage.extra_cost, stage.extra_dx, stage.aliases)
+                stage.extra_cost, stage.extra_dx, stage.aliases, whole)
 
     def unpack(self, packed: tuple) -> ModalStage:
-        _, cost, dx, cut, xc, xd, aliases = packed
-        if self.compact:
+        _, cost, dx, cut, xc, xd, aliases, whole = packed
+        if not whole:
             with _small_pages():
                 cost, dx = self._widen(cost, dx)
         return ModalStage.switched(StageTable._trusted(cost, dx), self.to_state[bool(cut)],

@@ -6,7 +6,19 @@ a step with 10 SoC points is a fraction of a millisecond of Python. On two cores
 run at once: a forked worker builds tables from the *end* of the order (the steps the
 backward pass reaches last) while the main process builds from the front as it needs them
 and runs the DP in between. They meet in the middle; each table is built exactly once, by
-whichever process claims it first (a shared pair of counters under a lock).
+whichever process claims it first (a shared pair of counters under a lock). With
+``build_many`` both claim runs of ``chunk`` consecutive entries (a chunk is built as one
+batch, cheaper per table), each at most half of what is left unclaimed, so that the runs get
+shorter where the two meet and neither builds what the other has claimed.
+
+The worker sends from a thread of its own: a pipe holds about one table, and a worker that
+waited on it while this process is busy elsewhere (numba's load, a chunk of its own, a long
+DP step) would build about half the tables it could. The tables queued there are bounded
+(:data:`QUEUE_BYTES`). With ``slot_bytes`` the arrays of a table do not go through the pipe
+at all: the worker writes them into entry i's slot of a shared anonymous mapping made before
+the fork, and this process takes them from there as arrays on that memory, without a copy
+(only a small message goes through the pipe); the worker then drops its pages of the slot
+(``MADV_DONTNEED``), so that they count in this process's memory only, as a copy did.
 
 Threads do not help here (the table code and the DP hold the GIL most of the time; measured
 in session one). The worker is forked, so it starts in milliseconds with the problem already
@@ -18,13 +30,18 @@ with ``HEV_DP_WORKERS=0``, tables are built in the main process as before.
 from __future__ import annotations
 
 import gc
+import mmap
 import multiprocessing as mp
 import os
-from typing import Any, Callable, Hashable
+import threading
+from collections import deque
+from typing import Any, Callable, Hashable, Sequence
+
+import numpy as np
 
 from hev_dp_planner.solver.dp_core import StageTable
 
-__all__ = ['TableWorker', 'WORKERS_ENV', 'workers_wanted']
+__all__ = ['TableWorker', 'WORKERS_ENV', 'workers_wanted', 'slot_bytes']
 
 WORKERS_ENV = 'HEV_DP_WORKERS'
 
@@ -46,32 +63,217 @@ def workers_wanted() -> int:
     return int(raw)
 
 
+#: the tables the worker holds built but not yet sent, at most (bytes of their arrays)
+QUEUE_BYTES = 96 * 2**20
+
+
+class _InSlot:
+    """An array written into an entry's shared slot: its offset there, shape and dtype."""
+
+    __slots__ = ('offset', 'shape', 'dtype')
+
+    def __init__(self, offset: int, shape: tuple[int, ...], dtype: str) -> None:
+        self.offset = offset
+        self.shape = shape
+        self.dtype = dtype
+
+    def __getstate__(self) -> tuple[int, tuple[int, ...], str]:
+        return self.offset, self.shape, self.dtype
+
+    def __setstate__(self, state: tuple[int, tuple[int, ...], str]) -> None:
+        self.offset, self.shape, self.dtype = state
+
+
+class _TableInSlot:
+    """A :class:`StageTable` whose arrays are :class:`_InSlot`."""
+
+    __slots__ = ('cost', 'dx')
+
+    def __init__(self, cost: Any, dx: Any) -> None:
+        self.cost = cost
+        self.dx = dx
+
+    def __getstate__(self) -> tuple[Any, Any]:
+        return self.cost, self.dx
+
+    def __setstate__(self, state: tuple[Any, Any]) -> None:
+        self.cost, self.dx = state
+
+
+def _align(n: int) -> int:
+    return (n + 63) & ~63
+
+
+def slot_bytes(packed: Any) -> int:
+    """The bytes a packed table's arrays take in a shared slot (each 64-byte aligned),
+    rounded up to whole pages."""
+    def size(obj: Any) -> int:
+        if isinstance(obj, np.ndarray):
+            return _align(int(obj.nbytes))
+        if isinstance(obj, (tuple, list)):
+            return sum(size(o) for o in obj)
+        if isinstance(obj, StageTable):
+            return size(obj.cost) + size(obj.dx)
+        return 0
+    n = size(packed)
+    return -(-n // mmap.PAGESIZE) * mmap.PAGESIZE
+
+
+def _into_slot(obj: Any, slot: np.ndarray, pos: list[int]) -> Any:
+    """``obj`` with its numeric arrays copied into ``slot`` (uint8, from ``pos[0]`` on, as
+    long as they fit) and replaced by :class:`_InSlot`."""
+    if isinstance(obj, np.ndarray):
+        if obj.dtype.kind not in 'biuf' or obj.dtype.hasobject:
+            return obj
+        off = _align(pos[0])
+        if off + obj.nbytes > slot.size:
+            return obj
+        np.ndarray(obj.shape, obj.dtype, buffer=slot, offset=off)[...] = obj
+        pos[0] = off + obj.nbytes
+        return _InSlot(off, tuple(obj.shape), obj.dtype.str)
+    if isinstance(obj, tuple):
+        return tuple(_into_slot(o, slot, pos) for o in obj)
+    if isinstance(obj, list):
+        return [_into_slot(o, slot, pos) for o in obj]
+    if isinstance(obj, StageTable):
+        return _TableInSlot(_into_slot(obj.cost, slot, pos), _into_slot(obj.dx, slot, pos))
+    return obj
+
+
+def _from_slot(obj: Any, shared: np.ndarray, base: int) -> Any:
+    """:func:`_into_slot` undone: arrays on the shared memory itself (no copy)."""
+    if isinstance(obj, _InSlot):
+        return np.ndarray(obj.shape, np.dtype(obj.dtype), buffer=shared,
+                          offset=base + obj.offset)
+    if isinstance(obj, tuple):
+        return tuple(_from_slot(o, shared, base) for o in obj)
+    if isinstance(obj, list):
+        return [_from_slot(o, shared, base) for o in obj]
+    if isinstance(obj, _TableInSlot):
+        return StageTable._trusted(_from_slot(obj.cost, shared, base),
+                                   _from_slot(obj.dx, shared, base))
+    return obj
+
+
+def _nbytes(obj: Any) -> int:
+    """The bytes of the numpy arrays in ``obj`` (a table, or the tuple a pack makes)."""
+    if isinstance(obj, np.ndarray):
+        return int(obj.nbytes)
+    if isinstance(obj, (tuple, list)):
+        return sum(_nbytes(o) for o in obj)
+    if isinstance(obj, StageTable):
+        return int(obj.cost.nbytes + obj.dx.nbytes)
+    return 0
+
+
+class _Sender:
+    """The worker's sending thread: :meth:`put` queues a message (waiting while more than
+    ``limit`` bytes are queued), the thread sends them in order; :meth:`close` sends what is
+    left and waits for the thread."""
+
+    def __init__(self, conn: Any, limit: int = QUEUE_BYTES) -> None:
+        self._conn = conn
+        self._limit = limit
+        self._q: deque[tuple[Any, int]] = deque()
+        self._bytes = 0
+        self._cv = threading.Condition()
+        self._closing = False
+        self._failed: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name='hev-dp-tables-send',
+                                        daemon=True)
+        self._thread.start()
+
+    def put(self, item: Any, nbytes: int) -> None:
+        with self._cv:
+            while (self._bytes > 0 and self._bytes + nbytes > self._limit
+                   and self._failed is None):
+                self._cv.wait()
+            if self._failed is not None:
+                raise self._failed
+            self._q.append((item, nbytes))
+            self._bytes += nbytes
+            self._cv.notify_all()
+
+    def _run(self) -> None:
+        try:
+            while True:
+                with self._cv:
+                    while not self._q and not self._closing:
+                        self._cv.wait()
+                    if not self._q:
+                        return
+                    item, nbytes = self._q[0]
+                self._conn.send(item)
+                with self._cv:
+                    self._q.popleft()
+                    self._bytes -= nbytes
+                    self._cv.notify_all()
+        except BaseException as exc:  # noqa: BLE001 - the parent has gone: stop building
+            with self._cv:
+                self._failed = exc
+                self._q.clear()
+                self._cv.notify_all()
+
+    def close(self) -> None:
+        with self._cv:
+            self._closing = True
+            self._cv.notify_all()
+        self._thread.join()
+
+
+def _run_length(chunk: int, left: int) -> int:
+    """How many entries a claim takes: ``chunk``, at most half of the ``left`` unclaimed
+    (rounded up), at least one."""
+    return max(1, min(int(chunk), (left + 1) // 2))
+
+
 def _work(build: Callable[[int], StageTable], order: list[tuple[Hashable, int]],
           ends: Any, conn: Any, pack: Callable[[Any], Any] | None = None,
           start: Callable[[], None] | None = None,
-          sent: Callable[[int], None] | None = None) -> None:
-    """Worker: claim the last unclaimed entry of ``order``, build it, send it; repeat."""
+          sent: Callable[[int], None] | None = None,
+          build_many: Callable[[list[int]], Sequence[Any]] | None = None,
+          chunk: int = 1, shared: tuple[mmap.mmap, np.ndarray, int] | None = None) -> None:
+    """Worker: claim the last unclaimed entry of ``order`` (a run of them with
+    ``build_many``), build it, queue it for the sending thread (its arrays written into its
+    shared slot first); repeat."""
+    sender = _Sender(conn)
     try:
         if start is not None:
             start()
         while True:
             with ends.get_lock():
-                i = ends[1]
-                if i < ends[0]:
+                hi = ends[1]
+                if hi < ends[0]:
                     break
-                ends[1] = i - 1
+                n = _run_length(chunk, hi - ends[0] + 1) if build_many is not None else 1
+                lo = hi - n + 1
+                ends[1] = lo - 1
+            steps = [order[i][1] for i in range(lo, hi + 1)]
             try:
-                table = build(order[i][1])
-            except Exception as exc:  # noqa: BLE001 - the parent rebuilds it and raises
-                conn.send((i, None, f'{type(exc).__name__}: {exc}'))
+                tables = (list(build_many(steps)) if build_many is not None
+                          else [build(steps[0])])
+            except Exception as exc:  # noqa: BLE001 - the parent rebuilds them and raises
+                for i in range(lo, hi + 1):
+                    sender.put((i, None, f'{type(exc).__name__}: {exc}'), 0)
                 continue
-            conn.send((i, table if pack is None else pack(table), ''))
-            del table
-            if sent is not None:
-                sent(order[i][1])
+            for i in range(lo, hi + 1):
+                item = tables[i - lo] if pack is None else pack(tables[i - lo])
+                tables[i - lo] = None
+                if shared is not None:
+                    mm, arr, size = shared
+                    item = _into_slot(item, arr[i * size:(i + 1) * size], [0])
+                    mm.madvise(mmap.MADV_DONTNEED, i * size, size)
+                sender.put((i, item, ''), _nbytes(item))
+                del item
+                if sent is not None:
+                    sent(order[i][1])
+            del tables
     finally:
-        conn.send(None)
-        conn.close()
+        try:
+            sender.put(None, 0)
+            sender.close()
+        finally:
+            conn.close()
 
 
 def _trim_heap() -> None:
@@ -95,9 +297,15 @@ class TableWorker:
     ``pack`` (run in the worker) and ``unpack`` (here) turn a table into what goes through
     the pipe and back, e.g. to leave out arrays both processes already share (a compact
     modal stage's control classes). ``start()`` runs in the worker before it builds and
-    ``sent(step)`` after it has sent the table of ``step``: there the worker can let go of
-    what it holds and will not need (memoised tables; its memory is counted beside this
-    process's). :meth:`forget` drops a table this process has from elsewhere.
+    ``sent(step)`` after it has queued the table of ``step`` for sending: there the worker
+    can let go of what it holds and will not need (memoised tables; its memory is counted
+    beside this process's). :meth:`forget` drops a table this process has from elsewhere.
+
+    ``build_many(steps)`` (optional) builds the tables of several steps at once, in their
+    order (for both processes); each process then claims runs of up to ``chunk`` entries
+    (see the module's docstring). ``build`` stays the fallback for a run that failed.
+    ``slot_bytes`` (optional, :func:`slot_bytes` of a packed table): the size of each
+    entry's slot of shared memory; arrays that do not fit go through the pipe.
     """
 
     def __init__(self, build: Callable[[int], StageTable],
@@ -105,8 +313,12 @@ class TableWorker:
                  pack: Callable[[Any], Any] | None = None,
                  unpack: Callable[[Any], Any] | None = None,
                  start: Callable[[], None] | None = None,
-                 sent: Callable[[int], None] | None = None) -> None:
+                 sent: Callable[[int], None] | None = None,
+                 build_many: Callable[[list[int]], Sequence[Any]] | None = None,
+                 chunk: int = 1, slot_bytes: int = 0) -> None:
         self._build = build
+        self._build_many = build_many
+        self._chunk = max(1, int(chunk))
         self._unpack = unpack
         self._order = order
         self._index = {key: i for i, (key, _) in enumerate(order)}
@@ -119,11 +331,19 @@ class TableWorker:
         self.from_elsewhere = 0
         ctx = mp.get_context('fork')
         self._ends = ctx.Array('l', [0, len(order) - 1])
+        shared: tuple[mmap.mmap, np.ndarray, int] | None = None
+        self._slot = -(-int(slot_bytes) // mmap.PAGESIZE) * mmap.PAGESIZE
+        self._shared: np.ndarray | None = None
+        if self._slot > 0 and order:
+            mm = mmap.mmap(-1, self._slot * len(order))    # MAP_SHARED, kept by its views
+            self._shared = np.frombuffer(mm, dtype=np.uint8)
+            shared = (mm, self._shared, self._slot)
         self._recv, send = ctx.Pipe(duplex=False)
         gc.collect()
         _trim_heap()            # the worker's memory starts as a copy of this process's
         self._proc = ctx.Process(target=_work,
-                                 args=(build, order, self._ends, send, pack, start, sent),
+                                 args=(build, order, self._ends, send, pack, start, sent,
+                                       build_many, self._chunk, shared),
                                  name='hev-dp-tables', daemon=True)
         self._proc.start()
         send.close()
@@ -142,10 +362,31 @@ class TableWorker:
         table = self._tables.get(i)
         if table is not None:
             return table
+        run: list[int] = []
         with self._ends.get_lock():
-            mine = i <= self._ends[1]
+            back = self._ends[1]
+            mine = i <= back
             if mine:
-                self._ends[0] = max(self._ends[0], i + 1)
+                front = max(self._ends[0], i + 1)
+                if self._build_many is not None:
+                    # a run from i on: the unclaimed entries after it, within half of
+                    # what is left
+                    n = _run_length(self._chunk, back - i + 1)
+                    run = [i] + list(range(front, min(back, i + n - 1) + 1))
+                    front = max(front, run[-1] + 1)
+                self._ends[0] = front
+        if run and self._build_many is not None:
+            try:
+                tables = list(self._build_many([self._order[j][1] for j in run]))
+            except Exception:  # noqa: BLE001 - built one by one below, where it raises
+                tables = []
+            for j, t in zip(run, tables):
+                self._tables[j] = t
+                self._done.add(j)
+            self.built_here += len(tables)
+            table = self._tables.get(i)
+            if table is not None:
+                return table
         if mine:
             table = self._build(self._order[i][1])
             self.built_here += 1
@@ -171,9 +412,9 @@ class TableWorker:
             with self._ends.get_lock():   # claimed, so that the worker does not build it
                 if i <= self._ends[1]:
                     self._ends[0] = max(self._ends[0], i + 1)
-            self._tables.pop(i, None)
+            if self._tables.pop(i, None) is None:     # (not one received from the worker)
+                self.from_elsewhere += 1
             self._done.add(i)
-            self.from_elsewhere += 1
 
     def _drain(self) -> None:
         """Take what the worker has sent (its pipe must not fill up: it would block there)."""
@@ -195,6 +436,8 @@ class TableWorker:
         if table is not None:
             self.built_by_worker += 1
             if i not in self._done:
+                if self._shared is not None:
+                    table = _from_slot(table, self._shared, i * self._slot)
                 self._tables[i] = table if self._unpack is None else self._unpack(table)
         return True
 
