@@ -64,7 +64,6 @@ PREVIEW_RTOL = 1e-5
 #: a preview needs the engine's end speed to a few hundredths of a rad/s, not the SoC to the
 #: plant's 1e-11
 PREVIEW_ATOL = np.array([1e-3, 1e-5, 1e-7, 1e-5, 1.0, 1.0, 1.0, 1.0])
-"""Bisection steps on the asked engine acceleration (the last interval: 1/256 of the first)."""
 
 DemandAt = Callable[[float], LimitedDemand]
 """The limited demand with the given engine acceleration (rad/s^2) asked of MG1."""
@@ -95,13 +94,13 @@ class SpinUpPreview:
     def idle_rad_s(self) -> float:
         return self.params.engine.idle_speed_rpm * RPM_TO_RAD_S
 
-    def end_speed_rad_s(self, state: PlantState, mode: Mode, tau_e_nm: float,
-                        ld: LimitedDemand) -> float:
-        """The engine speed at the end of the step from ``state`` under the command made of
-        ``tau_e_nm`` and the limited demand's torques (as the plant would apply it)."""
+    def end_speed_rad_s(self, state: PlantState, tau_e_nm: float, ld: LimitedDemand) -> float:
+        """The engine speed at the end of the step from ``state`` under the power-split
+        command made of ``tau_e_nm`` and the limited demand's torques (as the plant would
+        apply it)."""
         if self._powertrain is None:
             self._powertrain = Powertrain(self.params, components=self.components)
-        u_c1, u_c2 = clutches_of(mode)
+        u_c1, u_c2 = clutches_of(Mode.SPLIT)
         s0 = SimState(0.0, Mode(int(state.mode)), float(state.omega_e_rad_s),
                       max(float(state.v_m_s), 0.0), float(state.soc), 0.0)
         u = Command(u_c1, u_c2, float(tau_e_nm), float(ld.tau_g_nm), float(ld.tau_m_nm),
@@ -136,13 +135,13 @@ class SpinUpPreview:
         """
         w_need = min(w_target_rad_s, self.idle_rad_s) + IDLE_MARGIN_RAD_S
         w_goal = max(w_target_rad_s, w_need)
-        w_end = self.end_speed_rad_s(state, Mode.SPLIT, tau_e_nm, ld)
+        w_end = self.end_speed_rad_s(state, tau_e_nm, ld)
         if w_need <= w_end <= w_goal + OVERSHOOT_TOLERANCE_RAD_S:
             return ld
 
         def end(w_virtual: float) -> tuple[LimitedDemand, float]:
             d = demand_at((w_virtual - w_from_rad_s) / self.dt_s)
-            return d, self.end_speed_rad_s(state, Mode.SPLIT, tau_e_nm, d)
+            return d, self.end_speed_rad_s(state, tau_e_nm, d)
         # the end speed rises with the virtual target: bracket the goal, then regula falsi
         if w_end > w_goal:
             self.lowered += 1
@@ -156,7 +155,8 @@ class SpinUpPreview:
             hi = w_target_rad_s + 3.0 * max(w_target_rad_s - w_from_rad_s, 10.0)
             best, f_hi = end(hi)
         if not f_lo < w_goal <= f_hi:
-            return best if f_hi >= w_goal else ld if w_end >= f_hi else best
+            # no bracket: the demand at the goal's side, else the one that ends faster
+            return best if f_hi >= w_goal or f_hi > w_end else ld
         aim = w_goal + 0.5 * SEARCH_TOLERANCE_RAD_S
         side = 0
         for _ in range(SEARCH_STEPS):
