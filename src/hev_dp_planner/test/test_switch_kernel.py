@@ -205,10 +205,9 @@ def _used(stage):
 
 
 def _route_and_previous(problem):
-    """Each step's route speeds and those of the step before (a start is spun up there)."""
+    """Each step's route speeds and the speed before it (a start is spun up there)."""
     v = problem.cycle.speed_m_s.astype(float)
-    kp = np.maximum(np.arange(v.size - 1) - 1, 0)
-    return v[:-1], v[1:], v[kp], np.where(np.arange(v.size - 1) == 0, v[0], v[kp + 1])
+    return v[:-1], v[1:], problem.speed_before_m_s
 
 
 @needs_numba

@@ -540,15 +540,24 @@ class HevDpProblem:
         """Step k's route speeds (v(k), v(k+1)): what its base table depends on."""
         return (float(self.cycle.speed_m_s[k]), float(self.cycle.speed_m_s[k + 1]))
 
+    @cached_property
+    def speed_before_m_s(self) -> np.ndarray:
+        """Per step k, the route speed at the start of the step before, v(k-1) (before the
+        first step the vehicle stood, or rolled, at the first speed: v(0)). With the
+        engine-speed state a start is priced in that step, where the planner spins the
+        engine up (``stage_batch``). Read-only."""
+        v = np.asarray(self.cycle.speed_m_s, dtype=float)
+        out = np.concatenate([v[:1], v[:-2]])
+        out.setflags(write=False)
+        return out
+
     def _key(self, k: int) -> tuple[float, ...]:
         """What step k's table depends on, the key it is memoised by: its speed pair, and
-        with the engine-speed state the speed before it too (a start is priced at the step
-        before, where the planner spins the engine up; before the first step the vehicle
-        stood at the first speed, ``stage_batch``)."""
+        with the engine-speed state the speed before it too (:attr:`speed_before_m_s`)."""
         pair = self._pair(k)
         if not self.speed_state:
             return pair
-        return (float(self.cycle.speed_m_s[k - 1]) if k > 0 else pair[0], *pair)
+        return (float(self.speed_before_m_s[k]), *pair)
 
     def stage(self, k: int) -> StageTable | ModalStage:
         """(cost [g], dSoC) for every control of step k; +inf cost where infeasible.

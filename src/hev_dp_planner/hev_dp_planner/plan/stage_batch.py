@@ -331,8 +331,12 @@ class BatchTables:
                 col = np.tile(i_w, n_tau)
                 mode[1 + n_tau:1 + n_tau + n_tau * n_w] = pr.band_state[pr.band_of_column[col]]
                 centre = pr.column_is_centre[col]
-                self.off_centre = np.flatnonzero(np.concatenate([
-                    np.zeros(1 + n_tau, dtype=bool), ~centre, np.zeros(2, dtype=bool)]))
+                off = np.concatenate([np.zeros(1 + n_tau, dtype=bool), ~centre,
+                                      np.zeros(2, dtype=bool)])
+                self.off_centre = np.flatnonzero(off)
+                self.on_centre = np.flatnonzero(~off)      # the controls other than those
+                # the same tables on every engine-speed column, when a step needs them
+                self._full: BatchTables | None = None
                 # power-split runs at the bands' centres only: the other columns' controls
                 # are infeasible in every step, their prices never used (left 0, as those
                 # of the columns below idle)
@@ -401,13 +405,8 @@ class BatchTables:
         if self.drivable:
             # the switch costs: small arrays per step, so many steps at once
             lap = _Laps()
-            # a start is spun up in the step before (the planner's look-ahead); before the
-            # route's first step the vehicle stood (or rolled) at the first speed
-            first = ks_all == 0
-            kp = np.maximum(ks_all - 1, 0)
-            prices = self._switch_prices(
-                v0_all, v1_all, v_route[kp].astype(float),
-                np.where(first, v_route[0], v_route[kp + 1]).astype(float))
+            # a start is spun up in the step before (the planner's look-ahead)
+            prices = self._switch_prices(v0_all, v1_all, pr.speed_before_m_s[ks_all])
             lap('switch costs (drivable)')
         for i in range(0, ks_all.size, S):
             v0, v1 = v0_all[i:i + S], v1_all[i:i + S]
@@ -429,7 +428,7 @@ class BatchTables:
             if self.compact:
                 # a step that no control at the bands' centres meets: on the whole grid, where
                 # _centres_only offers it every column
-                missed = np.flatnonzero(~np.isfinite(cost[:, self._on_centre_index()])
+                missed = np.flatnonzero(~np.isfinite(cost[:, self.on_centre])
                                         .any(axis=1))
                 if missed.size:
                     redo = self._whole_grid()._tables([int(ks_all[i + s]) for s in missed])
@@ -438,22 +437,12 @@ class BatchTables:
             out.extend(chunk)
         return out
 
-    def _on_centre_index(self) -> np.ndarray:
-        """The controls other than power-split off the bands' centres."""
-        on = getattr(self, '_on_centre', None)
-        if on is None:
-            keep = np.ones(self.n_u, dtype=bool)
-            keep[self.off_centre] = False
-            on = self._on_centre = np.flatnonzero(keep)
-        return on
-
     def _whole_grid(self) -> 'BatchTables':
         """The same tables evaluated on every engine-speed column (built once, when a step
         needs it)."""
-        full = getattr(self, '_full', None)
-        if full is None:
-            full = self._full = BatchTables(self.p, all_columns=True)
-        return full
+        if self._full is None:
+            self._full = BatchTables(self.p, all_columns=True)
+        return self._full
 
     def _centres_only(self, cost: np.ndarray, dx: np.ndarray) -> None:
         """The engine-speed state's power-split: at the bands' centre speeds only, except in
@@ -468,7 +457,7 @@ class BatchTables:
         column, so that the step is driven rather than declared beyond the vehicle. Routes
         without such a step (NEDC, UDDS, HWFET, synthetic 1800 and 3600) are unchanged."""
         off = self.off_centre
-        on = self._on_centre_index()
+        on = self.on_centre
         rows = np.flatnonzero(np.isfinite(cost[:, on]).any(axis=1))
         if rows.size == cost.shape[0]:
             cost[:, off] = np.inf
@@ -783,8 +772,7 @@ class BatchTables:
             E[:, rows, slot] = e_stop
         return E, F                 # (into parallel: 0, as the arrays start)
 
-    def _switch_prices(self, v0: np.ndarray, v1: np.ndarray, vp0: np.ndarray,
-                       vp1: np.ndarray):
+    def _switch_prices(self, v0: np.ndarray, v1: np.ndarray, v_before: np.ndarray):
         """``HevDpProblem._modal_stage``'s switch costs for every step: the fuel (with the
         drivability penalty) and the battery energy per (from-state, slot), (S, N_MODES,
         n_slots) each (:meth:`_switch_soc_prices` turns the energy into SoC at each chunk's
@@ -815,7 +803,7 @@ class BatchTables:
         # gives beside that drive; the mode-only state keeps the start at the step's start
         # (``HevDpProblem._modal_stage``)
         if self.speed_state:
-            v_sp, a_sp = 0.5 * (vp0 + vp1), (vp1 - vp0) / dt
+            v_sp, a_sp = 0.5 * (v_before + v0), (v0 - v_before) / dt
         else:
             v_sp, a_sp = v, a
         w_after = np.maximum(self._impact[Mode.SPLIT][0] * v_sp, 0.0)
