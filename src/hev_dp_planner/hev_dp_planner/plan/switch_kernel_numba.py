@@ -74,6 +74,52 @@ def _powers(n, x, p):  # type: ignore[no-untyped-def]
             p[i, e] = p[i - 1, e] * x[e]
 
 
+@njit(cache=True, nogil=True, inline='always')
+def _highest(a, b):  # type: ignore[no-untyped-def]
+    """The largest power in two exponent arrays, at least 1 (the powers' buffer height)."""
+    m = 1
+    for i in a:
+        m = max(m, i)
+    for i in b:
+        m = max(m, i)
+    return m
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _loss_point(e, tau_nm, omega_rad_s, k, tt, ww, sg, rr):  # type: ignore[no-untyped-def]
+    """ElectricMachine.loss_w up to its polynomials, for element e of a block: the scaled,
+    enveloped torque and speed (tt, ww), the sign (sg) and the torque's ratio to the
+    envelope (rr)."""
+    tau = tau_nm / k[K_G_TS]
+    omega = omega_rad_s / k[K_G_SS]
+    abs_tau = abs(tau)
+    aw = abs(omega)
+    env = min(k[K_G_TMAX], k[K_G_PMAX] / max(aw, k[K_G_CORNER]))
+    tau_in = min(abs_tau, env)
+    tt[e] = tau_in / k[K_G_FTS]
+    ww[e] = min(aw, k[K_G_WDOM]) / k[K_G_FSS]
+    sg[e] = _sign(tau * omega)
+    rr[e] = abs_tau / tau_in if tau_in > 0.0 else 1.0
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _loss_block(n, px, py, tt, ww, sei, sej, sc, pei, pej, pc, ps):  # type: ignore[no-untyped-def]
+    """The two polynomials of a block prepared by :func:`_loss_point`: the symmetric part
+    in ``ps``, the signed part in ``tt`` (free once its powers are taken)."""
+    _powers(n, tt, px)
+    _powers(n, ww, py)
+    _poly_block(n, px, py, sei, sej, sc, ps)
+    _poly_block(n, px, py, pei, pej, pc, tt)
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _loss_value(e, ps, tt, sg, rr, k):  # type: ignore[no-untyped-def]
+    """ElectricMachine.loss_w of element e from its polynomials."""
+    loss = max(ps[e] + sg[e] * tt[e], 0.0)
+    ratio = rr[e]
+    return k[K_G_TSS] * (loss * ratio * ratio)
+
+
 @njit(cache=True, nogil=True)
 def integrate(w0, x_g, y_a, tau_g, w_gv, p_m, n_points, k, sei, sej, sc, pei, pej, pc,
               fei, fej, fc, energy, fuel):  # type: ignore[no-untyped-def]
@@ -82,20 +128,8 @@ def integrate(w0, x_g, y_a, tau_g, w_gv, p_m, n_points, k, sei, sej, sc, pei, pe
     writes ``energy`` and ``fuel``. Blocks of elements, one midpoint after the other
     for every element of the block (independent elements side by side)."""
     fuelled = k[K_FUELLED] != 0.0
-    nx = 1
-    for i in sei:
-        nx = max(nx, i)
-    for i in pei:
-        nx = max(nx, i)
-    for i in fei:
-        nx = max(nx, i)
-    ny = 1
-    for j in sej:
-        ny = max(ny, j)
-    for j in pej:
-        ny = max(ny, j)
-    for j in fej:
-        ny = max(ny, j)
+    nx = max(_highest(sei, pei), _highest(fei, fei))
+    ny = max(_highest(sej, pej), _highest(fej, fej))
     B = 64
     px = np.ones((nx + 1, B))
     py = np.ones((ny + 1, B))
@@ -138,26 +172,12 @@ def integrate(w0, x_g, y_a, tau_g, w_gv, p_m, n_points, k, sei, sej, sc, pei, pe
                 wm[e] = wmid
                 # MG1's loss at (tau_g, w_g): ElectricMachine.loss_w
                 w_g = k1 * wmid - w_gv[b0 + e]
-                tau = tau_g[b0 + e] / k[K_G_TS]
-                omega = w_g / k[K_G_SS]
-                abs_tau = abs(tau)
-                aw = abs(omega)
-                env = min(k[K_G_TMAX], k[K_G_PMAX] / max(aw, k[K_G_CORNER]))
-                tau_in = min(abs_tau, env)
-                tt[e] = tau_in / k[K_G_FTS]
-                ww[e] = min(aw, k[K_G_WDOM]) / k[K_G_FSS]
-                sg[e] = _sign(tau * omega)
-                rr[e] = abs_tau / tau_in if tau_in > 0.0 else 1.0
+                _loss_point(e, tau_g[b0 + e], w_g, k, tt, ww, sg, rr)
                 pp[e] = w_g            # kept for the power below
-            _powers(n, tt, px)
-            _powers(n, ww, py)
-            _poly_block(n, px, py, sei, sej, sc, ps)
-            _poly_block(n, px, py, pei, pej, pc, tt)     # tt is free once its powers are
+            _loss_block(n, px, py, tt, ww, sei, sej, sc, pei, pej, pc, ps)
             for e in range(n):
-                loss = max(ps[e] + sg[e] * tt[e], 0.0)
-                ratio = rr[e]
                 tg = tau_g[b0 + e]
-                energy[b0 + e] += (tg * pp[e] + k[K_G_TSS] * (loss * ratio * ratio)
+                energy[b0 + e] += (tg * pp[e] + _loss_value(e, ps, tt, sg, rr, k)
                                    + p_m[b0 + e]) * h
             if fuelled:
                 for e in range(n):
@@ -180,16 +200,8 @@ def integrate(w0, x_g, y_a, tau_g, w_gv, p_m, n_points, k, sei, sej, sc, pei, pe
 def machine_loss(tau_nm, omega_rad_s, k, sei, sej, sc, pei, pej, pc, out):  # type: ignore[no-untyped-def]
     """ElectricMachine.loss_w for flat arrays of one size (the constants in the slots
     K_G_*, of this machine): writes ``out``."""
-    nx = 1
-    for i in sei:
-        nx = max(nx, i)
-    for i in pei:
-        nx = max(nx, i)
-    ny = 1
-    for j in sej:
-        ny = max(ny, j)
-    for j in pej:
-        ny = max(ny, j)
+    nx = _highest(sei, pei)
+    ny = _highest(sej, pej)
     B = 64
     px = np.ones((nx + 1, B))
     py = np.ones((ny + 1, B))
@@ -201,22 +213,8 @@ def machine_loss(tau_nm, omega_rad_s, k, sei, sej, sc, pei, pej, pc, out):  # ty
     for b0 in range(0, tau_nm.size, B):
         n = min(B, tau_nm.size - b0)
         for e in range(n):
-            tau = tau_nm[b0 + e] / k[K_G_TS]
-            omega = omega_rad_s[b0 + e] / k[K_G_SS]
-            abs_tau = abs(tau)
-            aw = abs(omega)
-            env = min(k[K_G_TMAX], k[K_G_PMAX] / max(aw, k[K_G_CORNER]))
-            tau_in = min(abs_tau, env)
-            tt[e] = tau_in / k[K_G_FTS]
-            ww[e] = min(aw, k[K_G_WDOM]) / k[K_G_FSS]
-            sg[e] = _sign(tau * omega)
-            rr[e] = abs_tau / tau_in if tau_in > 0.0 else 1.0
-        _powers(n, tt, px)
-        _powers(n, ww, py)
-        _poly_block(n, px, py, sei, sej, sc, ps)
-        _poly_block(n, px, py, pei, pej, pc, tt)
+            _loss_point(e, tau_nm[b0 + e], omega_rad_s[b0 + e], k, tt, ww, sg, rr)
+        _loss_block(n, px, py, tt, ww, sei, sej, sc, pei, pej, pc, ps)
         for e in range(n):
-            loss = max(ps[e] + sg[e] * tt[e], 0.0)
-            ratio = rr[e]
-            out[b0 + e] = k[K_G_TSS] * (loss * ratio * ratio)
+            out[b0 + e] = _loss_value(e, ps, tt, sg, rr, k)
     return 0.0
