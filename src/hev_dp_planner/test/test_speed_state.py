@@ -179,8 +179,15 @@ def test_a_start_is_priced_at_the_step_before():
     after_launch, after_slowing = pr.stage(2), pr.stage(4)
     assert after_launch is not after_slowing
     dx_l, dx_s = after_launch.extra_dx[0, sp], after_slowing.extra_dx[0, sp]
+    # where the start is possible and some control of the column meets the step (the only
+    # columns priced)
+    def used(stage):
+        out = np.zeros(stage.extra_cost.shape[1], dtype=bool)
+        out[stage.slot[np.isfinite(stage.base.cost)]] = True
+        return out[sp]
     ok = (np.isfinite(after_launch.extra_cost[0, sp])
-          & np.isfinite(after_slowing.extra_cost[0, sp]))
+          & np.isfinite(after_slowing.extra_cost[0, sp])
+          & used(after_launch) & used(after_slowing))
     assert ok.any()
     # the same spin-up energy would cost the same; the launch's own EV power makes it dearer
     assert np.all(dx_l[ok] < dx_s[ok])

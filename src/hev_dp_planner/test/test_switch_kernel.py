@@ -204,10 +204,15 @@ def _used(stage):
     return out
 
 
-def _route_and_previous(problem):
-    """Each step's route speeds and the speed before it (a start is spun up there)."""
+def _route_and_previous(problem, bt=None):
+    """Each step's route speeds and the speed before it (a start is spun up there), with
+    every (step, power-split column) pair of ``bt``'s priced columns."""
     v = problem.cycle.speed_m_s.astype(float)
-    return v[:-1], v[1:], problem.speed_before_m_s
+    out = (v[:-1], v[1:], problem.speed_before_m_s)
+    if bt is None:
+        return out
+    si, col = np.meshgrid(np.arange(v.size - 1), bt.split_cols, indexing='ij')
+    return out + (si.ravel(), col.ravel())
 
 
 @needs_numba
@@ -216,7 +221,8 @@ def test_switch_prices_equal_on_both_paths(problem, backend):
     for name in ('numpy', 'numba'):
         backend(name)
         bt = stage_batch.BatchTables(problem)
-        got[name] = (bt._switch_prices(*_route_and_previous(problem)), _tables(problem)[1])
+        got[name] = (bt._switch_prices(*_route_and_previous(problem, bt)),
+                     _tables(problem)[1])
     for x, y in zip(got['numpy'][0], got['numba'][0]):
         assert np.array_equal(x, y)
     for s, t in zip(got['numpy'][1], got['numba'][1]):
@@ -248,11 +254,11 @@ def test_prices_of_the_centre_columns_equal_those_of_every_column(problem):
     """The switch prices are computed for the bands' centre columns only (power-split runs
     nowhere else): those are the prices every column's computation gives them."""
     bt = stage_batch.BatchTables(problem)
-    fast = bt._switch_prices(*_route_and_previous(problem))
+    fast = bt._switch_prices(*_route_and_previous(problem, bt))
     centre = bt.split_cols
     bt.split_cols = np.flatnonzero(bt.split_ok_static.any(axis=0))
     assert bt.split_cols.size > centre.size
-    every = bt._switch_prices(*_route_and_previous(problem))
+    every = bt._switch_prices(*_route_and_previous(problem, bt))
     slots = np.concatenate([np.arange(stage_batch.SLOT_SPLIT0),
                             stage_batch.SLOT_SPLIT0 + centre])
     for x, y in zip(fast[:2] + fast[4:], every[:2] + every[4:]):   # fuel, energy, impossible
@@ -260,13 +266,36 @@ def test_prices_of_the_centre_columns_equal_those_of_every_column(problem):
     assert np.array_equal(fast[2], every[2]) and np.array_equal(fast[3], every[3])
 
 
+def test_prices_at_the_live_columns_are_those_of_every_column(problem):
+    """A stage's power-split slots are priced only where some control of the column meets
+    the step: at every slot the DP can use, the prices are those computed at every (step,
+    column) pair, to the bit, and the other slots cost no SoC."""
+    bt, stages = _tables(problem)
+    steps = list(range(problem.n_steps))
+    v0, v1, vb, si, col = _route_and_previous(problem, bt)
+    cost, _dx, p_b = bt._chunk(v0, v1, with_power=True)
+    fuel, e_j, _cut, p_start, impossible = bt._switch_prices(v0, v1, vb, si, col)
+    xc, xd = bt._switch_soc_prices(cost, p_b, fuel, e_j, p_start, impossible, si, col)
+    split_used = 0
+    for k in steps:
+        s = problem.stage(k)
+        used = _used(s)
+        assert np.array_equal(s.extra_cost[:, used], xc[k][:, used])
+        assert np.array_equal(s.extra_dx[:, used], xd[k][:, used])
+        unused_split = ~used
+        unused_split[:stage_batch.SLOT_SPLIT0] = False
+        assert not s.extra_dx[:, unused_split].any()
+        split_used += int(used[stage_batch.SLOT_SPLIT0:].sum())
+    assert split_used > problem.n_steps            # power-split in many steps
+
+
 def test_packed_stage_unpacks_to_the_same_stage(problem):
-    """A table worker sends the evaluated controls only; the stage unpacked is the one
-    packed, to the bit."""
+    """A table worker sends the tables whole (widened there); the stage unpacked is the
+    one packed, to the bit."""
     bt, stages = _tables(problem)
     for s in stages[:20]:
         packed = bt.pack(s)
-        assert packed[1].size == bt.n_u_eval
+        assert packed[1].size == bt.n_u
         t = bt.unpack(packed)
         assert np.array_equal(t.base.cost, s.base.cost)
         assert np.array_equal(t.base.dx, s.base.dx)

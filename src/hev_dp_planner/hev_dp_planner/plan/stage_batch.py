@@ -349,6 +349,8 @@ class BatchTables:
             # the cut control leads to the cut state when its drag torque is negative
             self.to_state = {False: mode, True: to_cut}
             from hev_dp_planner.plan.problem import STATE_PARALLEL_CUT as _CUT
+            # per evaluated column, whether the switch prices cover it
+            self._priced_eval = np.isin(self.eval_cols, self.split_cols)
             self.aliases = {} if self.speed_state else {
                 (_CUT, int(Mode.SPLIT)): (int(Mode.PARALLEL), pe.start_fuel_g)}
             self.slot_mode = np.concatenate([[Mode.EV, Mode.EV, Mode.PARALLEL, Mode.PARALLEL],
@@ -401,21 +403,23 @@ class BatchTables:
         v_route = pr.cycle.speed_m_s
         ks_all = np.asarray(steps, dtype=np.int64)
         v0_all, v1_all = v_route[ks_all].astype(float), v_route[ks_all + 1].astype(float)
-        prices = None
-        if self.drivable:
-            # the switch costs: small arrays per step, so many steps at once
-            lap = _Laps()
-            # a start is spun up in the step before (the planner's look-ahead)
-            prices = self._switch_prices(v0_all, v1_all, pr.speed_before_m_s[ks_all])
-            lap('switch costs (drivable)')
+        v_before_all = pr.speed_before_m_s[ks_all] if self.drivable else None
         for i in range(0, ks_all.size, S):
             v0, v1 = v0_all[i:i + S], v1_all[i:i + S]
             if not self.drivable:
                 out.extend(self._chunk(v0, v1))
                 continue
             cost, dx, p_b = self._chunk(v0, v1, with_power=True)
-            fuel_s, e_s, is_cut, p_start, impossible = (x[i:i + S] for x in prices)
-            xc, xd = self._switch_soc_prices(cost, p_b, fuel_s, e_s, p_start, impossible)
+            # the switch costs, into the power-split columns only where some control of the
+            # column meets the step (the others' prices are never used); a start is spun up
+            # in the step before (the planner's look-ahead)
+            lap = _Laps()
+            si, col = self._live_split(cost)
+            fuel_s, e_s, is_cut, p_start, impossible = self._switch_prices(
+                v0, v1, v_before_all[i:i + S], si, col)
+            xc, xd = self._switch_soc_prices(cost, p_b, fuel_s, e_s, p_start, impossible, si,
+                                             col)
+            lap('switch costs (drivable)')
             if self.compact:
                 # the controls not evaluated: power-split off the bands' centre speeds
                 cost, dx = self._widen(cost, dx)
@@ -466,32 +470,65 @@ class BatchTables:
             cost[np.ix_(rows, off)] = np.inf
             dx[np.ix_(rows, off)] = 0.0
 
+    def _live_split(self, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The (step, engine-speed column) pairs of a chunk whose power-split slot is priced:
+        a column the switch prices cover (:attr:`split_cols`) with some control that meets
+        the step. The other columns' prices are never used (no control of theirs is
+        feasible): they are left 0, as those of the columns below idle."""
+        f = 1 + self.n_tau
+        n_e = self.eval_cols.size
+        block = cost[:, f:f + self.n_tau * n_e].reshape(cost.shape[0], self.n_tau, n_e)
+        live = np.isfinite(block).any(axis=1) & self._priced_eval[None, :]
+        si, ei = np.nonzero(live)
+        return si, self.eval_cols[ei]
+
     def _switch_soc_prices(self, cost: np.ndarray, p_b: np.ndarray, fuel_g: np.ndarray,
-                           e_j: np.ndarray, p_start: np.ndarray, impossible: np.ndarray
-                           ) -> tuple[np.ndarray, np.ndarray]:
+                           e_j: np.ndarray, p_start: np.ndarray, impossible: np.ndarray,
+                           si: np.ndarray, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cost and SoC change per (step, from-state, slot) of the switch prices: the
         switch energy e_j through the battery at its slot's reference power (the secant of
         eq. 37, :meth:`Battery.extra_soc_change`), a start from EV at the EV drive's power of
         the step it is spun up in (``p_start``, the engine-speed state), as
         ``HevDpProblem._modal_stage`` does for the mode-only state; ``impossible`` switches
-        (the engine-speed state only) cost +inf."""
+        (the engine-speed state only) cost +inf. The power-split slots are priced at the
+        live pairs ``(si, col)`` of :meth:`_live_split` only (SoC change 0 elsewhere)."""
         pr = self.p
         ref = self.slot_ref_eval
-        # a slot whose reference control is not evaluated (off the bands' centres) is priced
-        # at 0 W: its controls are infeasible in every step
-        p_ref = np.where(np.isfinite(cost[:, ref]) & self.slot_ref_ok, p_b[:, ref], 0.0)
-        p_ref = np.repeat(p_ref[:, None, :], e_j.shape[1], axis=1)          # (S, D, n_slots)
-        if self.speed_state:
-            p_ref[:, Mode.EV, SLOT_SPLIT0 + self.split_cols] = p_start[:, None]
-        with np.errstate(invalid='ignore'):
-            xd = pr.battery.extra_soc_change(p_ref, np.where(impossible, 0.0, e_j), 0.5,
-                                             pr.dt_s)
-        xd = np.where(impossible, 0.0, xd)
+        S, D, n_slots = e_j.shape
+        xd = np.zeros((S, D, n_slots))
+        # a slot whose reference control is not evaluated (off the bands' centres) or does
+        # not meet the step is priced at 0 W
+        fixed = np.arange(SLOT_SPLIT0)
+        r_fix = ref[fixed]
+        p_fix = np.where(np.isfinite(cost[:, r_fix]) & self.slot_ref_ok[fixed], p_b[:, r_fix],
+                         0.0)
+        xd[:, :, :SLOT_SPLIT0] = self._soc_secant(
+            np.repeat(p_fix[:, None, :], D, axis=1), e_j[:, :, :SLOT_SPLIT0],
+            impossible[:, :, :SLOT_SPLIT0])
+        if si.size:
+            sp = SLOT_SPLIT0 + col
+            r_sp = ref[sp]
+            p_sp = np.where(np.isfinite(cost[si, r_sp]) & self.slot_ref_ok[sp], p_b[si, r_sp],
+                            0.0)
+            p_sp = np.repeat(p_sp[:, None], D, axis=1)                       # (P, D)
+            if self.speed_state:
+                p_sp[:, Mode.EV] = p_start[si]
+            xd[si, :, sp] = self._soc_secant(p_sp, e_j[si, :, sp], impossible[si, :, sp])
         u_q = float(pr.battery.ocv_v(0.5)) * pr.params.battery.capacity_c
         gamma = pr.params.cost.gamma_e_g_per_kj * 1e-3
         xc = fuel_g - (gamma * u_q) * xd                                     # eq. (33), (36)
         xc = np.where(impossible, np.inf, xc)
         return xc, xd
+
+    def _soc_secant(self, p_ref: np.ndarray, e_j: np.ndarray, impossible: np.ndarray
+                    ) -> np.ndarray:
+        """The SoC change of switch energies ``e_j`` at reference powers ``p_ref`` (0 where
+        impossible), at SoC 0.5 (eq. 37's secant)."""
+        pr = self.p
+        with np.errstate(invalid='ignore'):
+            xd = pr.battery.extra_soc_change(p_ref, np.where(impossible, 0.0, e_j), 0.5,
+                                             pr.dt_s)
+        return np.where(impossible, 0.0, xd)
 
     def _widen(self, cost_e: np.ndarray, dx_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tables of the evaluated controls (``(..., n_u_eval)``) widened to every control of
@@ -518,22 +555,16 @@ class BatchTables:
         return cost, dx
 
     def pack(self, stage: ModalStage) -> tuple:
-        """A compact modal stage without its shared arrays (for a table worker's pipe)."""
+        """A compact modal stage without its shared arrays (for a table worker's pipe). The
+        tables go whole, widened by the worker: this process takes them as they are (from
+        the worker's shared slot, without a copy), which keeps the widening off the
+        backward pass (synthetic 1800, case 2: 1165 tables, 0.06-0.13 s)."""
         assert stage.base is not None
-        cost, dx = stage.base.cost, stage.base.dx
-        whole = not self.compact or bool(np.isfinite(cost[self.off_centre]).any())
-        if not whole:
-            # only the evaluated controls (the others are +inf, dx 0 in every table; a step
-            # no centre meets, built on the whole grid, goes whole)
-            cost, dx = cost[self.eval_idx], dx[self.eval_idx]
-        return ('modal', cost, dx, stage.to_state is self.to_state[True],
-                stage.extra_cost, stage.extra_dx, stage.aliases, whole)
+        return ('modal', stage.base.cost, stage.base.dx, stage.to_state is self.to_state[True],
+                stage.extra_cost, stage.extra_dx, stage.aliases)
 
     def unpack(self, packed: tuple) -> ModalStage:
-        _, cost, dx, cut, xc, xd, aliases, whole = packed
-        if not whole:
-            with _small_pages():
-                cost, dx = self._widen(cost, dx)
+        _, cost, dx, cut, xc, xd, aliases = packed
         return ModalStage.switched(StageTable._trusted(cost, dx), self.to_state[bool(cut)],
                                    self.slot, xc, xd, aliases, shifted=self.speed_state)
 
@@ -732,12 +763,13 @@ class BatchTables:
         self.tau_ref = np.where(best >= 0, pr.tau_e_grid_nm[np.maximum(best, 0)], 0.0)
 
     def _band_prices(self, v0: np.ndarray, v1: np.ndarray, e_j: np.ndarray,
-                     fuel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                     fuel: np.ndarray, si: np.ndarray, col: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
         """The engine-speed state's rows: from a band of power-split (the engine at the
-        band's centre speed) into every power-split column of another band the speed change
-        (:meth:`SwitchCosts.split_speed_change`, +inf where MG1 cannot hold it), within the
-        band nothing, into EV the stop from the band's speed, into parallel nothing (the
-        planner synchronises the engine first)."""
+        band's centre speed) into every live power-split column ``(si, col)`` of another
+        band the speed change (:meth:`SwitchCosts.split_speed_change`, +inf where MG1
+        cannot hold it), within the band nothing, into EV the stop from the band's speed,
+        into parallel nothing (the planner synchronises the engine first)."""
         from hev_dp_planner.plan.problem import N_MODES
         pr = self.p
         sw = self.sw
@@ -751,20 +783,21 @@ class BatchTables:
         F = np.zeros((S, D, n_slots))
         E[:, :N_MODES] = e_j
         F[:, :N_MODES] = fuel
-        cols = self.split_cols
-        sp = SLOT_SPLIT0 + cols
         w_b = pr.band_speed_rad_s                                 # (B,)
-        w_c = self.w_split[cols]
-        band_c = pr.band_of_column[self.i_w[cols]]
-        e, f, ok = sw.split_speed_change(
-            v_mid[:, None, None], a[:, None, None], w_b[None, :, None], w_c[None, None, :],
-            self.tau_ref[self.i_w[cols]][None, None, :], dt)
-        same = band_c[None, None, :] == np.arange(w_b.size)[None, :, None]
-        e = np.where(same, 0.0, e)
-        f = np.where(same, 0.0, np.where(ok, f, f + SPEED_CHANGE_PENALTY_G))
         rows = pr.band_state
-        E[:, rows[:, None], sp[None, :]] = e
-        F[:, rows[:, None], sp[None, :]] = f
+        if si.size:
+            # (pair, band): from every band into the pair's column
+            sp = SLOT_SPLIT0 + col
+            w_c = self.w_split[col]
+            band_c = pr.band_of_column[self.i_w[col]]
+            e, f, ok = sw.split_speed_change(
+                v_mid[si][:, None], a[si][:, None], w_b[None, :], w_c[:, None],
+                self.tau_ref[self.i_w[col]][:, None], dt)
+            same = band_c[:, None] == np.arange(w_b.size)[None, :]
+            e = np.where(same, 0.0, e)
+            f = np.where(same, 0.0, np.where(ok, f, f + SPEED_CHANGE_PENALTY_G))
+            E[si[:, None], rows[None, :], sp[:, None]] = e
+            F[si[:, None], rows[None, :], sp[:, None]] = f
         # into EV: MG1 stops the engine from the band's speed
         e_stop, _ = sw._spin(v0[:, None], a[:, None], np.broadcast_to(w_b, (S, w_b.size)),
                              0.0, dt)
@@ -772,11 +805,14 @@ class BatchTables:
             E[:, rows, slot] = e_stop
         return E, F                 # (into parallel: 0, as the arrays start)
 
-    def _switch_prices(self, v0: np.ndarray, v1: np.ndarray, v_before: np.ndarray):
+    def _switch_prices(self, v0: np.ndarray, v1: np.ndarray, v_before: np.ndarray,
+                       si: np.ndarray, col: np.ndarray):
         """``HevDpProblem._modal_stage``'s switch costs for every step: the fuel (with the
         drivability penalty) and the battery energy per (from-state, slot), (S, N_MODES,
         n_slots) each (:meth:`_switch_soc_prices` turns the energy into SoC at each chunk's
-        battery powers), and whether the cut control leads to the cut state."""
+        battery powers), and whether the cut control leads to the cut state. Into
+        power-split only at the live (step, column) pairs ``(si, col)`` of
+        :meth:`_live_split` (0 elsewhere: no control there meets the step)."""
         from hev_dp_planner.plan.problem import N_MODES, STATE_PARALLEL_CUT
         pr = self.p
         sw = self.sw
@@ -791,11 +827,6 @@ class BatchTables:
         n_slots = SLOT_SPLIT0 + self.n_w
         e_j = np.zeros((S, N_MODES, n_slots))
         fuel = np.zeros((S, N_MODES, n_slots))
-        # only the columns power-split can run in (fuelled, at or above idle: the others
-        # are infeasible in every step, their prices never used)
-        cols = self.split_cols
-        sp = SLOT_SPLIT0 + cols
-        w_to = self.w_split[cols][None, :]
         impossible = np.zeros((S, N_MODES, n_slots), dtype=bool)
         # EV -> power-split: impact, spin-up from the speed after it, start fuel. With the
         # engine-speed state, in the EV step before (the planner spins the engine up there:
@@ -806,29 +837,32 @@ class BatchTables:
             v_sp, a_sp = 0.5 * (v_before + v0), (v0 - v_before) / dt
         else:
             v_sp, a_sp = v, a
-        w_after = np.maximum(self._impact[Mode.SPLIT][0] * v_sp, 0.0)
-        # parallel -> power-split: MG1 takes the engine from k G_rf v to the new speed
-        w_par0 = pr.exact.parallel_engine_speed_rad_s(v)
-        # both spin-ups in one integration (element by element the same expressions)
-        e_sp, f_sp = sw._spin(np.stack([v_sp, v], axis=1)[:, :, None],
-                              np.stack([a_sp, a], axis=1)[:, :, None],
-                              np.stack([w_after, w_par0], axis=1)[:, :, None],
-                              w_to[:, None, :], dt, fuelled=True)
-        e_st, f_st, e_ps, f_ps = e_sp[:, 0], f_sp[:, 0], e_sp[:, 1], f_sp[:, 1]
-        e_st = e_st + self._impact_energy(Mode.SPLIT, v_sp, a_sp)[:, None]
-        e_j[:, Mode.EV, sp] = e_st
-        fuel[:, Mode.EV, sp] = f_st + start_fuel
-        p_start = None
-        if self.speed_state:
-            p_start = sw.ev_drive_power_w(v_sp, a_sp)
-            impossible[:, Mode.EV, sp] = ~sw.within_battery(e_st, p_start[:, None], dt)
-            no_ps = ~sw.within_battery(e_ps, sw.ev_drive_power_w(v, a)[:, None], dt)
-            impossible[:, Mode.PARALLEL, sp] = no_ps
-            impossible[:, STATE_PARALLEL_CUT, sp] = no_ps
-        e_j[:, Mode.PARALLEL, sp] = e_ps
-        fuel[:, Mode.PARALLEL, sp] = f_ps
-        e_j[:, STATE_PARALLEL_CUT, sp] = e_ps
-        fuel[:, STATE_PARALLEL_CUT, sp] = f_ps + start_fuel
+        p_start = sw.ev_drive_power_w(v_sp, a_sp) if self.speed_state else None
+        if si.size:
+            sp = SLOT_SPLIT0 + col
+            w_after = np.maximum(self._impact[Mode.SPLIT][0] * v_sp, 0.0)
+            # parallel -> power-split: MG1 takes the engine from k G_rf v to the new speed
+            w_par0 = pr.exact.parallel_engine_speed_rad_s(v)
+            # both spin-ups of every pair in one integration (element by element the same
+            # expressions)
+            e_sp, f_sp = sw._spin(np.stack([v_sp[si], v[si]], axis=1),
+                                  np.stack([a_sp[si], a[si]], axis=1),
+                                  np.stack([w_after[si], w_par0[si]], axis=1),
+                                  self.w_split[col][:, None], dt, fuelled=True)
+            e_st, f_st, e_ps, f_ps = e_sp[:, 0], f_sp[:, 0], e_sp[:, 1], f_sp[:, 1]
+            e_st = e_st + self._impact_energy(Mode.SPLIT, v_sp, a_sp)[si]
+            e_j[si, Mode.EV, sp] = e_st
+            fuel[si, Mode.EV, sp] = f_st + start_fuel
+            if self.speed_state:
+                assert p_start is not None
+                impossible[si, Mode.EV, sp] = ~sw.within_battery(e_st, p_start[si], dt)
+                no_ps = ~sw.within_battery(e_ps, sw.ev_drive_power_w(v, a)[si], dt)
+                impossible[si, Mode.PARALLEL, sp] = no_ps
+                impossible[si, STATE_PARALLEL_CUT, sp] = no_ps
+            e_j[si, Mode.PARALLEL, sp] = e_ps
+            fuel[si, Mode.PARALLEL, sp] = f_ps
+            e_j[si, STATE_PARALLEL_CUT, sp] = e_ps
+            fuel[si, STATE_PARALLEL_CUT, sp] = f_ps + start_fuel
         # EV -> parallel (fuelled) and parallel cut: the impact (+ start fuel when fuelled)
         e_en = self._impact_energy(Mode.PARALLEL, v, a)
         e_j[:, Mode.EV, SLOT_PAR] = e_en
@@ -839,7 +873,7 @@ class BatchTables:
         fuel[:, STATE_PARALLEL_CUT, SLOT_PAR] = start_fuel
         fuel[:, STATE_PARALLEL_CUT, SLOT_CUT] = np.where(is_cut, 0.0, start_fuel)
         if self.speed_state:
-            e_j, fuel = self._band_prices(v0, v1, e_j, fuel)
+            e_j, fuel = self._band_prices(v0, v1, e_j, fuel, si, col)
         else:
             # power-split -> EV: the engine spun down from idle
             e_stop, _ = sw._spin(vc, ac, np.full((S, 1), self.idle), 0.0, dt)

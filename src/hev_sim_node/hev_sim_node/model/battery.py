@@ -159,6 +159,14 @@ class Battery:
             # constant U_o and R_b: no interpolation over the (DP-sized) arrays
             p = np.asarray(p_b_w, dtype=float) + 0.0 * np.asarray(soc, dtype=float)
             u, r = self._u_const, self._r_const
+        elif np.ndim(soc) == 0:
+            # one SoC for every power (the DP's switch prices, at SoC 0.5): U_o and both
+            # resistances looked up once, not once per element (the same values)
+            p = np.asarray(p_b_w, dtype=float)
+            s_ = float(soc)
+            u = float(np.interp(s_, self._soc, self._voc))
+            r = np.where(p < 0.0, float(np.interp(s_, self._soc, self._r_chg)),
+                         float(np.interp(s_, self._soc, self._r_dis)))
         else:
             p, soc_a = np.broadcast_arrays(np.asarray(p_b_w, dtype=float),
                                            np.asarray(soc, dtype=float))
