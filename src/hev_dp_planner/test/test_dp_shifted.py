@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from hev_dp_planner.solver.dp_core import DPGrid, StageTable, TerminalWindow, _interp, _Nodes
-from hev_dp_planner.solver.dp_modal import ModalStage, forward_modal, lookup_modal, solve_modal
+from hev_dp_planner.solver.dp_modal import (ListedControls, ModalStage, _realised_modal,
+                                            forward_modal, lookup_modal, solve_modal)
 from hev_dp_planner.solver.dp_shifted import _shifted_values, interp_rows
 from hev_dp_planner.errors import TableError
 
@@ -157,3 +158,69 @@ def test_shifted_stage_needs_a_1d_table_and_no_nan():
     with pytest.raises(TableError, match='extra_cost'):
         ModalStage.switched(StageTable(np.zeros(3), np.zeros(3)), to, slot,
                             np.full((1, 1), np.nan), np.zeros((1, 1)), shifted=True)
+
+
+def _listed_pair(rng: np.random.Generator, n_steps: int, h: float):
+    """Shifted stages whose controls of some slots are infeasible in every step, each as a
+    stage of every control and as one listing only the others."""
+    stages = _stages(rng, n_steps, h, False, True, n_u=40, D=5, n_slots=8)
+    slot, to = stages[0].slot, stages[0].to_state
+    assert slot is not None
+    index = np.flatnonzero(slot % 3 != 1)               # slots 1, 4, 7 never feasible
+    listed = ListedControls(index, slot, to)
+    full, short = [], []
+    for st in stages:
+        assert st.base is not None
+        cost = st.base.cost.copy()
+        cost[slot % 3 == 1] = np.inf
+        dx = np.where(np.isfinite(cost), st.base.dx, 0.0)
+        full.append(ModalStage.switched(StageTable(cost, dx), to, slot, st.extra_cost,
+                                        st.extra_dx, shifted=True))
+        short.append(ModalStage.switched_listed(listed, cost[index], dx[index],
+                                                st.extra_cost, st.extra_dx))
+    return full, short, listed
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_a_stage_listing_its_feasible_controls_solves_as_the_whole_stage(seed):
+    """A stage that lists only the controls that can be feasible gives the same values,
+    policy (in the full list's indices), boundary nodes, look-ups and plan, to the bit;
+    its base table widens to the whole stage's."""
+    grid = DPGrid(0.0, 1.0, 0.01)
+    window = TerminalWindow(0.45, 0.55)
+    full, short, listed = _listed_pair(np.random.default_rng(60 + seed), 7, grid.dx)
+    a = solve_modal(full, grid, window)
+    b = solve_modal(short, grid, window)
+    assert a.feasible
+    for name in ('value', 'policy', 'node_low', 'node_high', 'value_low', 'value_high'):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert set(np.unique(b.policy[b.policy >= 0])) <= set(listed.index.tolist())
+    ta, tb = forward_modal(a, full, 0.5, 0), forward_modal(b, short, 0.5, 0)
+    np.testing.assert_array_equal(ta.control, tb.control)
+    np.testing.assert_array_equal(ta.x, tb.x)
+    for k in (0, 3):
+        for d in range(full[k].n_discrete):
+            for x in (0.43, 0.5, 0.571):
+                for pen in (None, 50.0):
+                    assert lookup_modal(a, full[k], k, x, d, pen) == \
+                        lookup_modal(b, short[k], k, x, d, pen)
+        for j in (0, int(np.flatnonzero(full[k].slot % 3 == 1)[0]), int(listed.index[-1])):
+            assert _realised_modal(full[k], grid, 2, j, 0.5) == \
+                _realised_modal(short[k], grid, 2, j, 0.5)
+        widened = short[k].base
+        assert widened is not None and full[k].base is not None
+        np.testing.assert_array_equal(widened.cost, full[k].base.cost)
+        np.testing.assert_array_equal(widened.dx, full[k].base.dx)
+        assert short[k].table(3).cost.shape == (listed.slot.size,)
+
+
+def test_listed_controls_must_be_increasing_indices_of_the_list():
+    slot = np.zeros(5, dtype=np.int64)
+    to = np.zeros(5, dtype=np.int64)
+    for bad in ([0, 2, 2], [3, 1], [0, 5], [-1, 2]):
+        with pytest.raises(TableError, match='index'):
+            ListedControls(np.array(bad), slot, to)
+    with pytest.raises(TableError, match='to_state'):
+        ListedControls(np.array([0, 1]), slot, to[:4])
+    listed = ListedControls(np.array([1, 3]), slot, to)
+    assert [listed.position(j) for j in range(5)] == [-1, 0, -1, 1, -1]

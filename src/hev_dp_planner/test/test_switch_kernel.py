@@ -290,13 +290,14 @@ def test_prices_at_the_live_columns_are_those_of_every_column(problem):
 
 
 def test_packed_stage_unpacks_to_the_same_stage(problem):
-    """A table worker sends the tables whole (widened there); the stage unpacked is the
-    one packed, to the bit."""
+    """A table worker sends the evaluated controls only (the stages list those); the stage
+    unpacked is the one packed, to the bit."""
     bt, stages = _tables(problem)
     for s in stages[:20]:
         packed = bt.pack(s)
-        assert packed[1].size == bt.n_u
+        assert packed[0] == 'listed' and packed[1].size == bt.n_u_eval < bt.n_u
         t = bt.unpack(packed)
+        assert t.listed is s.listed
         assert np.array_equal(t.base.cost, s.base.cost)
         assert np.array_equal(t.base.dx, s.base.dx)
         assert t.to_state is s.to_state and t.slot is s.slot

@@ -50,7 +50,7 @@ from hev_sim_node.model.switching import _N_POINTS, SwitchCosts
 from hev_dp_planner.plan import switch_kernel
 
 from hev_dp_planner.solver.dp_core import StageTable
-from hev_dp_planner.solver.dp_modal import ModalStage
+from hev_dp_planner.solver.dp_modal import ListedControls, ModalStage
 
 if TYPE_CHECKING:   # pragma: no cover
     from hev_dp_planner.plan.problem import HevDpProblem
@@ -280,12 +280,6 @@ class BatchTables:
             1 + n_tau + (np.arange(n_tau)[:, None] * n_w + self.eval_cols[None, :]).ravel(),
             np.arange(1 + n_tau + n_tau * n_w, self.n_u)]).astype(np.int64)
         self.n_u_eval = self.eval_idx.size
-        # the evaluated columns as a slice when they are evenly spaced (the bands' centres
-        # are): the tables are widened by strided copies instead of an index
-        step = int(self.eval_cols[1] - self.eval_cols[0]) if n_e > 1 else 1
-        self._eval_slice = (slice(int(self.eval_cols[0]), int(self.eval_cols[-1]) + 1, step)
-                            if n_e and np.array_equal(np.diff(self.eval_cols), np.full(
-                                n_e - 1, step)) and step > 0 else None)
         self.fuel_row_eval = self.fuel_row[self.eval_idx]
         self.split_ok_eval = self.split_ok_static[:, self.eval_cols]
         self.rows_charge_limited = 0
@@ -351,6 +345,9 @@ class BatchTables:
             from hev_dp_planner.plan.problem import STATE_PARALLEL_CUT as _CUT
             # per evaluated column, whether the switch prices cover it
             self._priced_eval = np.isin(self.eval_cols, self.split_cols)
+            # the controls the compact stages list, with either to-state of the cut control
+            self._listed = {cut: ListedControls(self.eval_idx, self.slot, self.to_state[cut])
+                            for cut in (False, True)} if self.compact else {}
             self.aliases = {} if self.speed_state else {
                 (_CUT, int(Mode.SPLIT)): (int(Mode.PARALLEL), pe.start_fuel_g)}
             self.slot_mode = np.concatenate([[Mode.EV, Mode.EV, Mode.PARALLEL, Mode.PARALLEL],
@@ -421,24 +418,27 @@ class BatchTables:
                                              col)
             lap('switch costs (drivable)')
             if self.compact:
-                # the controls not evaluated: power-split off the bands' centre speeds
-                cost, dx = self._widen(cost, dx)
-            elif self.speed_state:
-                self._centres_only(cost, dx)
-            chunk = [ModalStage.switched(
-                StageTable._trusted(cost[s], dx[s]), self.to_state[bool(is_cut[s])],
-                self.slot, xc[s], xd[s], self.aliases, shifted=self.speed_state)
-                for s in range(v0.size)]
-            if self.compact:
+                # the stages list the evaluated controls only (the others, power-split off
+                # the bands' centre speeds, are infeasible in every step: the solver never
+                # sees them, and the tables are not widened to them)
+                chunk = [ModalStage.switched_listed(self._listed[bool(is_cut[s])], cost[s],
+                                                    dx[s], xc[s], xd[s])
+                         for s in range(v0.size)]
                 # a step that no control at the bands' centres meets: on the whole grid, where
                 # _centres_only offers it every column
-                missed = np.flatnonzero(~np.isfinite(cost[:, self.on_centre])
-                                        .any(axis=1))
+                missed = np.flatnonzero(~np.isfinite(cost).any(axis=1))
                 if missed.size:
                     redo = self._whole_grid()._tables([int(ks_all[i + s]) for s in missed])
                     for s, stage in zip(missed, redo):
                         chunk[int(s)] = stage
-            out.extend(chunk)
+                out.extend(chunk)
+                continue
+            if self.speed_state:
+                self._centres_only(cost, dx)
+            out.extend(ModalStage.switched(
+                StageTable._trusted(cost[s], dx[s]), self.to_state[bool(is_cut[s])],
+                self.slot, xc[s], xd[s], self.aliases, shifted=self.speed_state)
+                for s in range(v0.size))
         return out
 
     def _whole_grid(self) -> 'BatchTables':
@@ -530,40 +530,21 @@ class BatchTables:
                                              pr.dt_s)
         return np.where(impossible, 0.0, xd)
 
-    def _widen(self, cost_e: np.ndarray, dx_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Tables of the evaluated controls (``(..., n_u_eval)``) widened to every control of
-        the grid: +inf and dx 0 where not evaluated."""
-        lead = cost_e.shape[:-1]
-        cost = np.full(lead + (self.n_u,), np.inf)
-        dx = np.zeros(lead + (self.n_u,))
-        sl = self._eval_slice
-        if sl is None:
-            cost[..., self.eval_idx] = cost_e
-            dx[..., self.eval_idx] = dx_e
-            return cost, dx
-        f = 1 + self.n_tau
-        n_w, n_e = self.n_w, self.eval_cols.size
-        for full, part in ((cost, cost_e), (dx, dx_e)):
-            full[..., :f] = part[..., :f]
-            wide = np.reshape(full[..., f:f + self.n_tau * n_w], lead + (self.n_tau, n_w),
-                              copy=False)
-            wide[..., sl] = np.reshape(part[..., f:f + self.n_tau * n_e],
-                                       lead + (self.n_tau, n_e))
-            tail = self.n_u - (f + self.n_tau * n_w)
-            if tail:
-                full[..., self.n_u - tail:] = part[..., self.n_u_eval - tail:]
-        return cost, dx
-
     def pack(self, stage: ModalStage) -> tuple:
-        """A compact modal stage without its shared arrays (for a table worker's pipe). The
-        tables go whole, widened by the worker: this process takes them as they are (from
-        the worker's shared slot, without a copy), which keeps the widening off the
-        backward pass (synthetic 1800, case 2: 1165 tables, 0.06-0.13 s)."""
+        """A compact modal stage without its shared arrays (for a table worker's pipe): the
+        listed controls' table of a stage that lists some, else the whole base table."""
+        cut = stage.to_state is self.to_state[True]
+        if stage.listed is not None:
+            table = stage.solver_view()[0]
+            return ('listed', table.cost, table.dx, cut, stage.extra_cost, stage.extra_dx)
         assert stage.base is not None
-        return ('modal', stage.base.cost, stage.base.dx, stage.to_state is self.to_state[True],
-                stage.extra_cost, stage.extra_dx, stage.aliases)
+        return ('modal', stage.base.cost, stage.base.dx, cut, stage.extra_cost,
+                stage.extra_dx, stage.aliases)
 
     def unpack(self, packed: tuple) -> ModalStage:
+        if packed[0] == 'listed':
+            _, cost, dx, cut, xc, xd = packed
+            return ModalStage.switched_listed(self._listed[bool(cut)], cost, dx, xc, xd)
         _, cost, dx, cut, xc, xd, aliases = packed
         return ModalStage.switched(StageTable._trusted(cost, dx), self.to_state[bool(cut)],
                                    self.slot, xc, xd, aliases, shifted=self.speed_state)

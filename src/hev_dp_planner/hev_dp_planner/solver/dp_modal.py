@@ -64,7 +64,7 @@ from hev_dp_planner.solver.dp_shifted import (_Groups, _Layout, lookup_shifted, 
                          step_shifted)
 from hev_dp_planner.errors import DPError, InfeasibleError, TableError
 
-__all__ = ['ModalStage', 'ModalStageProvider', 'ModalSolution', 'ModalTrajectory',
+__all__ = ['ModalStage', 'ListedControls', 'ModalStageProvider', 'ModalSolution', 'ModalTrajectory',
            'solve_modal', 'lookup_modal', 'forward_modal']
 
 FloatArray = NDArray[np.float64]
@@ -89,8 +89,8 @@ class ModalStage:
     that to-state's controls are one constant, and adds the constant afterwards.
     """
 
-    __slots__ = ('_tables', 'to_state', 'base', 'slot', 'extra_cost', 'extra_dx', 'aliases',
-                 '_n_discrete', 'shifted')
+    __slots__ = ('_tables', 'to_state', '_base', 'slot', 'extra_cost', 'extra_dx', 'aliases',
+                 '_n_discrete', 'shifted', 'listed', '_listed_table')
 
     def __init__(self, tables: Sequence[StageTable], to_state: IntArray) -> None:
         tables = tuple(_coerce_table(t, None) for t in tables)
@@ -105,7 +105,9 @@ class ModalStage:
         self._tables: tuple[StageTable, ...] | None = tables
         self._n_discrete = len(tables)
         self.to_state = _check_to_state(to_state, n_u, len(tables))
-        self.base: StageTable | None = None
+        self._base: StageTable | None = None
+        self.listed: ListedControls | None = None
+        self._listed_table: StageTable | None = None
         self.slot: IntArray | None = None
         self.extra_cost: FloatArray | None = None
         self.extra_dx: FloatArray | None = None
@@ -158,14 +160,53 @@ class ModalStage:
         self._tables = None
         self._n_discrete = int(xc.shape[0])
         self.to_state = _check_to_state(to_state, n_u, self._n_discrete)
-        self.base, self.slot, self.extra_cost, self.extra_dx = base, slot, xc, xd
+        self._base, self.slot, self.extra_cost, self.extra_dx = base, slot, xc, xd
+        self.listed = None
+        self._listed_table = None
         self.aliases = dict(aliases or {})
         self.shifted = bool(shifted)
         return self
 
+    @classmethod
+    def switched_listed(cls, listed: ListedControls, cost: FloatArray, dx: FloatArray,
+                        extra_cost: FloatArray, extra_dx: FloatArray) -> ModalStage:
+        """A shifted compact stage (:meth:`switched` with ``shifted=True``) whose base
+        table lists only the controls ``listed.index`` (``cost``, ``dx`` of those, in that
+        order): every other control of ``listed.slot`` is infeasible from every from-state.
+        The solver works on the listed controls alone and answers in the full list's
+        indices; :attr:`base` (the table of every control) is widened on first use."""
+        self = cls.switched(StageTable._trusted(cost, dx), listed.to_listed, listed.slot_listed,
+                            extra_cost, extra_dx, shifted=True)
+        self._listed_table = self._base
+        self._base = None
+        self.listed = listed
+        self.to_state = listed.to_state
+        self.slot = listed.slot
+        return self
+
+    @property
+    def base(self) -> StageTable | None:
+        """The compact form's base table (every control; widened from the listed controls
+        on first use for :meth:`switched_listed`), None for the tables form."""
+        if self._base is None and self.listed is not None:
+            assert self._listed_table is not None
+            self._base = self.listed.widen(self._listed_table)
+        return self._base
+
+    def solver_view(self) -> tuple[StageTable, IntArray, IntArray, IntArray | None]:
+        """What the solver works on for a compact stage: the base table, slots and
+        to-states of the controls it lists, and their indices in the full list (None: it
+        lists every control)."""
+        if self.listed is not None:
+            assert self._listed_table is not None
+            return (self._listed_table, self.listed.slot_listed, self.listed.to_listed,
+                    self.listed.index)
+        assert self._base is not None and self.slot is not None
+        return self._base, self.slot, self.to_state, None
+
     @property
     def compact(self) -> bool:
-        return self.base is not None
+        return self._base is not None or self.listed is not None
 
     @property
     def tables(self) -> tuple[StageTable, ...]:
@@ -201,13 +242,56 @@ class ModalStage:
 
     @property
     def state_dependent(self) -> bool:
-        return (self.base if self.base is not None else self.tables[0]).state_dependent
+        if self.compact:
+            return self.solver_view()[0].state_dependent
+        return self.tables[0].state_dependent
 
     def any_finite(self) -> bool:
         """Whether some control is feasible from some from-state."""
-        if self.base is not None:
-            return bool(np.isfinite(self.base.cost).any())
+        if self.compact:
+            return bool(np.isfinite(self.solver_view()[0].cost).any())
         return any(bool(np.isfinite(t.cost).any()) for t in self.tables)
+
+
+class ListedControls:
+    """The controls the stages of :meth:`ModalStage.switched_listed` list, out of a full list
+    of ``slot.size`` (the others are infeasible in every from-state of those stages), shared
+    by those stages.
+
+    Args:
+        index: the listed controls' indices in the full list, increasing.
+        slot, to_state: every control's slot and to-state (the full list's).
+    """
+
+    __slots__ = ('index', 'slot', 'to_state', 'slot_listed', 'to_listed')
+
+    def __init__(self, index: IntArray, slot: IntArray, to_state: IntArray) -> None:
+        idx = np.asarray(index, dtype=np.int64)
+        n = int(np.asarray(slot).size)
+        if idx.ndim != 1 or (idx.size and (idx[0] < 0 or idx[-1] >= n
+                                           or bool((np.diff(idx) <= 0).any()))):
+            raise TableError('index', f'listed controls must be increasing indices in '
+                             f'0..{n - 1}')
+        if np.asarray(to_state).shape != (n,):
+            raise TableError('to_state', f'shape {np.asarray(to_state).shape}: expected ({n},)')
+        self.index = idx
+        self.slot = slot
+        self.to_state = to_state
+        self.slot_listed = np.asarray(slot)[idx].astype(np.int64)
+        self.to_listed = np.asarray(to_state)[idx].astype(np.int64)
+
+    def widen(self, table: StageTable) -> StageTable:
+        """A table of the listed controls as one of every control (+inf, dx 0 elsewhere)."""
+        cost = np.full(self.slot.size, np.inf)
+        dx = np.zeros(self.slot.size)
+        cost[self.index] = table.cost
+        dx[self.index] = table.dx
+        return StageTable._trusted(cost, dx)
+
+    def position(self, j: int) -> int:
+        """Where control ``j`` of the full list is listed; -1 if it is not."""
+        i = int(np.searchsorted(self.index, j))
+        return i if i < self.index.size and int(self.index[i]) == j else -1
 
 
 def _check_to_state(to_state: IntArray, n_u: int, n_discrete: int) -> IntArray:
@@ -668,9 +752,9 @@ def _shifted_preps(stage: ModalStage, k: int, h: float, n_x: int,
     hit = memo.get(id(stage))
     if hit is not None and hit[0] is stage:
         return hit[1], hit[2]
-    base, slot, to = stage.base, stage.slot, stage.to_state
-    assert base is not None and slot is not None
-    groups: _Groups = _static((slot, to), lambda: _Groups(slot, to))  # type: ignore[assignment]
+    # (a stage listing some controls: its groups over those, the policy in full-list indices)
+    base, slot, to, index = stage.solver_view()
+    groups: _Groups = _static((slot, to, index), lambda: _Groups(slot, to, index))  # type: ignore[assignment]
     if dp_kernel.enabled():     # every group prepared and laid out in one compiled call
         lay = _Layout(base, groups, h)
         memo[id(stage)] = (stage, lay, groups)
@@ -781,13 +865,15 @@ def lookup_modal(solution: ModalSolution, stage: ModalStage, k: int, x: float,
         raise DPError(f'outside_penalty = {outside_penalty!r}: must be a positive number')
     g = solution.grid
     if stage.compact and stage.shifted:
-        assert stage.base is not None and stage.slot is not None
         assert stage.extra_cost is not None and stage.extra_dx is not None
-        return lookup_shifted(
-            stage.base, stage.slot, stage.to_state, stage.extra_cost, stage.extra_dx, d,
+        base, slot, to, index = stage.solver_view()
+        j, v = lookup_shifted(
+            base, slot, to, stage.extra_cost, stage.extra_dx, d,
             (x - g.x_min) / g.dx, g.dx, solution.node_low[k + 1], solution.value_low[k + 1],
             solution.node_high[k + 1], solution.value_high[k + 1], solution.value[k + 1],
             None if outside_penalty is None else outside_penalty * g.dx)
+        # (the listed controls keep the full list's order: the same tie rule)
+        return (int(index[j]) if index is not None and j >= 0 else j), v
     row = _lookup_pairs(stage, k, g, d)
     nodes_next = [solution.nodes(k + 1, t) for t in range(solution.n_discrete)]
     q0 = (x - g.x_min) / g.dx
@@ -842,15 +928,19 @@ def _realised_modal(stage: ModalStage, g: DPGrid, d: int, j: int, x: float
                     ) -> tuple[float, float]:
     """Stage cost and change of x of control ``j`` from ``d`` at state ``x``."""
     if stage.compact and not stage.state_dependent:
-        assert stage.base is not None and stage.slot is not None
+        assert stage.slot is not None
         assert stage.extra_cost is not None and stage.extra_dx is not None
         s = int(stage.slot[j])
         dd, c = d, 0.0
         alias = stage.aliases.get((d, int(stage.to_state[j])))
         if alias is not None:
             dd, c = alias
-        cost = (float(stage.base.cost[j]) + float(stage.extra_cost[dd, s])) + c
-        return cost, float(stage.base.dx[j]) + float(stage.extra_dx[dd, s])
+        base, _slot, _to, index = stage.solver_view()
+        i = j if index is None else stage.listed.position(j)  # type: ignore[union-attr]
+        # (a control the stage does not list: +inf and dx 0 in its base table)
+        cost_j, dx_j = (float(base.cost[i]), float(base.dx[i])) if i >= 0 else (math.inf, 0.0)
+        cost = (cost_j + float(stage.extra_cost[dd, s])) + c
+        return cost, dx_j + float(stage.extra_dx[dd, s])
     return _realised(stage.table(d), g, j, x)
 
 

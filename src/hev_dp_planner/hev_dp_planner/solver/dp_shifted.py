@@ -86,11 +86,13 @@ def interp_rows(lo: FloatArray, vlo: FloatArray, hi: FloatArray, vhi: FloatArray
 
 
 class _Groups:
-    """The (slot, to-state) groups of a stage's controls."""
+    """The (slot, to-state) groups of a stage's controls; ``index`` (optional): each
+    control's index in a longer list, which the policy gives (``out``, ``out_all``)."""
 
-    __slots__ = ('slot', 'to', 'idx', 'of', 'idx_all', 'ioff')
+    __slots__ = ('slot', 'to', 'idx', 'of', 'idx_all', 'ioff', 'out', 'out_all')
 
-    def __init__(self, slot: IntArray, to_state: IntArray) -> None:
+    def __init__(self, slot: IntArray, to_state: IntArray,
+                 index: IntArray | None = None) -> None:
         key = slot.astype(np.int64) * (int(to_state.max(initial=0)) + 1) + to_state
         uniq, inverse = np.unique(key, return_inverse=True)
         order = np.argsort(inverse, kind='stable')
@@ -103,6 +105,10 @@ class _Groups:
         #: the groups' controls one after the other (group g: idx_all[ioff[g]:ioff[g+1]])
         self.idx_all: IntArray = order.astype(np.int64)
         self.ioff: IntArray = bounds.astype(np.int64)
+        #: the policy's index of the groups' controls (``idx`` in the longer list)
+        self.out: list[IntArray] = self.idx if index is None else [index[i] for i in self.idx]
+        self.out_all: IntArray = (self.idx_all if index is None
+                                  else np.asarray(index, dtype=np.int64)[self.idx_all])
 
     def with_any(self, mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
         """Per group, whether some of its controls has ``mask`` set."""
@@ -127,7 +133,7 @@ class _Layout:
          gfmax, gifmin, soff, nG, HI, HS, hbase, hoff, hlen) = dp_kernel.prepare_stage(
             base.cost, base.dx, groups.idx_all, groups.ioff, h)
         self.any_live = bool((kind > 0).any())
-        self.arrays = (kind, groups.to, umin, umax, groups.idx_all, groups.ioff, J, c, u,
+        self.arrays = (kind, groups.to, umin, umax, groups.out_all, groups.ioff, J, c, u,
                        joff, top, toff, bot, boff, F, C, LJ, gstart, gn, gfmin, gfmax, gifmin,
                        soff, nG, HI, HS, hbase, hoff, hlen)
 
@@ -172,7 +178,7 @@ def step_shifted(preps: list[_Prep] | _Layout, groups: _Groups, extra_cost: Floa
         if p.empty or nd.P.size == 0:
             continue
         vk, loc = apply(p, nd)
-        idx = groups.idx[g]
+        idx = groups.out[g]
         W[g] = vk
         J[g] = np.where(loc >= 0, idx[np.maximum(loc, 0)], -1)
         a1, b1 = float(lo_next[t]), float(hi_next[t])
