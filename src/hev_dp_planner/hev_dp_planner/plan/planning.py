@@ -106,10 +106,16 @@ def _batch_builder(problem: HevDpProblem) -> Callable[[list[int]], list] | None:
 
 def _shared_slot_bytes(problem: HevDpProblem) -> int:
     """The size of a table as the worker sends it (its arrays in shared memory), from a
-    table built already (the feasibility pre-scan's); 0 (the pipe) when there is none."""
+    table built already (the feasibility pre-scan's); 0 (the pipe) when there is none, or
+    for the stages that list their controls: their arrays are small (synthetic 1800, case
+    2: 60 kB with the switch prices), and writing them into fresh shared pages cost the
+    worker 137 us a table (0.15 s of its 0.84 s), more than the pipe's copies."""
     for table in problem._tables.values():
         if table is not None:
-            return slot_bytes(problem.pack_stage(table))
+            packed = problem.pack_stage(table)
+            if isinstance(packed, tuple) and packed and packed[0] == 'listed':
+                return 0
+            return slot_bytes(packed)
     return 0
 
 
