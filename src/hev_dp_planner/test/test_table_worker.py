@@ -179,3 +179,18 @@ def test_workers_env(monkeypatch):
     monkeypatch.setenv(WORKERS_ENV, 'many')
     with pytest.raises(ValueError, match="HEV_DP_WORKERS = 'many': use 0"):
         workers_wanted()
+
+
+def test_objects_are_frozen_for_the_collector_while_the_worker_runs():
+    """The fork shares this process's pages with the worker: while it runs, the objects are
+    frozen for the garbage collector (no collection writes to them), and released after."""
+    import gc
+    before = gc.get_freeze_count()
+    keep = [[i] for i in range(1000)]          # objects the collector tracks
+    order = [((k, k), k) for k in range(12) if k != 3]
+    with TableWorker(_build, order) as worker:
+        assert gc.get_freeze_count() >= before + len(keep)
+        assert [float(worker.get(key).cost[0]) for key, _ in order] == \
+            [float(k) for _, k in order]
+    assert gc.get_freeze_count() == before
+    assert len(keep) == 1000

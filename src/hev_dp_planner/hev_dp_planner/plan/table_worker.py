@@ -339,14 +339,25 @@ class TableWorker:
             self._shared = np.frombuffer(mm, dtype=np.uint8)
             shared = (mm, self._shared, self._slot)
         self._recv, send = ctx.Pipe(duplex=False)
-        gc.collect()
-        _trim_heap()            # the worker's memory starts as a copy of this process's
+        # the worker's memory starts as a copy of this process's: the objects there are
+        # frozen for the garbage collector (a collection in either process would otherwise
+        # write to every object's header and copy its page), instead of collected first
+        # (gc.collect() cost this process 0.04-0.07 s of its backward pass)
+        gc.freeze()
+        self._frozen = True
+        _trim_heap()
         self._proc = ctx.Process(target=_work,
                                  args=(build, order, self._ends, send, pack, start, sent,
                                        build_many, self._chunk, shared),
                                  name='hev-dp-tables', daemon=True)
-        self._proc.start()
-        send.close()
+        try:
+            self._proc.start()
+        except BaseException:
+            gc.unfreeze()
+            self._frozen = False
+            raise
+        finally:
+            send.close()
         self._worker_done = False
 
     def __enter__(self) -> TableWorker:
@@ -452,3 +463,6 @@ class TableWorker:
             self._proc.terminate()
             self._proc.join(_JOIN_TIMEOUT_S)
         self._recv.close()
+        if self._frozen:
+            gc.unfreeze()
+            self._frozen = False
