@@ -350,6 +350,9 @@ def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hoff, hl
         fmin = gfmin[g]
         fmax = gfmax[g]
         n_a = 0
+        # np.searchsorted(P, lo_q, side='right') as a pointer: lo_q grows with i (the
+        # nodes are sorted), so the count of nodes at or below it only moves up
+        n_le = 0
         for i in range(n_x):
             cpos = float(i) + gnf
             lo_q = cpos + fmin
@@ -361,7 +364,9 @@ def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hoff, hl
             sc = 0
             exact_hit = False
             if m >= 1:
-                s = _search_right(P, lo_q) - 1
+                while n_le < np1 and P[n_le] <= lo_q:
+                    n_le += 1
+                s = n_le - 1
                 sc = min(max(s, 0), m - 1)
                 Ps = P[sc]
                 Ps1 = P[sc + 1]
@@ -635,22 +640,76 @@ def shifted_combine(W, J, glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x,  # type: 
     ``V[d, x] = min_g c[d, g] + W_g(x + sh[d, g])`` (the lowest g on ties), the policy, the
     boundary nodes and their values, with the operations of the numpy path (its
     ``_shifted_values``, ``interp_rows`` and the boundary lines) state by state."""
-    G = W.shape[0]
+    _combine(W, J, W.shape[0], glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x, V, pol, node_lo,
+             node_hi, end_lo, end_hi)
+
+
+@njit(cache=True, nogil=True)
+def _merge_run(Wg, cg, k, f, g, x0, x1, best, gbest):  # type: ignore[no-untyped-def]
+    """``best[x] = min(best[x], W_g(x + k + f) + c)`` for ``x0 <= x < x1``, between the
+    grid nodes (no boundary-line node in the run), a strictly lower value to replace.
+
+    No finiteness test: with ``f > 0`` an infinite end gives ``+inf`` or NaN, which never
+    replaces (the numpy path's ``+inf`` there); ``f == 0`` apart, as ``0 * inf`` is NaN.
+    Written on slices indexed from 0, so that the compiler sees no negative index and
+    vectorises the loop (the same operations per state)."""
+    n = x1 - x0
+    if n <= 0:
+        return
+    Ws = Wg[x0 + k:x1 + k + 1]
+    bs = best[x0:x1]
+    gs = gbest[x0:x1]
+    if f == 0.0:
+        for y in range(n):
+            v = Ws[y] + cg
+            if v < bs[y]:
+                bs[y] = v
+                gs[y] = g
+    else:
+        for y in range(n):
+            left = Ws[y]
+            v = (left + f * (Ws[y + 1] - left)) + cg
+            if v < bs[y]:
+                bs[y] = v
+                gs[y] = g
+
+
+@njit(cache=True, nogil=True)
+def _combine(W, J, G, glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x,  # type: ignore[no-untyped-def]
+             V, pol, node_lo, node_hi, end_lo, end_hi):
+    """:func:`shifted_combine` of the first ``G`` rows of ``W``, ``J`` and the groups'
+    arrays."""
     D = xc.shape[0]
     up_tol = 1.0 - SNAP_TOL
     c = np.empty(G)
     sh = np.empty(G)
     i0 = np.empty(G, dtype=np.int64)
     fr = np.empty(G)
-    cells = np.empty((G, 3), dtype=np.int64)
+    cells = np.empty((G, 3), dtype=np.int64)    # distinct, increasing; ncell[g] of them
+    ncell = np.empty(G, dtype=np.int64)
     best = np.empty(n_x)
     gbest = np.empty(n_x, dtype=np.int64)
     for g in range(G):
-        cells[g, 0] = int(math.floor(glo[g]))
-        cells[g, 1] = int(math.floor(ghi[g]))
-        cells[g, 2] = int(math.ceil(ghi[g]) - 1.0)
+        a0 = int(math.floor(glo[g]))
+        a1 = int(math.floor(ghi[g]))
+        a2 = int(math.ceil(ghi[g]) - 1.0)
+        # (a2 is a1 or a1 - 1, and may lie below a0 when glo = ghi is a whole number)
+        if a2 < a1:
+            a1, a2 = a2, a1
+        if a1 < a0:
+            a0, a1 = a1, a0
+        n = 1
+        cells[g, 0] = a0
+        if a1 != a0:
+            cells[g, n] = a1
+            n += 1
+        if a2 != a1:
+            cells[g, n] = a2
+            n += 1
+        ncell[g] = n
     nx1 = float(n_x - 1)
     for d in range(D):
+        n_fin = 0
         for g in range(G):
             cv = xc[d, gslot[g]]
             sv = xd[d, gslot[g]] / h
@@ -658,6 +717,8 @@ def shifted_combine(W, J, glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x,  # type: 
                 cv = math.inf
             if not math.isfinite(cv):
                 sv = 0.0
+            else:
+                n_fin += 1
             c[g] = cv
             sh[g] = sv
             fl = math.floor(sv)
@@ -676,38 +737,38 @@ def shifted_combine(W, J, glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x,  # type: 
         for x in range(n_x):
             best[x] = math.inf
             gbest[x] = 0
+        if n_fin == 0:
+            for x in range(n_x):
+                V[d, x] = math.inf
+                pol[d, x] = -1
+            node_lo[d] = math.nan
+            node_hi[d] = math.nan
+            end_lo[d] = math.nan
+            end_hi[d] = math.nan
+            continue
         for g in range(G):
             cg = c[g]
             if not math.isfinite(cg):
                 continue
             k = i0[g]
             f = fr[g]
-            c0, c1, c2 = cells[g, 0], cells[g, 1], cells[g, 2]
+            Wg = W[g]
             x_lo = max(0, -k)
             x_hi = min(n_x, n_x - k) if f == 0.0 else min(n_x, n_x - 1 - k)
-            for x in range(x_lo, x_hi):
-                xl = x + k
-                if xl == c0 or xl == c1 or xl == c2:
-                    continue
-                left = W[g, xl]
-                if f == 0.0:
-                    v = left
-                else:
-                    right = W[g, xl + 1]
-                    if math.isfinite(left) and math.isfinite(right):
-                        v = left + f * (right - left)
-                    else:
-                        v = math.inf
-                v = v + cg
-                if v < best[x]:
-                    best[x] = v
-                    gbest[x] = g
+            # the runs between the cells that hold a boundary-line node
+            x = x_lo
+            for ci in range(ncell[g]):
+                xe = cells[g, ci] - k
+                if xe >= x_hi:
+                    break
+                if xe >= x:
+                    _merge_run(Wg, cg, k, f, g, x, xe, best, gbest)
+                    x = xe + 1
+            if x < x_hi:
+                _merge_run(Wg, cg, k, f, g, x, x_hi, best, gbest)
             # the cells that hold a boundary-line node: the exact rule there
-            for ci in range(3):
-                cell = cells[g, ci]
-                if (ci == 1 and cell == c0) or (ci == 2 and (cell == c0 or cell == c1)):
-                    continue
-                x = cell - k
+            for ci in range(ncell[g]):
+                x = cells[g, ci] - k
                 if 0 <= x < n_x:
                     v = interp_row(glo, gvlo, ghi, gvhi, W, g, float(x) + sh[g]) + cg
                     if v < best[x]:
@@ -754,8 +815,11 @@ def shifted_combine(W, J, glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x,  # type: 
             if e == math.floor(e):
                 val = V[d, int(e)]
             else:
+                # (a group the from-state cannot take adds +inf: left out)
                 val = math.inf
                 for g in range(G):
+                    if not math.isfinite(c[g]):
+                        continue
                     v = interp_row(glo, gvlo, ghi, gvhi, W, g, e + sh[g]) + c[g]
                     if v < val:
                         val = v
@@ -816,20 +880,32 @@ def step_shifted_all(kind, to, umin, umax, idx_all, ioff, J_all, c_all, u_all, j
     """dp_shifted.step_shifted in one call: every group's 1-D update (dp_core's
     ``_apply_groups`` / ``_apply_flat`` on the nodes of its to-state), its boundary nodes
     and values, then :func:`shifted_combine`. The prepared groups come as one layout
-    (``dp_shifted._Layout``). Returns the number of groups that reach the next step."""
+    (``dp_shifted._Layout``). Returns the number of groups that reach the next step.
+
+    Only the groups that reach the next step get rows (a few of the stage's groups have a
+    feasible control): a group's row is written in the next free one and kept if its
+    boundary interval is not empty."""
     Gall = kind.size
-    W = np.full((Gall, n_x), np.inf)
-    Jo = np.full((Gall, n_x), -1, dtype=np.int64)
-    glo = np.full(Gall, np.nan)
-    ghi = np.full(Gall, np.nan)
-    gvlo = np.full(Gall, np.inf)
-    gvhi = np.full(Gall, np.inf)
+    n_c = 0
+    for g in range(Gall):
+        if kind[g] != 0 and lo_next[to[g]] <= hi_next[to[g]]:
+            n_c += 1
+    if n_c == 0:
+        return 0
+    W = np.empty((n_c, n_x))
+    Jo = np.empty((n_c, n_x), dtype=np.int64)
+    glo = np.empty(n_c)
+    ghi = np.empty(n_c)
+    gvlo = np.empty(n_c)
+    gvhi = np.empty(n_c)
+    gsl = np.empty(n_c, dtype=np.int64)
     n_v = Vn.shape[1]
     P = np.empty(n_v + 2)
     Wn = np.empty(n_v + 2)
     best = np.empty(n_x)
     arg = np.empty(n_x, dtype=np.int64)
     nx1 = float(n_x - 1)
+    r = 0                           # the next free row
     for g in range(Gall):
         kd = kind[g]
         if kd == 0:
@@ -873,14 +949,14 @@ def step_shifted_all(kind, to, umin, umax, idx_all, ioff, J_all, c_all, u_all, j
                          best, arg, stats)
         i0 = ioff[g]
         for x in range(n_x):
-            W[g, x] = best[x]
+            W[r, x] = best[x]
             loc = arg[x]
-            Jo[g, x] = idx_all[i0 + loc] if loc >= 0 else -1
+            Jo[r, x] = idx_all[i0 + loc] if loc >= 0 else -1
         a = max(a1 - umax[g], 0.0)
         b = min(b1 - umin[g], nx1)
         if not a <= b + SNAP_TOL:
-            continue
-        Wg = W[g]
+            continue                # (the row is free again)
+        Wg = W[r]
         if a > b - SNAP_TOL:
             a = 0.5 * (a + b)
             b = a
@@ -891,25 +967,17 @@ def step_shifted_all(kind, to, umin, umax, idx_all, ioff, J_all, c_all, u_all, j
                        i_lo)
             vb = _bval(b, Wg, n_x, cg, ug, Jg, bot_all[boff[g]:boff[g + 1]], True, Pm, Wm,
                        i_lo)
-        glo[g] = a
-        ghi[g] = b
-        gvlo[g] = va
-        gvhi[g] = vb
-    n_live = 0
-    for g in range(Gall):
-        if math.isfinite(glo[g]):
-            n_live += 1
-    if n_live == 0:
+        glo[r] = a
+        ghi[r] = b
+        gvlo[r] = va
+        gvhi[r] = vb
+        gsl[r] = gslot[g]
+        r += 1
+    if r == 0:
         return 0
-    live = np.empty(n_live, dtype=np.int64)
-    n_live = 0
-    for g in range(Gall):
-        if math.isfinite(glo[g]):
-            live[n_live] = g
-            n_live += 1
-    shifted_combine(W[live], Jo[live], glo[live], ghi[live], gvlo[live], gvhi[live],
-                    gslot[live], xc, xd, h, n_x, V, pol, node_lo, node_hi, end_lo, end_hi)
-    return n_live
+    _combine(W, Jo, r, glo, ghi, gvlo, gvhi, gsl, xc, xd, h, n_x, V, pol, node_lo, node_hi,
+             end_lo, end_hi)
+    return r
 
 
 @njit(cache=True, nogil=True)
