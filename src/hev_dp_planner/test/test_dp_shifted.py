@@ -157,3 +157,31 @@ def test_shifted_stage_needs_a_1d_table_and_no_nan():
     with pytest.raises(TableError, match='extra_cost'):
         ModalStage.switched(StageTable(np.zeros(3), np.zeros(3)), to, slot,
                             np.full((1, 1), np.nan), np.zeros((1, 1)), shifted=True)
+
+
+def test_trusted_switched_is_the_checked_stage():
+    """The batch builder's constructor without checks gives the stage of ``switched`` (the
+    dx of an impossible switch zeroed as there) and the same solution, to the bit."""
+    grid = DPGrid(0.0, 1.0, 0.01)
+    rng = np.random.default_rng(11)
+    checked, trusted = [], []
+    for st in _stages(rng, 6, grid.dx, False, True):
+        assert st.extra_cost is not None and st.extra_dx is not None and st.base is not None
+        xc = st.extra_cost.copy()
+        xc[1, 2] = np.inf                       # an impossible switch, its dx not zero
+        xd = st.extra_dx + 0.001
+        checked.append(ModalStage.switched(st.base, st.to_state, st.slot, xc, xd,
+                                           shifted=True))
+        trusted.append(ModalStage._trusted_switched(st.base, st.to_state, st.slot, xc, xd,
+                                                    shifted=True))
+    for a, b in zip(checked, trusted):
+        assert b.shifted and b.compact and b.n_discrete == a.n_discrete
+        assert b.base is a.base and b.aliases == a.aliases == {}
+        for name in ('to_state', 'slot', 'extra_cost', 'extra_dx'):
+            x, y = getattr(a, name), getattr(b, name)
+            assert x.dtype == y.dtype and np.array_equal(x, y)
+    window = TerminalWindow(0.45, 0.55)
+    sa, sb = solve_modal(checked, grid, window), solve_modal(trusted, grid, window)
+    assert np.array_equal(sa.value, sb.value) and np.array_equal(sa.policy, sb.policy)
+    ta, tb = forward_modal(sa, checked, 0.5, 0), forward_modal(sb, trusted, 0.5, 0)
+    assert ta.total_cost == tb.total_cost and np.array_equal(ta.control, tb.control)

@@ -421,7 +421,7 @@ class BatchTables:
                 cost, dx = self._widen(cost, dx)
             elif self.speed_state:
                 self._centres_only(cost, dx)
-            chunk = [ModalStage.switched(
+            chunk = [ModalStage._trusted_switched(
                 StageTable._trusted(cost[s], dx[s]), self.to_state[bool(is_cut[s])],
                 self.slot, xc[s], xd[s], self.aliases, shifted=self.speed_state)
                 for s in range(v0.size)]

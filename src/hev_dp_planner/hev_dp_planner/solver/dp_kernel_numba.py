@@ -319,6 +319,42 @@ def _update(best, arg, i, v, j):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, nogil=True)
+def _direct_min(F, C, lo, size, P, W, kind, seg, n_x, slope, vmin, imin):  # type: ignore[no-untyped-def]
+    """The direct minimum of :func:`apply_groups` for every kind-1 state at once: the
+    point ``lo + imin[i]`` of the lowest ``slope_i * F + C`` (the first on ties), with the
+    slope ``(W[s + 1] - W[s]) / (P[s + 1] - P[s])`` of the state's segment. The points
+    outer and the states inner (the same products and sums per state, in the same order
+    over the points), on slices indexed from 0 so that the compiler vectorises it."""
+    i0 = n_x
+    i1 = 0
+    for i in range(n_x):
+        if kind[i] == 1:
+            sc = seg[i]
+            slope[i] = (W[sc + 1] - W[sc]) / (P[sc + 1] - P[sc])
+            if i < i0:
+                i0 = i
+            i1 = i + 1
+        else:
+            slope[i] = 0.0      # (a state of another kind: its minimum is not read)
+        vmin[i] = math.inf
+        imin[i] = 0
+    n = i1 - i0
+    if n <= 0:
+        return
+    sl = slope[i0:i1]
+    vm = vmin[i0:i1]
+    im = imin[i0:i1]
+    for t in range(size):
+        ft = F[lo + t]
+        ct = C[lo + t]
+        for y in range(n):
+            v = sl[y] * ft + ct
+            if v < vm[y]:
+                vm[y] = v
+                im[y] = t
+
+
+@njit(cache=True, nogil=True)
 def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hoff, hlen, J,  # type: ignore[no-untyped-def]
                  P, W, i_lo, n_x, best, arg, stats):
     """dp_core._apply_groups for every group of a prepared table. A group's hull is built
@@ -336,6 +372,9 @@ def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hoff, hl
     p_last = P[m] + SNAP_TOL
     kind = np.empty(n_x, dtype=np.int8)  # 0 none, 1 hull/direct, 2 exact hit, 3 brute
     seg = np.empty(n_x, dtype=np.int64)
+    slope = np.empty(n_x)               # the direct minimum of the kind-1 states
+    vmin = np.empty(n_x)
+    imin = np.empty(n_x, dtype=np.int64)
     big = 0
     for g in range(G):
         big = max(big, gstart[g + 1] - gstart[g])
@@ -409,6 +448,8 @@ def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hoff, hl
         elif n_a > 0:
             stats[_S_DIRECT_Q] += n_a
         ifm = lo + gifmin[g]
+        if n_a > 0 and not use_hull:
+            _direct_min(F, C, lo, size, P, W, kind, seg, n_x, slope, vmin, imin)
         for i in range(n_x):
             k = kind[i]
             if k == 0:
@@ -436,13 +477,7 @@ def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hoff, hl
                                 p = alt
                         loc = qI[p]
                 else:
-                    vb = math.inf
-                    loc = 0
-                    for t in range(size):
-                        v = beta * F[lo + t] + C[lo + t]
-                        if v < vb:
-                            vb = v
-                            loc = t
+                    loc = imin[i]
                 q = cpos + F[lo + loc]
                 v = C[lo + loc] + (wl + ((q - pl) / L) * (wr - wl))
                 _update(best, arg, i, v, LJ[lo + loc])

@@ -163,6 +163,28 @@ class ModalStage:
         self.shifted = bool(shifted)
         return self
 
+    @classmethod
+    def _trusted_switched(cls, base: StageTable, to_state: IntArray, slot: IntArray,
+                          extra_cost: FloatArray, extra_dx: FloatArray,
+                          aliases: dict[tuple[int, int], tuple[int, float]] | None = None,
+                          shifted: bool = False) -> ModalStage:
+        """:meth:`switched` from arrays a producer already guarantees valid: ``base`` a
+        :class:`StageTable` (1-D when ``shifted``), ``to_state`` int64 and ``slot`` integer
+        of shape (n_u,) in range, ``extra_cost`` and ``extra_dx`` float64 (n_discrete,
+        n_slots), the prices finite (``shifted``: cost finite or ``+inf``, ``dx`` finite
+        where the cost is). No checks and no copies (the HEV problem's batch builder, whose
+        tests compare it with the checked path); the same stage as :meth:`switched`."""
+        self = object.__new__(cls)
+        if shifted:
+            extra_dx = np.where(np.isfinite(extra_cost), extra_dx, 0.0)
+        self._tables = None
+        self._n_discrete = int(extra_cost.shape[0])
+        self.to_state = to_state
+        self.base, self.slot, self.extra_cost, self.extra_dx = base, slot, extra_cost, extra_dx
+        self.aliases = dict(aliases) if aliases else {}
+        self.shifted = bool(shifted)
+        return self
+
     @property
     def compact(self) -> bool:
         return self.base is not None
