@@ -9,6 +9,7 @@ Usage::
     . scripts/env.sh
     python benchmarks/profile_dp_backward.py [--routes udds synthetic-1800]
         [--formulations paper drivable] [--cases 2 4] [--no-profile]
+        [--speed-band-rpm RPM] [--repeats N]
 
 ``HEV_DP_KERNEL=numpy`` forces the pure-numpy path of :mod:`hev_dp_planner.solver.dp_kernel`
 (also settable per run with ``--kernel numpy``); the kernel in use is printed.
@@ -37,23 +38,37 @@ WATCH = ('solve', 'solve_modal', '_prepare', '_pairs_of', '_apply_groups', '_app
          'apply_groups_kernel', 'prepare_groups_kernel', '__init__')
 
 
-def _tables(name: str, formulation: str, case: int) -> tuple[Any, Any, Any, list[Any], float]:
+def _tables(name: str, formulation: str, case: int, speed_band_rpm: float | None = None
+            ) -> tuple[Any, Any, Any, list[Any], float]:
+    """The route's stages built beforehand, for the problem ``plan_route`` solves: with the
+    drivable formulation the engine-speed state of ``speed_band_rpm`` wide bands (None:
+    plan_route's default, ``DEFAULT_SPEED_BAND_RPM``; 0: the mode-only state)."""
     import dp_speed_routes as sr
+    from hev_dp_planner.plan.problem import CASES, DEFAULT_SPEED_BAND_RPM, HevDpProblem
+    from hev_dp_planner.solver.dp_core import DPGrid, TerminalWindow
+    from hev_sim_node.model.params import load_vehicle_params
     c = sr.route(name)
-    problem, grid, window = sr._sliced_problem(name, len(c.time_s) - 1, case, formulation)
+    if speed_band_rpm is None:
+        speed_band_rpm = DEFAULT_SPEED_BAND_RPM if formulation == 'drivable' else 0.0
+    spec = CASES[case]
+    problem = HevDpProblem(load_vehicle_params(), c, spec, 'exact', formulation=formulation,
+                           speed_band_rpm=speed_band_rpm)
+    grid = DPGrid(spec.soc_min, spec.soc_max, spec.dx_soc)
+    window = TerminalWindow(sr.SOC0 - 0.005, sr.SOC0 + 0.005)
     t0 = time.perf_counter()
     tables = [problem.stage(k) for k in range(problem.n_steps)]
     return problem, grid, window, tables, time.perf_counter() - t0
 
 
-def profile_one(name: str, formulation: str, case: int, profile: bool) -> dict[str, Any]:
+def profile_one(name: str, formulation: str, case: int, profile: bool,
+                speed_band_rpm: float | None = None, repeats: int = 3) -> dict[str, Any]:
     from hev_dp_planner.solver.dp_core import solve
     from hev_dp_planner.solver.dp_modal import solve_modal
-    problem, grid, window, tables, t_tab = _tables(name, formulation, case)
+    problem, grid, window, tables, t_tab = _tables(name, formulation, case, speed_band_rpm)
     fn = solve_modal if formulation == 'drivable' else solve
     best_wall, best_cpu = float('inf'), float('inf')
     sol = None
-    for _ in range(2):
+    for _ in range(repeats):
         c0 = time.process_time()
         t0 = time.perf_counter()
         sol = fn(tables, grid, window)
@@ -61,6 +76,7 @@ def profile_one(name: str, formulation: str, case: int, profile: bool) -> dict[s
         best_cpu = min(best_cpu, time.process_time() - c0)
     assert sol is not None
     out: dict[str, Any] = {'route': name, 'formulation': formulation, 'case': case,
+                           'speed_band_rpm': problem.speed_band_rpm,
                            'n_steps': problem.n_steps, 'tables_s': t_tab,
                            'solve_wall_s': best_wall, 'solve_cpu_s': best_cpu,
                            'stats': sol.stats, 'value0': float(sol.value[0].min())}
@@ -137,6 +153,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--cases', type=int, nargs='+', default=[2, 4])
     ap.add_argument('--kernel', choices=['auto', 'numpy', 'numba'], default=None)
     ap.add_argument('--no-profile', action='store_true')
+    ap.add_argument('--speed-band-rpm', type=float, default=None,
+                    help='drivable: the engine-speed bands (default plan_route\'s, 0: the '
+                         'mode-only state)')
+    ap.add_argument('--repeats', type=int, default=3,
+                    help='timed solves per problem (the best is printed)')
     ap.add_argument('--phases', action='store_true',
                     help='the phases of whole hev-dp processes instead (fresh processes)')
     ap.add_argument('--phases-one', nargs=3, metavar=('CSV', 'FORMULATION', 'CASE'),
@@ -173,11 +194,13 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.routes:
         for case in args.cases:
             for form in args.formulations:
-                r = profile_one(name, form, case, not args.no_profile)
+                r = profile_one(name, form, case, not args.no_profile, args.speed_band_rpm,
+                                args.repeats)
                 st = r['stats']
-                print(f'\n{name} {form} case {case}: {r["n_steps"]} steps; tables built in '
+                print(f'\n{name} {form} case {case} (bands {r["speed_band_rpm"]:g} rpm): '
+                      f'{r["n_steps"]} steps; tables built in '
                       f'{r["tables_s"]:.2f} s (not counted); solve {r["solve_wall_s"]:.3f} s '
-                      f'wall, {r["solve_cpu_s"]:.3f} s CPU (best of 2); '
+                      f'wall, {r["solve_cpu_s"]:.3f} s CPU (best of {args.repeats}); '
                       f'{st.get("groups_per_step", 0):.2f} groups, '
                       f'{st.get("hulls_per_step", 0):.2f} hulls per step, '
                       f'{st.get("hull_points_per_hull", 0):.0f} points per hull; '

@@ -874,8 +874,11 @@ def lookup_shifted(cost, dx, slot, to, xc, xd, q0, h, lo, vlo, hi, vhi, W, use_p
     best = math.inf
     jb = 0
     for j in range(cost.size):
+        cj = cost[j]
+        if not cj < math.inf:       # (most controls: the price would leave it +inf)
+            continue
         s = slot[j]
-        c = cost[j] + xc[s]
+        c = cj + xc[s]
         if not math.isfinite(c):
             continue
         jump = q0 + xd[s] / h
