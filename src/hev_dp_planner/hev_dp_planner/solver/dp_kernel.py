@@ -169,16 +169,13 @@ def _warm(mod: ModuleType) -> None:
     mod.lower_hull(f, (f - 0.5) ** 2, 0, 64, HI, HS)
     i1, z1 = np.zeros(1, dtype=np.int64), np.zeros(1)
     i2 = np.zeros(2, dtype=np.int64)
-    layout = (i1, i1, z1, z1, i1[:0], i2, i1[:0], z1[:0], z1[:0], i2, i1[:0], i2, i1[:0], i2,
-              z1[:0], z1[:0], i1[:0], i1, i1[:0], z1[:0], z1[:0], i1[:0], i2, i1, i1[:0],
-              z1[:0], i2, i1, i1[:0])
-    mod.step_shifted_all(*layout, np.zeros((1, 4)), z1, z1, z1, z1, i1, np.zeros((1, 1)),
-                         np.zeros((1, 1)), 0.01, 4, np.zeros((1, 4)),
-                         np.zeros((1, 4), dtype=np.int64), z1.copy(), z1.copy(), z1.copy(),
-                         z1.copy(), np.zeros(len(STATS), dtype=np.int64))
-    mod.prepare_stage(cost, dx, np.arange(cost.size, dtype=np.int64),
-                      np.array([0, 4, cost.size], dtype=np.int64), 0.01, 2, 64, 1.6e-8,
-                      HULL_CAP)
+    idx_all = np.arange(cost.size, dtype=np.int64)
+    ioff = np.array([0, 4, cost.size], dtype=np.int64)
+    packed = mod.prepare_stage_packed(cost, dx, idx_all, ioff, 0.01, 2, 64, 1.6e-8, HULL_CAP)
+    mod.step_shifted_packed(*packed, i2, idx_all, ioff, np.zeros((1, 4)), z1, z1, z1, z1, i2,
+                            np.zeros((1, 1)), np.zeros((1, 1)), 0.01, 4, np.zeros((1, 4)),
+                            np.zeros((1, 4), dtype=np.int64), z1.copy(), z1.copy(), z1.copy(),
+                            z1.copy(), np.zeros(len(STATS), dtype=np.int64))
     for pen in (False, True):
         mod.lookup_shifted(c, u, J, np.array([0, 1, 0, 1, 1], dtype=np.int64), c, u * 0.01,
                            1.5, 0.01, np.array([0.5, 1.0]), np.array([0.0, 1.0]),
@@ -381,16 +378,16 @@ def shifted_combine(W: FloatArray, J: IntArray, glo: FloatArray, ghi: FloatArray
 
 def prepare_stage(base_cost: FloatArray, base_dx: FloatArray, idx_all: IntArray,
                   ioff: IntArray, h: float) -> tuple[Any, ...]:
-    """Every group of a shifted stage prepared in one compiled call
-    (``dp_kernel_numba.prepare_stage``; the arguments of :func:`prepare_1d_gathered` are
-    dp_core's)."""
+    """Every group of a shifted stage prepared in one compiled call, packed
+    (``dp_kernel_numba.prepare_stage_packed``: ``(ints, floats, int_offsets,
+    float_offsets)``; the arguments of :func:`prepare_1d_gathered` are dp_core's)."""
     from hev_dp_planner.solver.dp_core._base import (_BOUNDARY_CANDIDATE_TOL, _FLAT_MAX_CONTROLS,
                                                      _MAX_GROUPS)
     mod = _load(required=True)
     assert mod is not None
-    return tuple(mod.prepare_stage(_plain(base_cost), _plain(base_dx), _plain(idx_all, np.int64),
-                                   _plain(ioff, np.int64), float(h), _FLAT_MAX_CONTROLS,
-                                   _MAX_GROUPS, _BOUNDARY_CANDIDATE_TOL, HULL_CAP))
+    return tuple(mod.prepare_stage_packed(
+        _plain(base_cost), _plain(base_dx), _plain(idx_all, np.int64), _plain(ioff, np.int64),
+        float(h), _FLAT_MAX_CONTROLS, _MAX_GROUPS, _BOUNDARY_CANDIDATE_TOL, HULL_CAP))
 
 
 def step_shifted_all(layout: tuple[Any, ...], V_next: FloatArray, lo_next: FloatArray,
@@ -399,22 +396,24 @@ def step_shifted_all(layout: tuple[Any, ...], V_next: FloatArray, lo_next: Float
                      n_x: int, stats: Any) -> tuple[FloatArray, IntArray, FloatArray,
                                                     FloatArray, FloatArray, FloatArray]:
     """``dp_shifted.step_shifted`` in one compiled call (``layout``: the arrays of
-    ``dp_shifted._Layout``); ``stats`` (a ``dp_core._Stats`` or None) gets the counters."""
+    ``dp_shifted._Layout``, the packed preparation and the groups' to-states and controls);
+    ``stats`` (a ``dp_core._Stats`` or None) gets the counters."""
     mod = _load(required=True)
     assert mod is not None
     D = int(extra_cost.shape[0])
-    V = np.full((D, n_x), np.inf)
-    pol = np.full((D, n_x), -1, dtype=np.int64)
-    out = [np.full(D, np.nan) for _ in range(4)]
+    V = np.empty((D, n_x))              # (the kernel writes every output)
+    pol = np.empty((D, n_x), dtype=np.int64)
+    ends = np.empty((4, D))
     st = np.zeros(len(STATS), dtype=np.int64)
-    mod.step_shifted_all(*layout, _plain(V_next), _plain(lo_next), _plain(hi_next),
-                         _plain(vlo_next), _plain(vhi_next), _plain(gslot, np.int64),
-                         _plain(extra_cost), _plain(extra_dx), float(h), int(n_x), V, pol,
-                         *out, st)
-    if stats is not None:
+    mod.step_shifted_packed(*layout, _plain(V_next), _plain(lo_next), _plain(hi_next),
+                            _plain(vlo_next), _plain(vhi_next), _plain(gslot, np.int64),
+                            _plain(extra_cost), _plain(extra_dx), float(h), int(n_x), V, pol,
+                            ends[0], ends[1], ends[2], ends[3], st)
+    if stats is not None and st.any():
         for name, v in zip(STATS, st.tolist()):
-            setattr(stats, name, getattr(stats, name) + int(v))
-    return V, pol, out[0], out[1], out[2], out[3]
+            if v:
+                setattr(stats, name, getattr(stats, name) + v)
+    return V, pol, ends[0], ends[1], ends[2], ends[3]
 
 
 def lookup_shifted(cost: FloatArray, dx: FloatArray, slot: IntArray, to_state: IntArray,

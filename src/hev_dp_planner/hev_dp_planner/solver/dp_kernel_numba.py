@@ -910,6 +910,18 @@ def _bval(a, Wg, n_x, c, u, J, sub, use_sub, P, W, i_lo):  # type: ignore[no-unt
 
 
 @njit(cache=True, nogil=True)
+def _no_group(V, pol, node_lo, node_hi, end_lo, end_hi):  # type: ignore[no-untyped-def]
+    """The outputs of a step no group of which reaches the next step: every value +inf,
+    no control, no boundary node."""
+    V[:] = math.inf
+    pol[:] = -1
+    node_lo[:] = math.nan
+    node_hi[:] = math.nan
+    end_lo[:] = math.nan
+    end_hi[:] = math.nan
+
+
+@njit(cache=True, nogil=True)
 def step_shifted_all(kind, to, umin, umax, idx_all, ioff, J_all, c_all, u_all, joff,  # type: ignore[no-untyped-def]
                      top_all, toff, bot_all, boff, F_all, C_all, LJ_all, gstart_all, gn_all,
                      gfmin_all, gfmax_all, gifmin_all, soff, nG, HI_all, HS_all, hbase,
@@ -918,7 +930,8 @@ def step_shifted_all(kind, to, umin, umax, idx_all, ioff, J_all, c_all, u_all, j
     """dp_shifted.step_shifted in one call: every group's 1-D update (dp_core's
     ``_apply_groups`` / ``_apply_flat`` on the nodes of its to-state), its boundary nodes
     and values, then :func:`shifted_combine`. The prepared groups come as one layout
-    (``dp_shifted._Layout``). Returns the number of groups that reach the next step.
+    (``dp_shifted._Layout``). Every output is written (also when no group passes).
+    Returns the number of groups that reach the next step.
 
     Only the groups that reach the next step get rows (a few of the stage's groups have a
     feasible control): a group's row is written in the next free one and kept if its
@@ -929,6 +942,7 @@ def step_shifted_all(kind, to, umin, umax, idx_all, ioff, J_all, c_all, u_all, j
         if kind[g] != 0 and lo_next[to[g]] <= hi_next[to[g]]:
             n_c += 1
     if n_c == 0:
+        _no_group(V, pol, node_lo, node_hi, end_lo, end_hi)
         return 0
     W = np.empty((n_c, n_x))
     Jo = np.empty((n_c, n_x), dtype=np.int64)
@@ -1012,6 +1026,7 @@ def step_shifted_all(kind, to, umin, umax, idx_all, ioff, J_all, c_all, u_all, j
         gsl[r] = gslot[g]
         r += 1
     if r == 0:
+        _no_group(V, pol, node_lo, node_hi, end_lo, end_hi)
         return 0
     _combine(W, Jo, r, glo, ghi, gvlo, gvhi, gsl, xc, xd, h, n_x, V, pol, node_lo, node_hi,
              end_lo, end_hi)
@@ -1124,3 +1139,54 @@ def prepare_stage(base_cost, base_dx, idx_all, ioff, h, flat_max, max_groups, to
     return (kind, umin, umax, J, c, u, off[1].copy(), top, off[2].copy(), bot, off[3].copy(),
             F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, off[4].copy(), nG, HI, HS,
             off[5].copy(), hoff, hlen)
+
+
+#: the integer arrays of :func:`prepare_stage`'s layout (its indices) in the packed form
+_PACK_INT = (0, 3, 6, 7, 8, 9, 10, 13, 14, 15, 18, 19, 20, 21, 23, 24, 25)
+#: and the float arrays
+_PACK_FLOAT = (1, 2, 4, 5, 11, 12, 16, 17, 22)
+
+
+@njit(cache=True, nogil=True)
+def _pack(arrays, dtype):  # type: ignore[no-untyped-def]
+    """Arrays of one type one after the other: (buffer, offsets), array q being
+    ``buffer[offsets[q]:offsets[q + 1]]``."""
+    n = len(arrays)
+    off = np.zeros(n + 1, dtype=np.int64)
+    for q in range(n):
+        off[q + 1] = off[q] + arrays[q].size
+    buf = np.empty(off[n], dtype=dtype)
+    for q in range(n):
+        buf[off[q]:off[q + 1]] = arrays[q]
+    return buf, off
+
+
+@njit(cache=True, nogil=True)
+def prepare_stage_packed(base_cost, base_dx, idx_all, ioff, h, flat_max, max_groups, tol_b,  # type: ignore[no-untyped-def]
+                         cap):
+    """:func:`prepare_stage` packed into four arrays ``(ints, floats, int_offsets,
+    float_offsets)`` (the layout's arrays in the order of ``_PACK_INT`` and ``_PACK_FLOAT``):
+    a few arrays cross into Python and back at each step instead of 26 (each costs a
+    conversion)."""
+    r = prepare_stage(base_cost, base_dx, idx_all, ioff, h, flat_max, max_groups, tol_b, cap)
+    ib, io = _pack((r[0], r[3], r[6], r[7], r[8], r[9], r[10], r[13], r[14], r[15], r[18],
+                    r[19], r[20], r[21], r[23], r[24], r[25]), np.int64)
+    fb, fo = _pack((r[1], r[2], r[4], r[5], r[11], r[12], r[16], r[17], r[22]), np.float64)
+    return ib, fb, io, fo
+
+
+@njit(cache=True, nogil=True)
+def step_shifted_packed(ib, fb, io, fo, to, idx_all, ioff, Vn, lo_next, hi_next, vlo_next,  # type: ignore[no-untyped-def]
+                        vhi_next, gslot, xc, xd, h, n_x, V, pol, node_lo, node_hi, end_lo,
+                        end_hi, stats):
+    """:func:`step_shifted_all` on the layout of :func:`prepare_stage_packed` (its arrays
+    are views of the buffers: the hulls built are kept there)."""
+    return step_shifted_all(
+        ib[io[0]:io[1]], to, fb[fo[0]:fo[1]], fb[fo[1]:fo[2]], idx_all, ioff,
+        ib[io[1]:io[2]], fb[fo[2]:fo[3]], fb[fo[3]:fo[4]], ib[io[2]:io[3]],
+        ib[io[3]:io[4]], ib[io[4]:io[5]], ib[io[5]:io[6]], ib[io[6]:io[7]],
+        fb[fo[4]:fo[5]], fb[fo[5]:fo[6]], ib[io[7]:io[8]], ib[io[8]:io[9]], ib[io[9]:io[10]],
+        fb[fo[6]:fo[7]], fb[fo[7]:fo[8]], ib[io[10]:io[11]], ib[io[11]:io[12]],
+        ib[io[12]:io[13]], ib[io[13]:io[14]], fb[fo[8]:fo[9]], ib[io[14]:io[15]],
+        ib[io[15]:io[16]], ib[io[16]:io[17]], Vn, lo_next, hi_next, vlo_next, vhi_next, gslot,
+        xc, xd, h, n_x, V, pol, node_lo, node_hi, end_lo, end_hi, stats)

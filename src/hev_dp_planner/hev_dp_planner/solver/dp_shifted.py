@@ -118,18 +118,17 @@ class _Layout:
     into the group, costs, position changes), boundary candidates, the base-table index of
     each of the group's controls, and the offset-group layout of
     :class:`~hev_dp_planner.solver.dp_kernel.KernelGroups` (with room for the hulls, kept from step
-    to step)."""
+    to step). Packed (``dp_kernel_numba.prepare_stage_packed``): one integer and one float
+    array and their offsets."""
 
     __slots__ = ('arrays', 'any_live')
 
     def __init__(self, base: StageTable, groups: _Groups, h: float) -> None:
-        (kind, umin, umax, J, c, u, joff, top, toff, bot, boff, F, C, LJ, gstart, gn, gfmin,
-         gfmax, gifmin, soff, nG, HI, HS, hbase, hoff, hlen) = dp_kernel.prepare_stage(
-            base.cost, base.dx, groups.idx_all, groups.ioff, h)
-        self.any_live = bool((kind > 0).any())
-        self.arrays = (kind, groups.to, umin, umax, groups.idx_all, groups.ioff, J, c, u,
-                       joff, top, toff, bot, boff, F, C, LJ, gstart, gn, gfmin, gfmax, gifmin,
-                       soff, nG, HI, HS, hbase, hoff, hlen)
+        # packed: (ints, floats, their offsets), the kinds first
+        ints, floats, io, fo = dp_kernel.prepare_stage(base.cost, base.dx, groups.idx_all,
+                                                       groups.ioff, h)
+        self.any_live = bool((ints[io[0]:io[1]] > 0).any())
+        self.arrays = (ints, floats, io, fo, groups.to, groups.idx_all, groups.ioff)
 
 
 def no_feasible_control(preps: list[_Prep] | _Layout) -> bool:
