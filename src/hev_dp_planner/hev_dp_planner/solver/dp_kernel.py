@@ -171,7 +171,9 @@ def _warm(mod: ModuleType) -> None:
     i2 = np.zeros(2, dtype=np.int64)
     idx_all = np.arange(cost.size, dtype=np.int64)
     ioff = np.array([0, 4, cost.size], dtype=np.int64)
-    packed = mod.prepare_stage_packed(cost, dx, idx_all, ioff, 0.01, 2, 64, 1.6e-8, HULL_CAP)
+    of = np.repeat(np.arange(2, dtype=np.int64), np.diff(ioff))
+    packed = mod.prepare_stage_packed(cost, dx, idx_all, ioff, of, 0.01, 2, 64, 1.6e-8,
+                                      HULL_CAP)
     mod.step_shifted_packed(*packed, i2, idx_all, ioff, np.zeros((1, 4)), z1, z1, z1, z1, i2,
                             np.zeros((1, 1)), np.zeros((1, 1)), 0.01, 4, np.zeros((1, 4)),
                             np.zeros((1, 4), dtype=np.int64), z1.copy(), z1.copy(), z1.copy(),
@@ -377,17 +379,19 @@ def shifted_combine(W: FloatArray, J: IntArray, glo: FloatArray, ghi: FloatArray
 
 
 def prepare_stage(base_cost: FloatArray, base_dx: FloatArray, idx_all: IntArray,
-                  ioff: IntArray, h: float) -> tuple[Any, ...]:
+                  ioff: IntArray, of: IntArray, h: float) -> tuple[Any, ...]:
     """Every group of a shifted stage prepared in one compiled call, packed
     (``dp_kernel_numba.prepare_stage_packed``: ``(ints, floats, int_offsets,
-    float_offsets)``; the arguments of :func:`prepare_1d_gathered` are dp_core's)."""
+    float_offsets)``; ``of``: the group of every control; the arguments of
+    :func:`prepare_1d_gathered` are dp_core's)."""
     from hev_dp_planner.solver.dp_core._base import (_BOUNDARY_CANDIDATE_TOL, _FLAT_MAX_CONTROLS,
                                                      _MAX_GROUPS)
     mod = _load(required=True)
     assert mod is not None
     return tuple(mod.prepare_stage_packed(
         _plain(base_cost), _plain(base_dx), _plain(idx_all, np.int64), _plain(ioff, np.int64),
-        float(h), _FLAT_MAX_CONTROLS, _MAX_GROUPS, _BOUNDARY_CANDIDATE_TOL, HULL_CAP))
+        _plain(of, np.int64), float(h), _FLAT_MAX_CONTROLS, _MAX_GROUPS,
+        _BOUNDARY_CANDIDATE_TOL, HULL_CAP))
 
 
 def step_shifted_all(layout: tuple[Any, ...], V_next: FloatArray, lo_next: FloatArray,

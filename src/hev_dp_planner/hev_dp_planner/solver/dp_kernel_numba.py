@@ -1039,6 +1039,20 @@ def prepare_stage(base_cost, base_dx, idx_all, ioff, h, flat_max, max_groups, to
     of ``base[idx_all[ioff[g]:ioff[g+1]]]``; a group without a finite cost is left empty)
     and laid out as ``dp_shifted._Layout`` (its arrays but the to-states and the base-table
     indices, which are the caller's)."""
+    of = np.empty(base_cost.size, dtype=np.int64)
+    for g in range(ioff.size - 1):
+        for t in range(ioff[g], ioff[g + 1]):
+            of[idx_all[t]] = g
+    return _prepare_stage(base_cost, base_dx, idx_all, ioff, of, h, flat_max, max_groups,
+                          tol_b, cap)
+
+
+@njit(cache=True, nogil=True)
+def _prepare_stage(base_cost, base_dx, idx_all, ioff, of, h, flat_max, max_groups, tol_b,  # type: ignore[no-untyped-def]
+                   cap):
+    """:func:`prepare_stage` with the group of every control (``of``, the inverse of
+    ``idx_all``): the groups with a finite cost found in one pass over the costs in order
+    (the costs are read once, in memory order, and only a finite one's group looked up)."""
     G = ioff.size - 1
     kind = np.zeros(G, dtype=np.int64)
     umin = np.zeros(G)
@@ -1048,15 +1062,14 @@ def prepare_stage(base_cost, base_dx, idx_all, ioff, h, flat_max, max_groups, to
     e_f = np.empty(0)
     e_i = idx_all[:0]
     res = []
+    live_g = np.zeros(G, dtype=np.bool_)
+    for j in range(base_cost.size):
+        if math.isfinite(base_cost[j]):
+            live_g[of[j]] = True
     for g in range(G):
         i0 = ioff[g]
         i1 = ioff[g + 1]
-        live = False
-        for t in range(i0, i1):
-            if math.isfinite(base_cost[idx_all[t]]):
-                live = True
-                break
-        if not live:
+        if not live_g[g]:
             continue
         r = prepare_1d_gathered(base_cost, base_dx, idx_all[i0:i1], e_i, e_f, e_f, False, h,
                                 True, flat_max, max_groups, tol_b, cap)
@@ -1162,13 +1175,14 @@ def _pack(arrays, dtype):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, nogil=True)
-def prepare_stage_packed(base_cost, base_dx, idx_all, ioff, h, flat_max, max_groups, tol_b,  # type: ignore[no-untyped-def]
-                         cap):
+def prepare_stage_packed(base_cost, base_dx, idx_all, ioff, of, h, flat_max, max_groups,  # type: ignore[no-untyped-def]
+                         tol_b, cap):
     """:func:`prepare_stage` packed into four arrays ``(ints, floats, int_offsets,
     float_offsets)`` (the layout's arrays in the order of ``_PACK_INT`` and ``_PACK_FLOAT``):
     a few arrays cross into Python and back at each step instead of 26 (each costs a
-    conversion)."""
-    r = prepare_stage(base_cost, base_dx, idx_all, ioff, h, flat_max, max_groups, tol_b, cap)
+    conversion). ``of``: the group of every control (see :func:`_prepare_stage`)."""
+    r = _prepare_stage(base_cost, base_dx, idx_all, ioff, of, h, flat_max, max_groups, tol_b,
+                       cap)
     ib, io = _pack((r[0], r[3], r[6], r[7], r[8], r[9], r[10], r[13], r[14], r[15], r[18],
                     r[19], r[20], r[21], r[23], r[24], r[25]), np.int64)
     fb, fo = _pack((r[1], r[2], r[4], r[5], r[11], r[12], r[16], r[17], r[22]), np.float64)

@@ -126,7 +126,7 @@ class _Layout:
     def __init__(self, base: StageTable, groups: _Groups, h: float) -> None:
         # packed: (ints, floats, their offsets), the kinds first
         ints, floats, io, fo = dp_kernel.prepare_stage(base.cost, base.dx, groups.idx_all,
-                                                       groups.ioff, h)
+                                                       groups.ioff, groups.of, h)
         self.any_live = bool((ints[io[0]:io[1]] > 0).any())
         self.arrays = (ints, floats, io, fo, groups.to, groups.idx_all, groups.ioff)
 
