@@ -167,7 +167,7 @@ def _warm(mod: ModuleType) -> None:
     HI = np.empty(64, dtype=np.int64)
     HS = np.empty(64)
     mod.lower_hull(f, (f - 0.5) ** 2, 0, 64, HI, HS)
-    i1, z1 = np.zeros(1, dtype=np.int64), np.zeros(1)
+    z1 = np.zeros(1)
     i2 = np.zeros(2, dtype=np.int64)
     idx_all = np.arange(cost.size, dtype=np.int64)
     ioff = np.array([0, 4, cost.size], dtype=np.int64)
