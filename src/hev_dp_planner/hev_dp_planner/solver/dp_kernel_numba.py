@@ -631,9 +631,10 @@ def prepare_1d_gathered(base_cost, base_dx, idx, slot, xc, xd, use_extra, h, gro
     return prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b, cap)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def interp_row(lo, vlo, hi, vhi, W, r, q):  # type: ignore[no-untyped-def]
-    """dp_shifted.interp_rows at one (row, position) (the same operations and rules)."""
+    """dp_shifted.interp_rows at one (row, position) (the same operations and rules).
+    Inlined where it is called (numba's IR inlining: a few percent of a step)."""
     n = W.shape[1]
     ok = math.isfinite(lo[r]) and math.isfinite(hi[r])
     lo_r = lo[r] if ok else 0.0
