@@ -185,3 +185,24 @@ def test_trusted_switched_is_the_checked_stage():
     assert np.array_equal(sa.value, sb.value) and np.array_equal(sa.policy, sb.policy)
     ta, tb = forward_modal(sa, checked, 0.5, 0), forward_modal(sb, trusted, 0.5, 0)
     assert ta.total_cost == tb.total_cost and np.array_equal(ta.control, tb.control)
+
+
+def test_a_step_no_group_passes_has_no_value():
+    """A step whose to-states all have empty intervals: every value +inf, no control, no
+    boundary node (the compiled step writes these itself; its caller does not fill them)."""
+    from collections import OrderedDict
+
+    from hev_dp_planner.solver.dp_modal import _NO_NODES, _shifted_preps
+    from hev_dp_planner.solver.dp_shifted import step_shifted
+    grid = DPGrid(0.0, 1.0, 0.01)
+    st = _stages(np.random.default_rng(3), 1, grid.dx, False, True)[0]
+    assert st.extra_cost is not None and st.extra_dx is not None
+    D, n = st.n_discrete, grid.n
+    preps, groups = _shifted_preps(st, 0, grid.dx, n, OrderedDict())
+    nan = np.full(D, np.nan)
+    V, pol, n_lo, n_hi, v_lo, v_hi = step_shifted(
+        preps, groups, st.extra_cost, st.extra_dx, grid.dx, n, [_NO_NODES] * D, nan, nan,
+        lambda p, nd: (np.full(n, np.inf), np.full(n, -1)), np.full((D, n), np.inf), nan,
+        nan, None)
+    assert V.shape == (D, n) and np.isposinf(V).all() and (pol == -1).all()
+    assert all(np.isnan(a).all() for a in (n_lo, n_hi, v_lo, v_hi))

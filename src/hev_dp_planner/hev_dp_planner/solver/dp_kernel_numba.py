@@ -1155,12 +1155,6 @@ def _prepare_stage(base_cost, base_dx, idx_all, ioff, of, h, flat_max, max_group
             off[5].copy(), hoff, hlen)
 
 
-#: the integer arrays of :func:`prepare_stage`'s layout (its indices) in the packed form
-_PACK_INT = (0, 3, 6, 7, 8, 9, 10, 13, 14, 15, 18, 19, 20, 21, 23, 24, 25)
-#: and the float arrays
-_PACK_FLOAT = (1, 2, 4, 5, 11, 12, 16, 17, 22)
-
-
 @njit(cache=True, nogil=True)
 def _pack(arrays, dtype):  # type: ignore[no-untyped-def]
     """Arrays of one type one after the other: (buffer, offsets), array q being
@@ -1179,9 +1173,11 @@ def _pack(arrays, dtype):  # type: ignore[no-untyped-def]
 def prepare_stage_packed(base_cost, base_dx, idx_all, ioff, of, h, flat_max, max_groups,  # type: ignore[no-untyped-def]
                          tol_b, cap):
     """:func:`prepare_stage` packed into four arrays ``(ints, floats, int_offsets,
-    float_offsets)`` (the layout's arrays in the order of ``_PACK_INT`` and ``_PACK_FLOAT``):
-    a few arrays cross into Python and back at each step instead of 26 (each costs a
-    conversion). ``of``: the group of every control (see :func:`_prepare_stage`)."""
+    float_offsets)``: a few arrays cross into Python and back at each step instead of 26
+    (each costs a conversion). ``ints`` holds kind, J, joff, top, toff, bot, boff, LJ,
+    gstart, gn, gifmin, soff, nG, HI, hbase, hoff, hlen; ``floats`` umin, umax, c, u, F, C,
+    gfmin, gfmax, HS (:func:`step_shifted_packed` slices them back). ``of``: the group of
+    every control (see :func:`_prepare_stage`)."""
     r = _prepare_stage(base_cost, base_dx, idx_all, ioff, of, h, flat_max, max_groups, tol_b,
                        cap)
     ib, io = _pack((r[0], r[3], r[6], r[7], r[8], r[9], r[10], r[13], r[14], r[15], r[18],
