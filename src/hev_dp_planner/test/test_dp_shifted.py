@@ -224,3 +224,52 @@ def test_listed_controls_must_be_increasing_indices_of_the_list():
         ListedControls(np.array([0, 1]), slot, to[:4])
     listed = ListedControls(np.array([1, 3]), slot, to)
     assert [listed.position(j) for j in range(5)] == [-1, 0, -1, 1, -1]
+
+
+def test_trusted_switched_is_the_checked_stage():
+    """The batch builder's constructor without checks gives the stage of ``switched`` (the
+    dx of an impossible switch zeroed as there) and the same solution, to the bit."""
+    grid = DPGrid(0.0, 1.0, 0.01)
+    rng = np.random.default_rng(11)
+    checked, trusted = [], []
+    for st in _stages(rng, 6, grid.dx, False, True):
+        assert st.extra_cost is not None and st.extra_dx is not None and st.base is not None
+        xc = st.extra_cost.copy()
+        xc[1, 2] = np.inf                       # an impossible switch, its dx not zero
+        xd = st.extra_dx + 0.001
+        checked.append(ModalStage.switched(st.base, st.to_state, st.slot, xc, xd,
+                                           shifted=True))
+        trusted.append(ModalStage._trusted_switched(st.base, st.to_state, st.slot, xc, xd,
+                                                    shifted=True))
+    for a, b in zip(checked, trusted):
+        assert b.shifted and b.compact and b.n_discrete == a.n_discrete
+        assert b.base is a.base and b.aliases == a.aliases == {}
+        for name in ('to_state', 'slot', 'extra_cost', 'extra_dx'):
+            x, y = getattr(a, name), getattr(b, name)
+            assert x.dtype == y.dtype and np.array_equal(x, y)
+    window = TerminalWindow(0.45, 0.55)
+    sa, sb = solve_modal(checked, grid, window), solve_modal(trusted, grid, window)
+    assert np.array_equal(sa.value, sb.value) and np.array_equal(sa.policy, sb.policy)
+    ta, tb = forward_modal(sa, checked, 0.5, 0), forward_modal(sb, trusted, 0.5, 0)
+    assert ta.total_cost == tb.total_cost and np.array_equal(ta.control, tb.control)
+
+
+def test_a_step_no_group_passes_has_no_value():
+    """A step whose to-states all have empty intervals: every value +inf, no control, no
+    boundary node (the compiled step writes these itself; its caller does not fill them)."""
+    from collections import OrderedDict
+
+    from hev_dp_planner.solver.dp_modal import _NO_NODES, _shifted_preps
+    from hev_dp_planner.solver.dp_shifted import step_shifted
+    grid = DPGrid(0.0, 1.0, 0.01)
+    st = _stages(np.random.default_rng(3), 1, grid.dx, False, True)[0]
+    assert st.extra_cost is not None and st.extra_dx is not None
+    D, n = st.n_discrete, grid.n
+    preps, groups = _shifted_preps(st, 0, grid.dx, n, OrderedDict())
+    nan = np.full(D, np.nan)
+    V, pol, n_lo, n_hi, v_lo, v_hi = step_shifted(
+        preps, groups, st.extra_cost, st.extra_dx, grid.dx, n, [_NO_NODES] * D, nan, nan,
+        lambda p, nd: (np.full(n, np.inf), np.full(n, -1)), np.full((D, n), np.inf), nan,
+        nan, None)
+    assert V.shape == (D, n) and np.isposinf(V).all() and (pol == -1).all()
+    assert all(np.isnan(a).all() for a in (n_lo, n_hi, v_lo, v_hi))

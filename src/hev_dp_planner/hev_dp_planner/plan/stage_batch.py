@@ -435,7 +435,7 @@ class BatchTables:
                 continue
             if self.speed_state:
                 self._centres_only(cost, dx)
-            out.extend(ModalStage.switched(
+            out.extend(ModalStage._trusted_switched(
                 StageTable._trusted(cost[s], dx[s]), self.to_state[bool(is_cut[s])],
                 self.slot, xc[s], xd[s], self.aliases, shifted=self.speed_state)
                 for s in range(v0.size))
@@ -546,8 +546,9 @@ class BatchTables:
             _, cost, dx, cut, xc, xd = packed
             return ModalStage.switched_listed(self._listed[bool(cut)], cost, dx, xc, xd)
         _, cost, dx, cut, xc, xd, aliases = packed
-        return ModalStage.switched(StageTable._trusted(cost, dx), self.to_state[bool(cut)],
-                                   self.slot, xc, xd, aliases, shifted=self.speed_state)
+        return ModalStage._trusted_switched(StageTable._trusted(cost, dx),
+                                            self.to_state[bool(cut)], self.slot, xc, xd,
+                                            aliases, shifted=self.speed_state)
 
     # ------------------------------------------------------------------ controls
     def _chunk(self, v0: np.ndarray, v1: np.ndarray, base_only: bool = False,

@@ -319,6 +319,42 @@ def _update(best, arg, i, v, j):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, nogil=True)
+def _direct_min(F, C, lo, size, P, W, kind, seg, n_x, slope, vmin, imin):  # type: ignore[no-untyped-def]
+    """The direct minimum of :func:`apply_groups` for every kind-1 state at once: the
+    point ``lo + imin[i]`` of the lowest ``slope_i * F + C`` (the first on ties), with the
+    slope ``(W[s + 1] - W[s]) / (P[s + 1] - P[s])`` of the state's segment. The points
+    outer and the states inner (the same products and sums per state, in the same order
+    over the points), on slices indexed from 0 so that the compiler vectorises it."""
+    i0 = n_x
+    i1 = 0
+    for i in range(n_x):
+        if kind[i] == 1:
+            sc = seg[i]
+            slope[i] = (W[sc + 1] - W[sc]) / (P[sc + 1] - P[sc])
+            if i < i0:
+                i0 = i
+            i1 = i + 1
+        else:
+            slope[i] = 0.0      # (a state of another kind: its minimum is not read)
+        vmin[i] = math.inf
+        imin[i] = 0
+    n = i1 - i0
+    if n <= 0:
+        return
+    sl = slope[i0:i1]
+    vm = vmin[i0:i1]
+    im = imin[i0:i1]
+    for t in range(size):
+        ft = F[lo + t]
+        ct = C[lo + t]
+        for y in range(n):
+            v = sl[y] * ft + ct
+            if v < vm[y]:
+                vm[y] = v
+                im[y] = t
+
+
+@njit(cache=True, nogil=True)
 def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hoff, hlen, J,  # type: ignore[no-untyped-def]
                  P, W, i_lo, n_x, best, arg, stats):
     """dp_core._apply_groups for every group of a prepared table. A group's hull is built
@@ -336,6 +372,9 @@ def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hoff, hl
     p_last = P[m] + SNAP_TOL
     kind = np.empty(n_x, dtype=np.int8)  # 0 none, 1 hull/direct, 2 exact hit, 3 brute
     seg = np.empty(n_x, dtype=np.int64)
+    slope = np.empty(n_x)               # the direct minimum of the kind-1 states
+    vmin = np.empty(n_x)
+    imin = np.empty(n_x, dtype=np.int64)
     big = 0
     for g in range(G):
         big = max(big, gstart[g + 1] - gstart[g])
@@ -350,6 +389,9 @@ def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hoff, hl
         fmin = gfmin[g]
         fmax = gfmax[g]
         n_a = 0
+        # np.searchsorted(P, lo_q, side='right') as a pointer: lo_q grows with i (the
+        # nodes are sorted), so the count of nodes at or below it only moves up
+        n_le = 0
         for i in range(n_x):
             cpos = float(i) + gnf
             lo_q = cpos + fmin
@@ -361,7 +403,9 @@ def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hoff, hl
             sc = 0
             exact_hit = False
             if m >= 1:
-                s = _search_right(P, lo_q) - 1
+                while n_le < np1 and P[n_le] <= lo_q:
+                    n_le += 1
+                s = n_le - 1
                 sc = min(max(s, 0), m - 1)
                 Ps = P[sc]
                 Ps1 = P[sc + 1]
@@ -404,6 +448,8 @@ def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hoff, hl
         elif n_a > 0:
             stats[_S_DIRECT_Q] += n_a
         ifm = lo + gifmin[g]
+        if n_a > 0 and not use_hull:
+            _direct_min(F, C, lo, size, P, W, kind, seg, n_x, slope, vmin, imin)
         for i in range(n_x):
             k = kind[i]
             if k == 0:
@@ -431,13 +477,7 @@ def apply_groups(F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, G, HI, HS, hoff, hl
                                 p = alt
                         loc = qI[p]
                 else:
-                    vb = math.inf
-                    loc = 0
-                    for t in range(size):
-                        v = beta * F[lo + t] + C[lo + t]
-                        if v < vb:
-                            vb = v
-                            loc = t
+                    loc = imin[i]
                 q = cpos + F[lo + loc]
                 v = C[lo + loc] + (wl + ((q - pl) / L) * (wr - wl))
                 _update(best, arg, i, v, LJ[lo + loc])
@@ -591,9 +631,10 @@ def prepare_1d_gathered(base_cost, base_dx, idx, slot, xc, xd, use_extra, h, gro
     return prepare_1d(cost, dx, h, groups, flat_max, max_groups, tol_b, cap)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def interp_row(lo, vlo, hi, vhi, W, r, q):  # type: ignore[no-untyped-def]
-    """dp_shifted.interp_rows at one (row, position) (the same operations and rules)."""
+    """dp_shifted.interp_rows at one (row, position) (the same operations and rules).
+    Inlined where it is called (numba's IR inlining: a few percent of a step)."""
     n = W.shape[1]
     ok = math.isfinite(lo[r]) and math.isfinite(hi[r])
     lo_r = lo[r] if ok else 0.0
@@ -635,22 +676,76 @@ def shifted_combine(W, J, glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x,  # type: 
     ``V[d, x] = min_g c[d, g] + W_g(x + sh[d, g])`` (the lowest g on ties), the policy, the
     boundary nodes and their values, with the operations of the numpy path (its
     ``_shifted_values``, ``interp_rows`` and the boundary lines) state by state."""
-    G = W.shape[0]
+    _combine(W, J, W.shape[0], glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x, V, pol, node_lo,
+             node_hi, end_lo, end_hi)
+
+
+@njit(cache=True, nogil=True)
+def _merge_run(Wg, cg, k, f, g, x0, x1, best, gbest):  # type: ignore[no-untyped-def]
+    """``best[x] = min(best[x], W_g(x + k + f) + c)`` for ``x0 <= x < x1``, between the
+    grid nodes (no boundary-line node in the run), a strictly lower value to replace.
+
+    No finiteness test: with ``f > 0`` an infinite end gives ``+inf`` or NaN, which never
+    replaces (the numpy path's ``+inf`` there); ``f == 0`` apart, as ``0 * inf`` is NaN.
+    Written on slices indexed from 0, so that the compiler sees no negative index and
+    vectorises the loop (the same operations per state)."""
+    n = x1 - x0
+    if n <= 0:
+        return
+    Ws = Wg[x0 + k:x1 + k + 1]
+    bs = best[x0:x1]
+    gs = gbest[x0:x1]
+    if f == 0.0:
+        for y in range(n):
+            v = Ws[y] + cg
+            if v < bs[y]:
+                bs[y] = v
+                gs[y] = g
+    else:
+        for y in range(n):
+            left = Ws[y]
+            v = (left + f * (Ws[y + 1] - left)) + cg
+            if v < bs[y]:
+                bs[y] = v
+                gs[y] = g
+
+
+@njit(cache=True, nogil=True)
+def _combine(W, J, G, glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x,  # type: ignore[no-untyped-def]
+             V, pol, node_lo, node_hi, end_lo, end_hi):
+    """:func:`shifted_combine` of the first ``G`` rows of ``W``, ``J`` and the groups'
+    arrays."""
     D = xc.shape[0]
     up_tol = 1.0 - SNAP_TOL
     c = np.empty(G)
     sh = np.empty(G)
     i0 = np.empty(G, dtype=np.int64)
     fr = np.empty(G)
-    cells = np.empty((G, 3), dtype=np.int64)
+    cells = np.empty((G, 3), dtype=np.int64)    # distinct, increasing; ncell[g] of them
+    ncell = np.empty(G, dtype=np.int64)
     best = np.empty(n_x)
     gbest = np.empty(n_x, dtype=np.int64)
     for g in range(G):
-        cells[g, 0] = int(math.floor(glo[g]))
-        cells[g, 1] = int(math.floor(ghi[g]))
-        cells[g, 2] = int(math.ceil(ghi[g]) - 1.0)
+        a0 = int(math.floor(glo[g]))
+        a1 = int(math.floor(ghi[g]))
+        a2 = int(math.ceil(ghi[g]) - 1.0)
+        # (a2 is a1 or a1 - 1, and may lie below a0 when glo = ghi is a whole number)
+        if a2 < a1:
+            a1, a2 = a2, a1
+        if a1 < a0:
+            a0, a1 = a1, a0
+        n = 1
+        cells[g, 0] = a0
+        if a1 != a0:
+            cells[g, n] = a1
+            n += 1
+        if a2 != a1:
+            cells[g, n] = a2
+            n += 1
+        ncell[g] = n
     nx1 = float(n_x - 1)
     for d in range(D):
+        n_fin = 0
         for g in range(G):
             cv = xc[d, gslot[g]]
             sv = xd[d, gslot[g]] / h
@@ -658,6 +753,8 @@ def shifted_combine(W, J, glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x,  # type: 
                 cv = math.inf
             if not math.isfinite(cv):
                 sv = 0.0
+            else:
+                n_fin += 1
             c[g] = cv
             sh[g] = sv
             fl = math.floor(sv)
@@ -676,38 +773,38 @@ def shifted_combine(W, J, glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x,  # type: 
         for x in range(n_x):
             best[x] = math.inf
             gbest[x] = 0
+        if n_fin == 0:
+            for x in range(n_x):
+                V[d, x] = math.inf
+                pol[d, x] = -1
+            node_lo[d] = math.nan
+            node_hi[d] = math.nan
+            end_lo[d] = math.nan
+            end_hi[d] = math.nan
+            continue
         for g in range(G):
             cg = c[g]
             if not math.isfinite(cg):
                 continue
             k = i0[g]
             f = fr[g]
-            c0, c1, c2 = cells[g, 0], cells[g, 1], cells[g, 2]
+            Wg = W[g]
             x_lo = max(0, -k)
             x_hi = min(n_x, n_x - k) if f == 0.0 else min(n_x, n_x - 1 - k)
-            for x in range(x_lo, x_hi):
-                xl = x + k
-                if xl == c0 or xl == c1 or xl == c2:
-                    continue
-                left = W[g, xl]
-                if f == 0.0:
-                    v = left
-                else:
-                    right = W[g, xl + 1]
-                    if math.isfinite(left) and math.isfinite(right):
-                        v = left + f * (right - left)
-                    else:
-                        v = math.inf
-                v = v + cg
-                if v < best[x]:
-                    best[x] = v
-                    gbest[x] = g
+            # the runs between the cells that hold a boundary-line node
+            x = x_lo
+            for ci in range(ncell[g]):
+                xe = cells[g, ci] - k
+                if xe >= x_hi:
+                    break
+                if xe >= x:
+                    _merge_run(Wg, cg, k, f, g, x, xe, best, gbest)
+                    x = xe + 1
+            if x < x_hi:
+                _merge_run(Wg, cg, k, f, g, x, x_hi, best, gbest)
             # the cells that hold a boundary-line node: the exact rule there
-            for ci in range(3):
-                cell = cells[g, ci]
-                if (ci == 1 and cell == c0) or (ci == 2 and (cell == c0 or cell == c1)):
-                    continue
-                x = cell - k
+            for ci in range(ncell[g]):
+                x = cells[g, ci] - k
                 if 0 <= x < n_x:
                     v = interp_row(glo, gvlo, ghi, gvhi, W, g, float(x) + sh[g]) + cg
                     if v < best[x]:
@@ -754,8 +851,11 @@ def shifted_combine(W, J, glo, ghi, gvlo, gvhi, gslot, xc, xd, h, n_x,  # type: 
             if e == math.floor(e):
                 val = V[d, int(e)]
             else:
+                # (a group the from-state cannot take adds +inf: left out)
                 val = math.inf
                 for g in range(G):
+                    if not math.isfinite(c[g]):
+                        continue
                     v = interp_row(glo, gvlo, ghi, gvhi, W, g, e + sh[g]) + c[g]
                     if v < val:
                         val = v
@@ -775,8 +875,11 @@ def lookup_shifted(cost, dx, slot, to, xc, xd, q0, h, lo, vlo, hi, vhi, W, use_p
     best = math.inf
     jb = 0
     for j in range(cost.size):
+        cj = cost[j]
+        if not cj < math.inf:       # (most controls: the price would leave it +inf)
+            continue
         s = slot[j]
-        c = cost[j] + xc[s]
+        c = cj + xc[s]
         if not math.isfinite(c):
             continue
         jump = q0 + xd[s] / h
@@ -808,6 +911,18 @@ def _bval(a, Wg, n_x, c, u, J, sub, use_sub, P, W, i_lo):  # type: ignore[no-unt
 
 
 @njit(cache=True, nogil=True)
+def _no_group(V, pol, node_lo, node_hi, end_lo, end_hi):  # type: ignore[no-untyped-def]
+    """The outputs of a step no group of which reaches the next step: every value +inf,
+    no control, no boundary node."""
+    V[:] = math.inf
+    pol[:] = -1
+    node_lo[:] = math.nan
+    node_hi[:] = math.nan
+    end_lo[:] = math.nan
+    end_hi[:] = math.nan
+
+
+@njit(cache=True, nogil=True)
 def step_shifted_all(kind, to, umin, umax, idx_all, ioff, J_all, c_all, u_all, joff,  # type: ignore[no-untyped-def]
                      top_all, toff, bot_all, boff, F_all, C_all, LJ_all, gstart_all, gn_all,
                      gfmin_all, gfmax_all, gifmin_all, soff, nG, HI_all, HS_all, hbase,
@@ -816,20 +931,34 @@ def step_shifted_all(kind, to, umin, umax, idx_all, ioff, J_all, c_all, u_all, j
     """dp_shifted.step_shifted in one call: every group's 1-D update (dp_core's
     ``_apply_groups`` / ``_apply_flat`` on the nodes of its to-state), its boundary nodes
     and values, then :func:`shifted_combine`. The prepared groups come as one layout
-    (``dp_shifted._Layout``). Returns the number of groups that reach the next step."""
+    (``dp_shifted._Layout``). Every output is written (also when no group passes).
+    Returns the number of groups that reach the next step.
+
+    Only the groups that reach the next step get rows (a few of the stage's groups have a
+    feasible control): a group's row is written in the next free one and kept if its
+    boundary interval is not empty."""
     Gall = kind.size
-    W = np.full((Gall, n_x), np.inf)
-    Jo = np.full((Gall, n_x), -1, dtype=np.int64)
-    glo = np.full(Gall, np.nan)
-    ghi = np.full(Gall, np.nan)
-    gvlo = np.full(Gall, np.inf)
-    gvhi = np.full(Gall, np.inf)
+    n_c = 0
+    for g in range(Gall):
+        if kind[g] != 0 and lo_next[to[g]] <= hi_next[to[g]]:
+            n_c += 1
+    if n_c == 0:
+        _no_group(V, pol, node_lo, node_hi, end_lo, end_hi)
+        return 0
+    W = np.empty((n_c, n_x))
+    Jo = np.empty((n_c, n_x), dtype=np.int64)
+    glo = np.empty(n_c)
+    ghi = np.empty(n_c)
+    gvlo = np.empty(n_c)
+    gvhi = np.empty(n_c)
+    gsl = np.empty(n_c, dtype=np.int64)
     n_v = Vn.shape[1]
     P = np.empty(n_v + 2)
     Wn = np.empty(n_v + 2)
     best = np.empty(n_x)
     arg = np.empty(n_x, dtype=np.int64)
     nx1 = float(n_x - 1)
+    r = 0                           # the next free row
     for g in range(Gall):
         kd = kind[g]
         if kd == 0:
@@ -873,14 +1002,14 @@ def step_shifted_all(kind, to, umin, umax, idx_all, ioff, J_all, c_all, u_all, j
                          best, arg, stats)
         i0 = ioff[g]
         for x in range(n_x):
-            W[g, x] = best[x]
+            W[r, x] = best[x]
             loc = arg[x]
-            Jo[g, x] = idx_all[i0 + loc] if loc >= 0 else -1
+            Jo[r, x] = idx_all[i0 + loc] if loc >= 0 else -1
         a = max(a1 - umax[g], 0.0)
         b = min(b1 - umin[g], nx1)
         if not a <= b + SNAP_TOL:
-            continue
-        Wg = W[g]
+            continue                # (the row is free again)
+        Wg = W[r]
         if a > b - SNAP_TOL:
             a = 0.5 * (a + b)
             b = a
@@ -891,25 +1020,18 @@ def step_shifted_all(kind, to, umin, umax, idx_all, ioff, J_all, c_all, u_all, j
                        i_lo)
             vb = _bval(b, Wg, n_x, cg, ug, Jg, bot_all[boff[g]:boff[g + 1]], True, Pm, Wm,
                        i_lo)
-        glo[g] = a
-        ghi[g] = b
-        gvlo[g] = va
-        gvhi[g] = vb
-    n_live = 0
-    for g in range(Gall):
-        if math.isfinite(glo[g]):
-            n_live += 1
-    if n_live == 0:
+        glo[r] = a
+        ghi[r] = b
+        gvlo[r] = va
+        gvhi[r] = vb
+        gsl[r] = gslot[g]
+        r += 1
+    if r == 0:
+        _no_group(V, pol, node_lo, node_hi, end_lo, end_hi)
         return 0
-    live = np.empty(n_live, dtype=np.int64)
-    n_live = 0
-    for g in range(Gall):
-        if math.isfinite(glo[g]):
-            live[n_live] = g
-            n_live += 1
-    shifted_combine(W[live], Jo[live], glo[live], ghi[live], gvlo[live], gvhi[live],
-                    gslot[live], xc, xd, h, n_x, V, pol, node_lo, node_hi, end_lo, end_hi)
-    return n_live
+    _combine(W, Jo, r, glo, ghi, gvlo, gvhi, gsl, xc, xd, h, n_x, V, pol, node_lo, node_hi,
+             end_lo, end_hi)
+    return r
 
 
 @njit(cache=True, nogil=True)
@@ -918,6 +1040,20 @@ def prepare_stage(base_cost, base_dx, idx_all, ioff, h, flat_max, max_groups, to
     of ``base[idx_all[ioff[g]:ioff[g+1]]]``; a group without a finite cost is left empty)
     and laid out as ``dp_shifted._Layout`` (its arrays but the to-states and the base-table
     indices, which are the caller's)."""
+    of = np.empty(base_cost.size, dtype=np.int64)
+    for g in range(ioff.size - 1):
+        for t in range(ioff[g], ioff[g + 1]):
+            of[idx_all[t]] = g
+    return _prepare_stage(base_cost, base_dx, idx_all, ioff, of, h, flat_max, max_groups,
+                          tol_b, cap)
+
+
+@njit(cache=True, nogil=True)
+def _prepare_stage(base_cost, base_dx, idx_all, ioff, of, h, flat_max, max_groups, tol_b,  # type: ignore[no-untyped-def]
+                   cap):
+    """:func:`prepare_stage` with the group of every control (``of``, the inverse of
+    ``idx_all``): the groups with a finite cost found in one pass over the costs in order
+    (the costs are read once, in memory order, and only a finite one's group looked up)."""
     G = ioff.size - 1
     kind = np.zeros(G, dtype=np.int64)
     umin = np.zeros(G)
@@ -927,15 +1063,14 @@ def prepare_stage(base_cost, base_dx, idx_all, ioff, h, flat_max, max_groups, to
     e_f = np.empty(0)
     e_i = idx_all[:0]
     res = []
+    live_g = np.zeros(G, dtype=np.bool_)
+    for j in range(base_cost.size):
+        if math.isfinite(base_cost[j]):
+            live_g[of[j]] = True
     for g in range(G):
         i0 = ioff[g]
         i1 = ioff[g + 1]
-        live = False
-        for t in range(i0, i1):
-            if math.isfinite(base_cost[idx_all[t]]):
-                live = True
-                break
-        if not live:
+        if not live_g[g]:
             continue
         r = prepare_1d_gathered(base_cost, base_dx, idx_all[i0:i1], e_i, e_f, e_f, False, h,
                                 True, flat_max, max_groups, tol_b, cap)
@@ -1018,3 +1153,51 @@ def prepare_stage(base_cost, base_dx, idx_all, ioff, h, flat_max, max_groups, to
     return (kind, umin, umax, J, c, u, off[1].copy(), top, off[2].copy(), bot, off[3].copy(),
             F, C, LJ, gstart, gn, gfmin, gfmax, gifmin, off[4].copy(), nG, HI, HS,
             off[5].copy(), hoff, hlen)
+
+
+@njit(cache=True, nogil=True)
+def _pack(arrays, dtype):  # type: ignore[no-untyped-def]
+    """Arrays of one type one after the other: (buffer, offsets), array q being
+    ``buffer[offsets[q]:offsets[q + 1]]``."""
+    n = len(arrays)
+    off = np.zeros(n + 1, dtype=np.int64)
+    for q in range(n):
+        off[q + 1] = off[q] + arrays[q].size
+    buf = np.empty(off[n], dtype=dtype)
+    for q in range(n):
+        buf[off[q]:off[q + 1]] = arrays[q]
+    return buf, off
+
+
+@njit(cache=True, nogil=True)
+def prepare_stage_packed(base_cost, base_dx, idx_all, ioff, of, h, flat_max, max_groups,  # type: ignore[no-untyped-def]
+                         tol_b, cap):
+    """:func:`prepare_stage` packed into four arrays ``(ints, floats, int_offsets,
+    float_offsets)``: a few arrays cross into Python and back at each step instead of 26
+    (each costs a conversion). ``ints`` holds kind, J, joff, top, toff, bot, boff, LJ,
+    gstart, gn, gifmin, soff, nG, HI, hbase, hoff, hlen; ``floats`` umin, umax, c, u, F, C,
+    gfmin, gfmax, HS (:func:`step_shifted_packed` slices them back). ``of``: the group of
+    every control (see :func:`_prepare_stage`)."""
+    r = _prepare_stage(base_cost, base_dx, idx_all, ioff, of, h, flat_max, max_groups, tol_b,
+                       cap)
+    ib, io = _pack((r[0], r[3], r[6], r[7], r[8], r[9], r[10], r[13], r[14], r[15], r[18],
+                    r[19], r[20], r[21], r[23], r[24], r[25]), np.int64)
+    fb, fo = _pack((r[1], r[2], r[4], r[5], r[11], r[12], r[16], r[17], r[22]), np.float64)
+    return ib, fb, io, fo
+
+
+@njit(cache=True, nogil=True)
+def step_shifted_packed(ib, fb, io, fo, to, idx_all, ioff, Vn, lo_next, hi_next, vlo_next,  # type: ignore[no-untyped-def]
+                        vhi_next, gslot, xc, xd, h, n_x, V, pol, node_lo, node_hi, end_lo,
+                        end_hi, stats):
+    """:func:`step_shifted_all` on the layout of :func:`prepare_stage_packed` (its arrays
+    are views of the buffers: the hulls built are kept there)."""
+    return step_shifted_all(
+        ib[io[0]:io[1]], to, fb[fo[0]:fo[1]], fb[fo[1]:fo[2]], idx_all, ioff,
+        ib[io[1]:io[2]], fb[fo[2]:fo[3]], fb[fo[3]:fo[4]], ib[io[2]:io[3]],
+        ib[io[3]:io[4]], ib[io[4]:io[5]], ib[io[5]:io[6]], ib[io[6]:io[7]],
+        fb[fo[4]:fo[5]], fb[fo[5]:fo[6]], ib[io[7]:io[8]], ib[io[8]:io[9]], ib[io[9]:io[10]],
+        fb[fo[6]:fo[7]], fb[fo[7]:fo[8]], ib[io[10]:io[11]], ib[io[11]:io[12]],
+        ib[io[12]:io[13]], ib[io[13]:io[14]], fb[fo[8]:fo[9]], ib[io[14]:io[15]],
+        ib[io[15]:io[16]], ib[io[16]:io[17]], Vn, lo_next, hi_next, vlo_next, vhi_next, gslot,
+        xc, xd, h, n_x, V, pol, node_lo, node_hi, end_lo, end_hi, stats)

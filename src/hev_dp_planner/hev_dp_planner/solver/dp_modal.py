@@ -174,9 +174,10 @@ class ModalStage:
         table lists only the controls ``listed.index`` (``cost``, ``dx`` of those, in that
         order): every other control of ``listed.slot`` is infeasible from every from-state.
         The solver works on the listed controls alone and answers in the full list's
-        indices; :attr:`base` (the table of every control) is widened on first use."""
-        self = cls.switched(StageTable._trusted(cost, dx), listed.to_listed, listed.slot_listed,
-                            extra_cost, extra_dx, shifted=True)
+        indices; :attr:`base` (the table of every control) is widened on first use. The
+        arrays are taken as :meth:`_trusted_switched` takes them (the batch builder's)."""
+        self = cls._trusted_switched(StageTable._trusted(cost, dx), listed.to_listed,
+                                     listed.slot_listed, extra_cost, extra_dx, shifted=True)
         self._listed_table = self._base
         self._base = None
         self.listed = listed
@@ -203,6 +204,30 @@ class ModalStage:
                     self.listed.index)
         assert self._base is not None and self.slot is not None
         return self._base, self.slot, self.to_state, None
+
+    @classmethod
+    def _trusted_switched(cls, base: StageTable, to_state: IntArray, slot: IntArray,
+                          extra_cost: FloatArray, extra_dx: FloatArray,
+                          aliases: dict[tuple[int, int], tuple[int, float]] | None = None,
+                          shifted: bool = False) -> ModalStage:
+        """:meth:`switched` from arrays a producer already guarantees valid: ``base`` a
+        :class:`StageTable` (1-D when ``shifted``), ``to_state`` int64 and ``slot`` integer
+        of shape (n_u,) in range, ``extra_cost`` and ``extra_dx`` float64 (n_discrete,
+        n_slots), the prices finite (``shifted``: cost finite or ``+inf``, ``dx`` finite
+        where the cost is). No checks and no copies (the HEV problem's batch builder, whose
+        tests compare it with the checked path); the same stage as :meth:`switched`."""
+        self = object.__new__(cls)
+        if shifted:
+            extra_dx = np.where(np.isfinite(extra_cost), extra_dx, 0.0)
+        self._tables = None
+        self._n_discrete = int(extra_cost.shape[0])
+        self.to_state = to_state
+        self._base, self.slot, self.extra_cost, self.extra_dx = base, slot, extra_cost, extra_dx
+        self.listed = None
+        self._listed_table = None
+        self.aliases = dict(aliases) if aliases else {}
+        self.shifted = bool(shifted)
+        return self
 
     @property
     def compact(self) -> bool:
