@@ -34,6 +34,7 @@ import mmap
 import multiprocessing as mp
 import os
 import threading
+import time
 from collections import deque
 from typing import Any, Callable, Hashable, Sequence
 
@@ -41,7 +42,7 @@ import numpy as np
 
 from hev_dp_planner.solver.dp_core import StageTable
 
-__all__ = ['TableWorker', 'WORKERS_ENV', 'workers_wanted', 'slot_bytes']
+__all__ = ['TableWorker', 'WORKERS_ENV', 'workers_wanted', 'spare_cores', 'slot_bytes']
 
 WORKERS_ENV = 'HEV_DP_WORKERS'
 
@@ -49,22 +50,69 @@ _JOIN_TIMEOUT_S = 10.0
 
 
 def workers_wanted() -> int:
-    """0 or 1: the background table worker is used on machines with 2 or more cores, unless
-    ``HEV_DP_WORKERS=0``; ``HEV_DP_WORKERS=1`` forces it.
+    """0 or 1: the background table worker is used when a core beside this process's is
+    free now (:func:`spare_cores`; on a machine whose other cores are taken the worker only
+    adds work: the fork, and tables it gets no core for), unless ``HEV_DP_WORKERS=0``;
+    ``HEV_DP_WORKERS=1`` forces it.
 
     Raises:
         ValueError: the variable is neither 0 nor 1.
     """
     raw = os.environ.get(WORKERS_ENV, '').strip()
     if raw == '':
-        return 1 if (os.cpu_count() or 1) >= 2 and 'fork' in mp.get_all_start_methods() else 0
+        if _cores() < 2 or 'fork' not in mp.get_all_start_methods():
+            return 0
+        spare = spare_cores()
+        return 1 if spare is None or spare >= 1 else 0
     if raw not in ('0', '1'):
         raise ValueError(f'{WORKERS_ENV} = {raw!r}: use 0 (no background table worker) or 1')
     return int(raw)
 
 
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _running_tasks() -> int:
+    """The tasks running or ready to run now, this process among them (Linux's
+    ``/proc/loadavg``, its fourth field).
+
+    Raises:
+        OSError, ValueError, IndexError: not readable there.
+    """
+    with open('/proc/loadavg', encoding='ascii') as f:
+        return int(f.read().split()[3].split('/')[0])
+
+
+def spare_cores() -> int | None:
+    """Cores that no task but this process wants now: the cores this process may use less
+    the tasks running or ready (the median of three reads 1 ms apart, this process's own
+    thread among them); None where that cannot be read (then the worker is used)."""
+    counts = []
+    try:
+        for i in range(3):
+            counts.append(_running_tasks())
+            if i < 2:
+                time.sleep(0.001)
+    except (OSError, ValueError, IndexError):
+        return None
+    return _cores() - sorted(counts)[1]
+
+
 #: the tables the worker holds built but not yet sent, at most (bytes of their arrays)
 QUEUE_BYTES = 96 * 2**20
+
+#: the worker's niceness: it takes the cycles no other process wants (on a busy machine it
+#: gets about 1.5 % of a core beside a process of normal priority, so it does not slow the
+#: backward pass down; this process then builds what the worker has not sent in time)
+WORKER_NICE = 19
+
+#: the least this process waits for a table the worker has claimed before building it
+#: itself (see :meth:`TableWorker.get`)
+STEAL_AFTER_MIN_S = 0.02
 
 
 class _InSlot:
@@ -232,12 +280,18 @@ def _work(build: Callable[[int], StageTable], order: list[tuple[Hashable, int]],
           start: Callable[[], None] | None = None,
           sent: Callable[[int], None] | None = None,
           build_many: Callable[[list[int]], Sequence[Any]] | None = None,
-          chunk: int = 1, shared: tuple[mmap.mmap, np.ndarray, int] | None = None) -> None:
+          chunk: int = 1, shared: tuple[mmap.mmap, np.ndarray, int] | None = None,
+          nice: int = WORKER_NICE) -> None:
     """Worker: claim the last unclaimed entry of ``order`` (a run of them with
     ``build_many``), build it, queue it for the sending thread (its arrays written into its
     shared slot first); repeat."""
     sender = _Sender(conn)
     try:
+        if nice:
+            try:
+                os.nice(nice)
+            except OSError:     # (not allowed here: it runs at this process's priority)
+                pass
         if start is not None:
             start()
         while True:
@@ -305,7 +359,10 @@ class TableWorker:
     order (for both processes); each process then claims runs of up to ``chunk`` entries
     (see the module's docstring). ``build`` stays the fallback for a run that failed.
     ``slot_bytes`` (optional, :func:`slot_bytes` of a packed table): the size of each
-    entry's slot of shared memory; arrays that do not fit go through the pipe.
+    entry's slot of shared memory; arrays that do not fit go through the pipe. ``nice``: the
+    worker's niceness (default :data:`WORKER_NICE`, the lowest priority: it uses a core no
+    other process wants, and this process builds the tables the worker claimed but has not
+    sent in time; 0: this process's priority).
     """
 
     def __init__(self, build: Callable[[int], StageTable],
@@ -315,7 +372,7 @@ class TableWorker:
                  start: Callable[[], None] | None = None,
                  sent: Callable[[int], None] | None = None,
                  build_many: Callable[[list[int]], Sequence[Any]] | None = None,
-                 chunk: int = 1, slot_bytes: int = 0) -> None:
+                 chunk: int = 1, slot_bytes: int = 0, nice: int = WORKER_NICE) -> None:
         self._build = build
         self._build_many = build_many
         self._chunk = max(1, int(chunk))
@@ -324,11 +381,16 @@ class TableWorker:
         self._index = {key: i for i, (key, _) in enumerate(order)}
         self._tables: dict[int, StageTable] = {}
         self._done: set[int] = set()      # built here or had from elsewhere
-        #: tables of ``order`` built here through :meth:`get`, received from the worker, and
-        #: had from elsewhere (:meth:`forget`)
+        #: tables of ``order`` built here through :meth:`get`, received from the worker
+        #: and used, and had from elsewhere (:meth:`forget`)
         self.built_here = 0
         self.built_by_worker = 0
         self.from_elsewhere = 0
+        #: tables of the worker's claims this process built because they had not come in
+        #: time (a busy machine; the worker's copies are dropped)
+        self.built_for_worker = 0
+        self._per_table_s: float | None = None    # this process's build time per table
+        self._last_received = time.perf_counter()  # when the worker last sent a table
         ctx = mp.get_context('fork')
         self._ends = ctx.Array('l', [0, len(order) - 1])
         shared: tuple[mmap.mmap, np.ndarray, int] | None = None
@@ -348,7 +410,7 @@ class TableWorker:
         _trim_heap()
         self._proc = ctx.Process(target=_work,
                                  args=(build, order, self._ends, send, pack, start, sent,
-                                       build_many, self._chunk, shared),
+                                       build_many, self._chunk, shared, int(nice)),
                                  name='hev-dp-tables', daemon=True)
         try:
             self._proc.start()
@@ -387,14 +449,7 @@ class TableWorker:
                     front = max(front, run[-1] + 1)
                 self._ends[0] = front
         if run and self._build_many is not None:
-            try:
-                tables = list(self._build_many([self._order[j][1] for j in run]))
-            except Exception:  # noqa: BLE001 - built one by one below, where it raises
-                tables = []
-            for j, t in zip(run, tables):
-                self._tables[j] = t
-                self._done.add(j)
-            self.built_here += len(tables)
+            self.built_here += self._build_run(run)
             table = self._tables.get(i)
             if table is not None:
                 return table
@@ -404,15 +459,54 @@ class TableWorker:
             self._tables[i] = table
             self._done.add(i)
             return table
-        while i not in self._tables:
-            if not self._receive():
-                break
+        # the worker's: wait for it while the worker keeps sending (something within about
+        # twice what this process takes for a run of ``chunk``: it sends a run when it has
+        # built all of it), else build here what it claimed from i on (it runs at the lowest
+        # priority: on a busy machine it may get no core for a long time)
+        deadline = self._last_received + self._steal_after_s()
+        while i not in self._tables and not self._worker_done:
+            # (what the worker has sent already is taken first)
+            if self._recv.poll(max(deadline - time.perf_counter(), 0.0)):
+                self._receive()
+                deadline = self._last_received + self._steal_after_s()
+                continue
+            if self._build_many is not None:
+                run = [j for j in range(i, min(i + self._chunk, len(self._order)))
+                       if j not in self._done and j not in self._tables]
+                self.built_for_worker += self._build_run(run)
+            break
         table = self._tables.get(i)
         if table is None:       # the worker failed on it or died: build it here (and raise)
             table = self._build(self._order[i][1])
             self.built_here += 1
             self._tables[i] = table
         return table
+
+    def _build_run(self, run: list[int]) -> int:
+        """Build the entries ``run`` here as one batch (timed); how many were built (none
+        when the batch raised: the caller builds its entry alone, where it raises)."""
+        assert self._build_many is not None
+        t0 = time.perf_counter()
+        try:
+            tables = list(self._build_many([self._order[j][1] for j in run]))
+        except Exception:  # noqa: BLE001 - built one by one by the caller, where it raises
+            return 0
+        for j, t in zip(run, tables):
+            self._tables[j] = t
+            self._done.add(j)
+        if tables:
+            per = (time.perf_counter() - t0) / len(tables)
+            self._per_table_s = per if self._per_table_s is None else min(
+                self._per_table_s, per)
+        return len(tables)
+
+    def _steal_after_s(self) -> float:
+        """How long to wait for a table the worker claimed: twice what a run of ``chunk``
+        tables takes here (the worker sends a run when it has built all of it), at least
+        :data:`STEAL_AFTER_MIN_S`; 0.1 s before this process has built any."""
+        if self._per_table_s is None:
+            return 0.1
+        return max(STEAL_AFTER_MIN_S, 2.0 * self._per_table_s * self._chunk)
 
     def forget(self, key: Hashable) -> None:
         """Drop the table of ``key`` (this process has it from elsewhere), now or when it
@@ -444,24 +538,29 @@ class TableWorker:
             self._worker_done = True
             return False
         i, table, _error = item
+        self._last_received = time.perf_counter()
         if table is not None:
-            self.built_by_worker += 1
-            if i not in self._done:
+            if i not in self._done:     # (else built here meanwhile: dropped)
+                self.built_by_worker += 1
                 if self._shared is not None:
                     table = _from_slot(table, self._shared, i * self._slot)
                 self._tables[i] = table if self._unpack is None else self._unpack(table)
         return True
 
     def close(self) -> None:
-        """Stop claiming, collect what the worker sent, and end it (bounded waits)."""
-        with self._ends.get_lock():
-            self._ends[0] = len(self._order)
-        while self._receive():
-            pass
-        self._proc.join(_JOIN_TIMEOUT_S)
-        if self._proc.is_alive():
-            self._proc.terminate()
+        """Take what the worker has sent and end it: when it has sent its end, join it
+        (bounded); when it is still building (tables this process built for it on a busy
+        machine, or an early close), kill it without waiting: at the lowest priority beside
+        busy cores it may get no slice, even to exit, for a few tenths of a second."""
+        while not self._worker_done and self._recv.poll(0.0):
+            self._receive()
+        if self._worker_done:
             self._proc.join(_JOIN_TIMEOUT_S)
+            if self._proc.is_alive():
+                self._proc.terminate()
+                self._proc.join(_JOIN_TIMEOUT_S)
+        else:
+            self._proc.kill()       # (reaped by multiprocessing later)
         self._recv.close()
         if self._frozen:
             gc.unfreeze()
