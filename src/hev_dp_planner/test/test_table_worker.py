@@ -65,7 +65,8 @@ def test_worker_hooks_run_in_the_worker_and_forget_claims():
     process has from elsewhere (:meth:`TableWorker.forget`) is claimed, not built there."""
     import multiprocessing as mp
     import os
-    calls = mp.get_context('fork').Array('l', [0, 0, 0])
+    # (no lock: close() kills a worker still running, which may hold it)
+    calls = mp.get_context('fork').Array('l', [0, 0, 0], lock=False)
     parent = os.getpid()
 
     def start() -> None:
@@ -258,7 +259,7 @@ def test_the_worker_runs_at_the_lowest_priority():
     import multiprocessing as mp
     import os
     from hev_dp_planner.plan.table_worker import WORKER_NICE
-    seen = mp.get_context('fork').Array('l', [-100])
+    seen = mp.get_context('fork').Array('l', [-100], lock=False)
 
     def start() -> None:
         seen[0] = os.nice(0)
