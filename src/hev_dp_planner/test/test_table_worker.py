@@ -204,6 +204,9 @@ def test_the_worker_is_used_when_a_core_is_free(monkeypatch):
         raise OSError('no /proc/loadavg')
     monkeypatch.setattr(tw, '_running_tasks', unreadable)
     assert tw.spare_cores() is None and workers_wanted() == 1
+    it = iter([3, 3, 3])
+    monkeypatch.setattr(tw, '_running_tasks', lambda: next(it))
+    assert workers_wanted(when_busy=True) == 1          # (not even asked)
     monkeypatch.setattr(tw, '_cores', lambda: 1)
     assert workers_wanted() == 0
     monkeypatch.undo()

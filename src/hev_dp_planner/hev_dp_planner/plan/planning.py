@@ -29,7 +29,8 @@ from hev_dp_planner.plan.feasibility import (INFEASIBLE_POLICIES, InfeasiblePoli
                                              achievable_route, infeasible_steps)
 from hev_dp_planner.plan.problem import (CASES, DEFAULT_SPEED_BAND_RPM, ControlSet, Formulation,
                                          GridSpec, HevDpProblem, ModelKind)
-from hev_dp_planner.plan.table_worker import TableWorker, slot_bytes, workers_wanted
+from hev_dp_planner.plan.table_worker import (WORKER_NICE, TableWorker, slot_bytes,
+                                              workers_wanted)
 
 __all__ = ['PlanResult', 'PlannedControl', 'plan_route', 'TERMINAL_HALF_WIDTH']
 
@@ -363,7 +364,8 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
         progress: called as ``progress(done, total)`` during the backward pass.
         workers: 1 to build stage tables in a forked second process during the backward
             pass, 0 not to; default :func:`~hev_dp_planner.plan.table_worker.workers_wanted`
-            (1 on two or more cores, ``HEV_DP_WORKERS`` overrides). Same result either way.
+            (on two or more cores; with the engine-speed state only when a core is free,
+            at the lowest priority; ``HEV_DP_WORKERS`` overrides). Same result either way.
         formulation: ``'drivable'`` (default: x = (SoC, mode of the previous step), switch
             costs, engine drag, brake blending) or ``'paper'`` (problem 38-39 as printed).
         switch_penalty_g: drivability penalty per mode switch (g of fuel), drivable only.
@@ -413,8 +415,12 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
     window = TerminalWindow(soc0 - terminal_half_width, soc0 + terminal_half_width)
     t0 = time.perf_counter()
     order = _backward_order(problem)
-    use_worker = (workers_wanted() if workers is None else int(workers)) > 0 \
-        and len(order) >= _MIN_TABLES_FOR_WORKER
+    # the engine-speed state's tables are cheap beside its backward pass: a worker then
+    # only where a core is free, at the lowest priority; other tables are most of the
+    # solve: a worker of this process's priority, busy machine or not
+    cheap_tables = formulation == 'drivable' and problem.speed_state
+    use_worker = (workers_wanted(when_busy=not cheap_tables) if workers is None
+                  else int(workers)) > 0 and len(order) >= _MIN_TABLES_FOR_WORKER
     if use_worker and not problem._tables:
         # one table to size the worker's shared slots by (the first the pass needs)
         problem.build_stages([order[0][1]])
@@ -422,7 +428,8 @@ def plan_route(params: VehicleParams, cycle: DriveCycle, grid: GridSpec | int = 
     worker = TableWorker(problem.stage, order, problem.pack_stage, problem.unpack_stage,
                          *_worker_hooks(problem), build_many=_batch_builder(problem),
                          chunk=problem.chunk_steps,
-                         slot_bytes=_shared_slot_bytes(problem)) if use_worker else None
+                         slot_bytes=_shared_slot_bytes(problem),
+                         nice=WORKER_NICE if cheap_tables else 0) if use_worker else None
     stages = _CachedStages(problem, worker)
     modal = formulation == 'drivable'
     solution: DPSolution | ModalSolution

@@ -49,11 +49,15 @@ WORKERS_ENV = 'HEV_DP_WORKERS'
 _JOIN_TIMEOUT_S = 10.0
 
 
-def workers_wanted() -> int:
-    """0 or 1: the background table worker is used when a core beside this process's is
-    free now (:func:`spare_cores`; on a machine whose other cores are taken the worker only
-    adds work: the fork, and tables it gets no core for), unless ``HEV_DP_WORKERS=0``;
-    ``HEV_DP_WORKERS=1`` forces it.
+def workers_wanted(when_busy: bool = False) -> int:
+    """0 or 1: the background table worker is used on 2 or more cores, unless
+    ``HEV_DP_WORKERS=0``; ``HEV_DP_WORKERS=1`` forces it. Without ``when_busy`` only when a
+    core beside this process's is free now (:func:`spare_cores`): for tables that cost
+    little beside the backward pass (the engine-speed state's), a worker on a machine whose
+    other cores are taken only adds work (the fork, tables it gets no core for);
+    ``when_busy`` for tables that are most of the solve (the paper's formulation: beside a
+    busy core the worker still gives a share of it, synthetic 1800 case 4 1.47-2.04 s
+    without against 1.41-1.50 s with it).
 
     Raises:
         ValueError: the variable is neither 0 nor 1.
@@ -62,6 +66,8 @@ def workers_wanted() -> int:
     if raw == '':
         if _cores() < 2 or 'fork' not in mp.get_all_start_methods():
             return 0
+        if when_busy:
+            return 1
         spare = spare_cores()
         return 1 if spare is None or spare >= 1 else 0
     if raw not in ('0', '1'):
