@@ -107,7 +107,8 @@ def run_one(name: str, formulation: str, case: int) -> dict[str, Any]:
         'plan_cpu_s_main_process': cpu, 'import_s': t_import,
         'total_cost_g': r.total_cost_g, 'soc_final': float(r.soc[-1]),
         'table_worker': None if tw is None else {'built_in_main': tw.built_here,
-                                                 'built_by_worker': tw.built_by_worker},
+                                                 'built_by_worker': tw.built_by_worker,
+                                                 'built_for_worker': tw.built_for_worker},
         'max_rss_mib': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         'worker_max_rss_mib': resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0,
     }

@@ -5,8 +5,12 @@ Building one table is a few milliseconds of numpy work on ~17 000 controls; the 
 a step with 10 SoC points is a fraction of a millisecond of Python. On two cores the two can
 run at once: a forked worker builds tables from the *end* of the order (the steps the
 backward pass reaches last) while the main process builds from the front as it needs them
-and runs the DP in between. They meet in the middle; each table is built exactly once, by
-whichever process claims it first (a shared pair of counters under a lock). With
+and runs the DP in between. They meet in the middle; each table is built once, by
+whichever process claims it first (a shared pair of counters under a lock), except a run the
+worker claimed and has not sent in time: this process then builds it too, and drops the
+worker's copy. The worker runs at the lowest priority (:data:`WORKER_NICE`), so that it takes
+only the cycles no other process wants, and a worker that is still building when the pass is
+done is killed rather than waited for. With
 ``build_many`` both claim runs of ``chunk`` consecutive entries (a chunk is built as one
 batch, cheaper per table), each at most half of what is left unclaimed, so that the runs get
 shorter where the two meet and neither builds what the other has claimed.
