@@ -124,11 +124,12 @@ class Battery:
 
     def resistance_ohm(self, soc: npt.ArrayLike, p_b_w: npt.ArrayLike = 0.0) -> FloatArray:
         """Internal resistance R_b(SoC, P_b) in ohm: charge value where P_b < 0."""
-        soc_a, p = np.broadcast_arrays(np.asarray(soc, dtype=float),
-                                       np.asarray(p_b_w, dtype=float))
+        # looked up at each SoC given (one for every power, the DP's switch prices at SoC
+        # 0.5), then broadcast against the powers
+        soc_a = np.asarray(soc, dtype=float)
         r_dis = np.interp(soc_a, self._soc, self._r_dis)
         r_chg = np.interp(soc_a, self._soc, self._r_chg)
-        return np.where(p < 0.0, r_chg, r_dis)
+        return np.where(np.asarray(p_b_w, dtype=float) < 0.0, r_chg, r_dis)
 
     def max_power_w(self, soc: npt.ArrayLike) -> FloatArray:
         """U_o^2 / (4 R_b) in W with the discharge resistance: the most the cells deliver."""
@@ -159,17 +160,11 @@ class Battery:
             # constant U_o and R_b: no interpolation over the (DP-sized) arrays
             p = np.asarray(p_b_w, dtype=float) + 0.0 * np.asarray(soc, dtype=float)
             u, r = self._u_const, self._r_const
-        elif np.ndim(soc) == 0:
-            # one SoC for every power (the DP's switch prices, at SoC 0.5): U_o and both
-            # resistances looked up once, not once per element (the same values)
-            p = np.asarray(p_b_w, dtype=float)
-            s_ = float(soc)
-            u = float(np.interp(s_, self._soc, self._voc))
-            r = np.where(p < 0.0, float(np.interp(s_, self._soc, self._r_chg)),
-                         float(np.interp(s_, self._soc, self._r_dis)))
         else:
-            p, soc_a = np.broadcast_arrays(np.asarray(p_b_w, dtype=float),
-                                           np.asarray(soc, dtype=float))
+            # U_o and R_b at each SoC given, not at every power (the DP's switch prices ask
+            # one SoC for many powers); the formula below broadcasts them
+            p = np.asarray(p_b_w, dtype=float)
+            soc_a = np.asarray(soc, dtype=float)
             u = self.ocv_v(soc_a)
             r = self.resistance_ohm(soc_a, p)
         disc = u * u - 4.0 * r * p                                       # eq. (34)
