@@ -113,10 +113,9 @@ def _shared_slot_bytes(problem: HevDpProblem) -> int:
     worker 137 us a table (0.15 s of its 0.84 s), more than the pipe's copies."""
     for table in problem._tables.values():
         if table is not None:
-            packed = problem.pack_stage(table)
-            if isinstance(packed, tuple) and packed and packed[0] == 'listed':
+            if isinstance(table, ModalStage) and table.listed is not None:
                 return 0
-            return slot_bytes(packed)
+            return slot_bytes(problem.pack_stage(table))
     return 0
 
 

@@ -493,42 +493,31 @@ class BatchTables:
         (the engine-speed state only) cost +inf. The power-split slots are priced at the
         live pairs ``(si, col)`` of :meth:`_live_split` only (SoC change 0 elsewhere)."""
         pr = self.p
-        ref = self.slot_ref_eval
         S, D, n_slots = e_j.shape
-        xd = np.zeros((S, D, n_slots))
+        # the (step, slot) pairs priced: the mode slots of every step, the live power-split
+        # pairs
+        rows = np.concatenate([np.repeat(np.arange(S), SLOT_SPLIT0), si])
+        slots = np.concatenate([np.tile(np.arange(SLOT_SPLIT0), S), SLOT_SPLIT0 + col])
         # a slot whose reference control is not evaluated (off the bands' centres) or does
         # not meet the step is priced at 0 W
-        fixed = np.arange(SLOT_SPLIT0)
-        r_fix = ref[fixed]
-        p_fix = np.where(np.isfinite(cost[:, r_fix]) & self.slot_ref_ok[fixed], p_b[:, r_fix],
-                         0.0)
-        xd[:, :, :SLOT_SPLIT0] = self._soc_secant(
-            np.repeat(p_fix[:, None, :], D, axis=1), e_j[:, :, :SLOT_SPLIT0],
-            impossible[:, :, :SLOT_SPLIT0])
-        if si.size:
-            sp = SLOT_SPLIT0 + col
-            r_sp = ref[sp]
-            p_sp = np.where(np.isfinite(cost[si, r_sp]) & self.slot_ref_ok[sp], p_b[si, r_sp],
-                            0.0)
-            p_sp = np.repeat(p_sp[:, None], D, axis=1)                       # (P, D)
-            if self.speed_state:
-                p_sp[:, Mode.EV] = p_start[si]
-            xd[si, :, sp] = self._soc_secant(p_sp, e_j[si, :, sp], impossible[si, :, sp])
+        ref = self.slot_ref_eval[slots]
+        p_ref = np.where(np.isfinite(cost[rows, ref]) & self.slot_ref_ok[slots],
+                         p_b[rows, ref], 0.0)
+        p_ref = np.repeat(p_ref[:, None], D, axis=1)                          # (pairs, D)
+        if self.speed_state:
+            split = slots >= SLOT_SPLIT0
+            p_ref[split, Mode.EV] = p_start[rows[split]]
+        xd = np.zeros((S, D, n_slots))
+        with np.errstate(invalid='ignore'):
+            xd_pairs = pr.battery.extra_soc_change(
+                p_ref, np.where(impossible[rows, :, slots], 0.0, e_j[rows, :, slots]), 0.5,
+                pr.dt_s)
+        xd[rows, :, slots] = np.where(impossible[rows, :, slots], 0.0, xd_pairs)
         u_q = float(pr.battery.ocv_v(0.5)) * pr.params.battery.capacity_c
         gamma = pr.params.cost.gamma_e_g_per_kj * 1e-3
         xc = fuel_g - (gamma * u_q) * xd                                     # eq. (33), (36)
         xc = np.where(impossible, np.inf, xc)
         return xc, xd
-
-    def _soc_secant(self, p_ref: np.ndarray, e_j: np.ndarray, impossible: np.ndarray
-                    ) -> np.ndarray:
-        """The SoC change of switch energies ``e_j`` at reference powers ``p_ref`` (0 where
-        impossible), at SoC 0.5 (eq. 37's secant)."""
-        pr = self.p
-        with np.errstate(invalid='ignore'):
-            xd = pr.battery.extra_soc_change(p_ref, np.where(impossible, 0.0, e_j), 0.5,
-                                             pr.dt_s)
-        return np.where(impossible, 0.0, xd)
 
     def pack(self, stage: ModalStage) -> tuple:
         """A compact modal stage without its shared arrays (for a table worker's pipe): the

@@ -486,7 +486,8 @@ class TableWorker:
                 self.built_for_worker += self._build_run(run)
             break
         table = self._tables.get(i)
-        if table is None:       # the worker failed on it or died: build it here (and raise)
+        if table is None:       # the worker failed on it, died or is late: built here (a bad
+            # entry raises)
             table = self._build(self._order[i][1])
             self.built_here += 1
             self._tables[i] = table
