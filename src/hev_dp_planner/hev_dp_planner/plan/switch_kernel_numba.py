@@ -120,6 +120,15 @@ def _loss_value(e, ps, tt, sg, rr, k):  # type: ignore[no-untyped-def]
     return k[K_G_TSS] * (loss * ratio * ratio)
 
 
+@njit(cache=True, nogil=True, inline='always')
+def _block_buffers(nx, ny):  # type: ignore[no-untyped-def]
+    """The work arrays of a block of 64 elements: the powers of the loss map's two
+    variables (rows 0..nx, 0..ny) and the per-element terms of :func:`_loss_point`."""
+    B = 64
+    return (np.ones((nx + 1, B)), np.ones((ny + 1, B)), np.empty(B), np.empty(B),
+            np.empty(B), np.empty(B), np.empty(B))
+
+
 @njit(cache=True, nogil=True)
 def integrate(w0, x_g, y_a, tau_g, w_gv, p_m, n_points, k, sei, sej, sc, pei, pej, pc,
               fei, fej, fc, energy, fuel):  # type: ignore[no-untyped-def]
@@ -130,16 +139,10 @@ def integrate(w0, x_g, y_a, tau_g, w_gv, p_m, n_points, k, sei, sej, sc, pei, pe
     fuelled = k[K_FUELLED] != 0.0
     nx = max(_highest(sei, pei), _highest(fei, fei))
     ny = max(_highest(sej, pej), _highest(fej, fej))
-    B = 64
-    px = np.ones((nx + 1, B))
-    py = np.ones((ny + 1, B))
+    px, py, tt, ww, sg, rr, ps = _block_buffers(nx, ny)
+    B = ps.size
     w = np.empty(B)
     wm = np.empty(B)
-    tt = np.empty(B)
-    ww = np.empty(B)
-    sg = np.empty(B)
-    rr = np.empty(B)
-    ps = np.empty(B)
     pp = np.empty(B)
     h = k[K_H]
     hh = k[K_HH]
@@ -202,14 +205,8 @@ def machine_loss(tau_nm, omega_rad_s, k, sei, sej, sc, pei, pej, pc, out):  # ty
     K_G_*, of this machine): writes ``out``."""
     nx = _highest(sei, pei)
     ny = _highest(sej, pej)
-    B = 64
-    px = np.ones((nx + 1, B))
-    py = np.ones((ny + 1, B))
-    tt = np.empty(B)
-    ww = np.empty(B)
-    sg = np.empty(B)
-    rr = np.empty(B)
-    ps = np.empty(B)
+    px, py, tt, ww, sg, rr, ps = _block_buffers(nx, ny)
+    B = ps.size
     for b0 in range(0, tau_nm.size, B):
         n = min(B, tau_nm.size - b0)
         for e in range(n):
